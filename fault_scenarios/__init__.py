@@ -1,0 +1,1 @@
+"""Faults, scenarios and their registry, closed-loop simulation, campaigns, search, the CLI."""

@@ -1,0 +1,162 @@
+"""The ``rcm-bench`` command line. Parses arguments, calls the library, renders its results.
+
+Bad input (an unknown option, a value out of range, an invalid robot file) is one line on stderr
+naming what is wrong and what is allowed, with exit code 2 and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict
+from typing import NoReturn
+
+from fault_scenarios.ideal_pivot import METHODS, PIVOT_AXES, PivotResult, PivotSpec, run_ideal_pivot
+from safety_core.kinematics import RobotModel
+from safety_core.robot_description import load_robot_description
+from safety_core.validation import ConfigError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+PAPER_LAMBDAS = (1.0, 0.8, 0.6)
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(
+        prog="rcm-bench",
+        description="Safety-verified RCM controller and fault-injection bench for a soft "
+        "remote-center-of-motion eye-surgery robot.",
+    )
+    parser.add_argument(
+        "--log-level",
+        default="WARNING",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="library log level",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
+    pivot = commands.add_parser(
+        "pivot",
+        help="the paper's 30-degree pivot on an ideal plant; prints the worst RCM deviation",
+        description="Pivot the needle about the registered RCM on an ideal plant (motors reach "
+        "their targets exactly) and print the worst RCM error of Algorithm 1 for each lambda "
+        "and method. Exit 0 when every pivot completes with worst e_rcm within eps2, else 1.",
+    )
+    pivot.add_argument(
+        "--lambda",
+        dest="lambdas",
+        type=float,
+        action="append",
+        metavar="L",
+        help="RCM ratio lambda in [0.05, 1] (repeatable; default 1.0 0.8 0.6)",
+    )
+    pivot.add_argument("--speed-deg-s", type=float, default=12.0, help="pivot rate (default 12)")
+    pivot.add_argument(
+        "--amplitude-deg",
+        type=float,
+        default=30.0,
+        help="pivot amplitude, swept from -A/2 to +A/2 (default 30)",
+    )
+    pivot.add_argument("--axis", choices=PIVOT_AXES, default="y", help="pivot axis (default y)")
+    pivot.add_argument(
+        "--method",
+        choices=(*METHODS, "both"),
+        default="both",
+        help="proposed (Algorithm 1), reference (no step-size decrease) or both",
+    )
+    pivot.add_argument("--robot", metavar="FILE", help="robot description TOML (default nominal)")
+    pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
+    return parser
+
+
+def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
+    spec = results[0].spec
+    lines = [
+        f"{spec.amplitude_deg:g}° pivot at {spec.speed_deg_s:g} °/s about {spec.axis}, ideal plant "
+        f"(motors reach targets exactly), robot {robot_name}",
+        f"{'method':<10} {'λ':>4} {'done':>5} {'swept °':>8} {'loops':>6} "
+        f"{'e_rcm end µm':>13} {'e_rcm mid µm':>13} {'d_rcm µm':>9} {'halvings':>9}",
+    ]
+    for r in results:
+        lines.append(
+            f"{r.spec.method:<10} {r.spec.lambda_ratio:>4.2f} {'yes' if r.completed else 'NO':>5} "
+            f"{r.swept_deg:>8.2f} {r.loops:>6d} {r.worst_rcm_error_end_m * 1e6:>13.4f} "
+            f"{r.worst_rcm_error_mid_m * 1e6:>13.4f} {r.worst_rcm_deviation_m * 1e6:>9.4f} "
+            f"{r.halvings:>9d}" + (f"  stopped: {r.stopped_by}" if r.stopped_by else "")
+        )
+    worst = max(results, key=lambda r: r.worst_rcm_deviation_m)
+    lines.append(
+        f"worst RCM deviation: {worst.worst_rcm_deviation_m * 1e6:.4f} µm "
+        f"({worst.worst_rcm_deviation_m * 1e3:.6f} mm; {worst.spec.method}, "
+        f"λ = {worst.spec.lambda_ratio:g})"
+    )
+    return "\n".join(lines)
+
+
+def _run_pivot(args: argparse.Namespace) -> int:
+    description = load_robot_description(args.robot)
+    model = RobotModel(description)
+    methods = METHODS if args.method == "both" else (args.method,)
+    lambdas = tuple(args.lambdas) if args.lambdas else PAPER_LAMBDAS
+    results = []
+    for method in methods:
+        for lam in lambdas:
+            spec = PivotSpec(
+                lambda_ratio=lam,
+                speed_deg_s=args.speed_deg_s,
+                amplitude_deg=args.amplitude_deg,
+                axis=args.axis,
+                method=method,
+            )
+            results.append(run_ideal_pivot(spec, model))
+    tolerance = results[0].spec.controller_params.rcm_tolerance_m
+    ok = all(
+        r.completed
+        and r.worst_rcm_error_mid_m <= tolerance
+        and r.worst_rcm_error_end_m <= tolerance
+        for r in results
+    )
+    if args.json:
+        payload = {
+            "robot": description.name,
+            "robot_source": description.source,
+            "passed": ok,
+            "results": [
+                {**{k: v for k, v in asdict(r).items() if k != "spec"}, "spec": asdict(r.spec)}
+                for r in results
+            ],
+        }
+        print(json.dumps(payload, indent=2))
+    else:
+        print(_render_pivot_table(results, description.name))
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    if args.command is None:
+        parser.print_help()
+        return EXIT_OK
+    try:
+        if args.command == "pivot":
+            return _run_pivot(args)
+    except ConfigError as error:
+        print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    parser.error(f"unknown command {args.command!r}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

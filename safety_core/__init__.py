@@ -1,0 +1,44 @@
+"""What would run on the robot: robot model, RCM controller, input shaping, safety logic.
+
+Imports none of rcm-bench's other packages (DEVELOPERS.md); everything here is in SI units.
+"""
+
+from safety_core.input_shaping import ShapedInput, ShapingReason, SpeedLimits, shape_master_input
+from safety_core.kinematics import KinematicsWorkspace, RobotModel
+from safety_core.rcm_controller import (
+    NeedleMotion,
+    RcmController,
+    RcmControllerParams,
+    RcmStepResult,
+    StepOutcome,
+)
+from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
+from safety_core.robot_description import (
+    RobotDescription,
+    load_robot_description,
+    nominal_robot_description,
+)
+from safety_core.transmission import Transmission
+from safety_core.validation import ConfigError
+
+__all__ = [
+    "ConfigError",
+    "KinematicsWorkspace",
+    "NeedleMotion",
+    "RcmController",
+    "RcmControllerParams",
+    "RcmStepResult",
+    "RobotDescription",
+    "RobotModel",
+    "ShapedInput",
+    "ShapingReason",
+    "SpeedLimits",
+    "StepOutcome",
+    "Transmission",
+    "load_robot_description",
+    "nominal_robot_description",
+    "rcm_deviation",
+    "rcm_line_error",
+    "rcm_point",
+    "shape_master_input",
+]

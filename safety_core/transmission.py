@@ -1,0 +1,66 @@
+"""Motor <-> joint transmission of the two parallel units and the slider (paper eq. 1-2).
+
+Each parallel unit has two back-to-back prismatic piezo motors ``d`` apart. Their common travel
+is a virtual prismatic joint and their difference a virtual rotation:
+
+    q_trans = L_first                 q_rot = atan((L_second - L_first) / d)
+    L_first = q_trans                 L_second = q_trans + d * tan(q_rot)
+
+Motor vector ``L = [L1..L5]`` (unit A = motors 1-2, unit B = motors 3-4, slider = motor 5) maps
+to joints ``q = [q1..q5]`` (unit A -> q1, q2; unit B -> q3, q4; slider -> q5). The functions work
+on plain 5-vectors with scalar math: they sit in the control loop, where numpy's per-call
+overhead on 5 elements would dominate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety_core.validation import require_positive
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Transmission:
+    """The eq. 1-2 mapping for parallel units whose motors are ``unit_spacing_m`` apart."""
+
+    unit_spacing_m: float
+
+    def __post_init__(self) -> None:
+        require_positive("unit_spacing_m", self.unit_spacing_m)
+
+    def joints_from_motors(self, motors: np.ndarray) -> np.ndarray:
+        """Joint vector q for motor positions L (eq. 1-2)."""
+        l1, l2, l3, l4, l5 = (float(v) for v in motors)
+        d = self.unit_spacing_m
+        return np.array([l1, math.atan((l2 - l1) / d), l3, math.atan((l4 - l3) / d), l5])
+
+    def motors_from_joints(self, joints: np.ndarray) -> np.ndarray:
+        """Motor positions L for joint vector q (inverse of eq. 1-2)."""
+        q1, q2, q3, q4, q5 = (float(v) for v in joints)
+        d = self.unit_spacing_m
+        return np.array([q1, q1 + d * math.tan(q2), q3, q3 + d * math.tan(q4), q5])
+
+    def joint_jacobian(self, motors: np.ndarray) -> np.ndarray:
+        """dq/dL at motor positions L (5x5, block diagonal)."""
+        l1, l2, l3, l4, _ = (float(v) for v in motors)
+        d = self.unit_spacing_m
+        jac = np.eye(5)
+        for row, first, second in ((1, l1, l2), (3, l3, l4)):
+            ratio = (second - first) / d
+            slope = 1.0 / (d * (1.0 + ratio * ratio))
+            jac[row, row - 1] = -slope
+            jac[row, row] = slope
+        return jac
+
+    def motor_jacobian(self, joints: np.ndarray) -> np.ndarray:
+        """dL/dq at joint vector q (5x5, block diagonal; the inverse of :meth:`joint_jacobian`)."""
+        _, q2, _, q4, _ = (float(v) for v in joints)
+        d = self.unit_spacing_m
+        jac = np.eye(5)
+        for row, angle in ((1, q2), (3, q4)):
+            jac[row, row - 1] = 1.0
+            jac[row, row] = d / math.cos(angle) ** 2
+        return jac
