@@ -107,11 +107,11 @@ class RobotModel:
         return KinematicsWorkspace(self)
 
     def joints_within_limits(self, q: np.ndarray) -> bool:
-        return bool(np.all(q >= self.joint_lower) and np.all(q <= self.joint_upper))
+        return bool((q >= self.joint_lower).all() and (q <= self.joint_upper).all())
 
     def motors_within_limits(self, motors_m: np.ndarray) -> bool:
         return bool(
-            np.all(motors_m >= self.motor_lower_m) and np.all(motors_m <= self.motor_upper_m)
+            (motors_m >= self.motor_lower_m).all() and (motors_m <= self.motor_upper_m).all()
         )
 
 

@@ -21,9 +21,14 @@ Interpretations (the printed algorithm is ambiguous; SPEC §3):
    through the loop. The motors move linearly in *motor* space, so that pose is the motor
    midpoint mapped back through the transmission; for the prismatic joints this is SPEC's
    ``q + dq/2`` and for the rotations it differs only at second order, but it is the pose the
-   needle really passes. Above ``eps2`` the step is halved ("step size decrease") and solved
-   again, at most ``max_halvings`` times; at that bound the controller holds with a reason.
+   needle really passes. (Motor-linear motion of a parallel unit moves its translation and the
+   tangent of its rotation together, so a pivot about one unit's axis passes almost exactly
+   through the RCM; the joint-space midpoint would overstate the error several-fold.) Above
+   ``eps2`` the step is halved ("step size decrease") and solved again, at most
+   ``max_halvings`` times; at that bound the controller holds with a reason.
 4. ``eps1 = eps2 = 1 um`` [paper].
+5. A step that would tilt the needle by more than ``max_step_tilt_rad`` in one loop (a tip
+   translation close to the RCM) is treated like a mid-step violation: halved, or refused.
 
 The **reference method** of the paper's Figs. 9-10 is the same controller with
 ``step_size_decrease=False``: the mid-step error is reported but never acted on.
@@ -58,6 +63,7 @@ class StepOutcome(StrEnum):
     HOLD_JOINT_LIMIT = "hold_joint_limit"
     HOLD_MOTOR_LIMIT = "hold_motor_limit"
     HOLD_MIDSTEP_DEVIATION = "hold_midstep_deviation"
+    HOLD_STEP_TOO_LARGE = "hold_step_too_large"
     HOLD_TIP_LEAVES_TROCAR = "hold_tip_leaves_trocar"
     HOLD_BEYOND_OPERATIVE_SEGMENT = "hold_beyond_operative_segment"
 
@@ -81,6 +87,10 @@ class RcmControllerParams:
     """False gives the paper's reference method."""
     min_lambda: float = 0.0
     """Smallest lambda allowed: 0 puts the RCM at the needle base, the end of the segment."""
+    max_step_tilt_rad: float = math.radians(1.0)
+    """Largest needle tilt one loop may command: 5.5 x a 12 deg/s pivot's 0.18 deg per loop. A
+    tip translation close to the RCM implies a fast swing (90 deg at lambda = 1); such a step is
+    halved by the proposed method and refused when halving cannot bring it within bounds."""
 
     def __post_init__(self) -> None:
         require_positive("tip_tolerance_m", self.tip_tolerance_m)
@@ -90,6 +100,7 @@ class RcmControllerParams:
         if not isinstance(self.step_size_decrease, bool):
             raise ConfigError("step_size_decrease", "must be true or false")
         require_in_range("min_lambda", self.min_lambda, 0.0, 1.0)
+        require_in_range("max_step_tilt_rad", self.max_step_tilt_rad, 1e-6, math.pi / 2)
 
     @classmethod
     def reference_method(cls, **overrides: object) -> RcmControllerParams:
@@ -199,77 +210,79 @@ class RcmController:
             return self._hold(q, lambda_ratio, StepOutcome.NO_MOTION_REQUESTED, e_now)
 
         motors_now = self.model.transmission.motors_from_joints(q)
+        direction_now = (base - tip) / self.model.needle_length_m
+        min_cos_tilt = math.cos(params.max_step_tilt_rad)
         fraction = 1.0
         dq_guess = np.zeros(5)
-        iterations_total = 0
+        iterations = 0
         e_mid = math.nan
+        refusal = StepOutcome.HOLD_MIDSTEP_DEVIATION
         for halvings in range(params.max_halvings + 1):
             targets = self._targets(tip, base, x_rcm, lambda_ratio, motion, fraction)
             if isinstance(targets, StepOutcome):
                 return self._hold(
-                    q, lambda_ratio, targets, e_now, iterations=iterations_total, halvings=halvings
+                    q, lambda_ratio, targets, e_now, iterations=iterations, halvings=halvings
                 )
             tip_target, base_target, new_lambda = targets
-            solved = self._solve(q, dq_guess, tip_target, base_target)
-            iterations_total += solved.iterations
-            if not solved.converged:
-                return self._hold(
-                    q,
-                    lambda_ratio,
-                    StepOutcome.HOLD_IK_NOT_CONVERGED,
-                    e_now,
-                    iterations=iterations_total,
-                    halvings=halvings,
-                    target_error=solved.error,
-                )
-            q_new = q + solved.dq
-            if not self.model.joints_within_limits(q_new):
-                return self._hold(
-                    q,
-                    lambda_ratio,
-                    StepOutcome.HOLD_JOINT_LIMIT,
-                    e_now,
-                    iterations=iterations_total,
-                    halvings=halvings,
-                )
-            motors_new = self.model.transmission.motors_from_joints(q_new)
-            if not self.model.motors_within_limits(motors_new):
-                return self._hold(
-                    q,
-                    lambda_ratio,
-                    StepOutcome.HOLD_MOTOR_LIMIT,
-                    e_now,
-                    iterations=iterations_total,
-                    halvings=halvings,
-                )
-            e_end = rcm_line_error(x_rcm, solved.tip, solved.base)
-            q_mid = self.model.transmission.joints_from_motors(0.5 * (motors_now + motors_new))
-            e_mid = rcm_line_error(x_rcm, *self._workspace.needle_points(q_mid))
-            if not params.step_size_decrease or e_mid <= params.rcm_tolerance_m:
-                outcome = StepOutcome.MOVED if halvings == 0 else StepOutcome.MOVED_REDUCED
-                return RcmStepResult(
-                    outcome=outcome,
-                    joint_targets=q_new,
-                    motor_targets_m=motors_new,
-                    motor_speeds_m_s=np.abs(motors_new - motors_now) / loop_period_s,
-                    lambda_ratio=new_lambda,
-                    applied_fraction=fraction,
-                    newton_iterations=iterations_total,
-                    halvings=halvings,
-                    target_error_m=solved.error,
-                    rcm_error_end_m=e_end,
-                    rcm_error_mid_m=e_mid,
-                )
+            direction_target = (base_target - tip_target) / self.model.needle_length_m
+            if float(direction_target @ direction_now) < min_cos_tilt:
+                refusal = StepOutcome.HOLD_STEP_TOO_LARGE
+            else:
+                solved = self._solve(q, dq_guess, tip_target, base_target)
+                iterations += solved.iterations
+                if not solved.converged:
+                    return self._hold(
+                        q,
+                        lambda_ratio,
+                        StepOutcome.HOLD_IK_NOT_CONVERGED,
+                        e_now,
+                        iterations=iterations,
+                        halvings=halvings,
+                        target_error=solved.error,
+                    )
+                q_new = q + solved.dq
+                if not self.model.joints_within_limits(q_new):
+                    return self._hold(
+                        q,
+                        lambda_ratio,
+                        StepOutcome.HOLD_JOINT_LIMIT,
+                        e_now,
+                        iterations=iterations,
+                        halvings=halvings,
+                    )
+                motors_new = self.model.transmission.motors_from_joints(q_new)
+                if not self.model.motors_within_limits(motors_new):
+                    return self._hold(
+                        q,
+                        lambda_ratio,
+                        StepOutcome.HOLD_MOTOR_LIMIT,
+                        e_now,
+                        iterations=iterations,
+                        halvings=halvings,
+                    )
+                q_mid = self.model.transmission.joints_from_motors(0.5 * (motors_now + motors_new))
+                e_mid = rcm_line_error(x_rcm, *self._workspace.needle_points(q_mid))
+                if not params.step_size_decrease or e_mid <= params.rcm_tolerance_m:
+                    return RcmStepResult(
+                        outcome=StepOutcome.MOVED if halvings == 0 else StepOutcome.MOVED_REDUCED,
+                        joint_targets=q_new,
+                        motor_targets_m=motors_new,
+                        motor_speeds_m_s=np.abs(motors_new - motors_now) / loop_period_s,
+                        lambda_ratio=new_lambda,
+                        applied_fraction=fraction,
+                        newton_iterations=iterations,
+                        halvings=halvings,
+                        target_error_m=solved.error,
+                        rcm_error_end_m=rcm_line_error(x_rcm, solved.tip, solved.base),
+                        rcm_error_mid_m=e_mid,
+                    )
+                refusal = StepOutcome.HOLD_MIDSTEP_DEVIATION
+                dq_guess = 0.5 * solved.dq
+            if not params.step_size_decrease:
+                break
             fraction *= 0.5
-            dq_guess = 0.5 * solved.dq
         return self._hold(
-            q,
-            lambda_ratio,
-            StepOutcome.HOLD_MIDSTEP_DEVIATION,
-            e_now,
-            iterations=iterations_total,
-            halvings=params.max_halvings,
-            e_mid=e_mid,
+            q, lambda_ratio, refusal, e_now, iterations=iterations, halvings=halvings, e_mid=e_mid
         )
 
     # -- internals ----------------------------------------------------------------------------
@@ -285,8 +298,8 @@ class RcmController:
         return (
             q.shape == (5,)
             and x_rcm.shape == (3,)
-            and bool(np.all(np.isfinite(q)))
-            and bool(np.all(np.isfinite(x_rcm)))
+            and bool(np.isfinite(q).all())
+            and bool(np.isfinite(x_rcm).all())
             and motion.is_finite
             and isinstance(lambda_ratio, int | float)
             and self.params.min_lambda <= lambda_ratio <= 1.0
@@ -359,7 +372,10 @@ class RcmController:
             jt = jac.T
             # J has full column rank over the workspace (tests/test_kinematics.py), so the
             # normal equations give J's pseudo-inverse solution at a fraction of an SVD's cost.
-            dq += np.linalg.solve(jt @ jac, jt @ residual)
+            try:
+                dq += np.linalg.solve(jt @ jac, jt @ residual)
+            except np.linalg.LinAlgError:
+                break
         return _Solution(np.zeros(5), tip, base, params.max_newton_iterations, error, False)
 
     def _hold(
@@ -374,7 +390,7 @@ class RcmController:
         target_error: float = math.nan,
         e_mid: float = math.nan,
     ) -> RcmStepResult:
-        valid_q = q.shape == (5,) and bool(np.all(np.isfinite(q)))
+        valid_q = q.shape == (5,) and bool(np.isfinite(q).all())
         q_hold = q.copy() if valid_q else None
         motors = self.model.transmission.motors_from_joints(q) if valid_q else None
         return RcmStepResult(

@@ -1,0 +1,331 @@
+"""Algorithm 1 on an exact plant: RCM kept, lambda tracked, limits and bad input refused."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
+from safety_core.rcm_controller import (
+    NeedleMotion,
+    RcmController,
+    RcmControllerParams,
+    StepOutcome,
+)
+from safety_core.rcm_geometry import lambda_of_projection, rcm_deviation, rcm_line_error, rcm_point
+from safety_core.validation import ConfigError
+from tests.strategies import NOMINAL, reachable_joint_vectors
+
+DT = 0.015
+EPS = 1e-6
+PROPOSED = RcmController(NOMINAL)
+REFERENCE = RcmController(NOMINAL, RcmControllerParams.reference_method())
+WORKSPACE = NOMINAL.create_workspace()
+
+# One loop at full speed: 1 mm/s of tip translation, 12 deg/s of pivot.
+translations = st.floats(-15e-6, 15e-6, allow_nan=False)
+rotations = st.floats(-math.radians(0.18), math.radians(0.18), allow_nan=False)
+motions = st.builds(
+    lambda tx, ty, tz, rx, ry: NeedleMotion((tx, ty, tz), (rx, ry, 0.0)),
+    translations,
+    translations,
+    translations,
+    rotations,
+    rotations,
+)
+
+
+def _registered(q: np.ndarray, lam: float) -> np.ndarray:
+    tip, base = WORKSPACE.needle_points(q)
+    return np.array(rcm_point(lam, tip, base))
+
+
+def _rotation(rho: tuple[float, float, float]) -> np.ndarray:
+    angle = math.sqrt(sum(r * r for r in rho))
+    if angle == 0.0:
+        return np.eye(3)
+    k = np.array(rho) / angle
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * kx @ kx
+
+
+@given(q=reachable_joint_vectors(margin=0.1), lam=st.floats(0.2, 1.0), motion=motions)
+def test_moved_steps_keep_the_needle_through_the_rcm(
+    q: np.ndarray, lam: float, motion: NeedleMotion
+) -> None:
+    x_rcm = _registered(q, lam)
+    result = PROPOSED.step(q, motion, x_rcm, lam, DT)
+    if not result.moved:
+        np.testing.assert_array_equal(result.joint_targets, q)
+        assert not np.any(result.motor_speeds_m_s)
+        assert result.lambda_ratio == lam
+        return
+    tip, base = WORKSPACE.needle_points(result.joint_targets)
+    assert rcm_line_error(x_rcm, tip, base) <= EPS
+    assert result.rcm_error_end_m <= EPS
+    assert result.rcm_error_mid_m <= EPS
+    # The RCM sits at the tracked lambda on the new needle, within the Newton tolerance.
+    assert rcm_deviation(x_rcm, result.lambda_ratio, tip, base) <= EPS
+    assert np.linalg.norm(tip - base) == pytest.approx(NOMINAL.needle_length_m, abs=1e-12)
+    # Motors arrive together at the end of the loop.
+    motors_now = NOMINAL.transmission.motors_from_joints(q)
+    np.testing.assert_allclose(
+        result.motor_speeds_m_s * DT, np.abs(result.motor_targets_m - motors_now), atol=1e-15
+    )
+
+
+@given(q=reachable_joint_vectors(margin=0.1), lam=st.floats(0.2, 1.0), rotation=rotations)
+def test_pivot_rotates_the_needle_about_the_rcm(q: np.ndarray, lam: float, rotation: float) -> None:
+    x_rcm = _registered(q, lam)
+    tip0, base0 = WORKSPACE.needle_points(q)
+    rho = (0.0, rotation, 0.0)
+    result = PROPOSED.step(q, NeedleMotion((0.0, 0.0, 0.0), rho), x_rcm, lam, DT)
+    if rotation == 0.0:
+        assert result.outcome is StepOutcome.NO_MOTION_REQUESTED
+        return
+    assert result.moved
+    tip, base = WORKSPACE.needle_points(result.joint_targets)
+    scale = result.applied_fraction
+    expected_rotation = _rotation((0.0, rotation * scale, 0.0))
+    np.testing.assert_allclose(tip - x_rcm, expected_rotation @ (tip0 - x_rcm), atol=EPS)
+    np.testing.assert_allclose(base - x_rcm, expected_rotation @ (base0 - x_rcm), atol=EPS)
+    assert result.lambda_ratio == lam
+
+
+@given(
+    q=reachable_joint_vectors(margin=0.1), lam=st.floats(0.3, 0.9), depth=st.floats(-15e-6, 15e-6)
+)
+def test_lambda_follows_insertion(q: np.ndarray, lam: float, depth: float) -> None:
+    """Moving the tip along the needle by ``depth`` (positive = deeper) lowers lambda by depth/L."""
+    x_rcm = _registered(q, lam)
+    tip, base = WORKSPACE.needle_points(q)
+    inward = (tip - base) / np.linalg.norm(tip - base)
+    result = PROPOSED.step(q, NeedleMotion(tuple(depth * inward), (0.0, 0.0, 0.0)), x_rcm, lam, DT)
+    if depth == 0.0:
+        return
+    assert result.moved
+    expected = lam - result.applied_fraction * depth / NOMINAL.needle_length_m
+    assert result.lambda_ratio == pytest.approx(expected, abs=1e-12)
+    new_tip, new_base = WORKSPACE.needle_points(result.joint_targets)
+    assert lambda_of_projection(x_rcm, new_tip, new_base) == pytest.approx(expected, abs=EPS / 0.03)
+    np.testing.assert_allclose(new_tip - tip, result.applied_fraction * depth * inward, atol=EPS)
+
+
+def test_a_millimetre_of_insertion_on_the_exact_plant() -> None:
+    q = NOMINAL.home_q
+    lam = 0.8
+    x_rcm = _registered(q, lam)
+    tip0, base0 = WORKSPACE.needle_points(q)
+    inward = (tip0 - base0) / np.linalg.norm(tip0 - base0)
+    for _ in range(100):
+        result = PROPOSED.step(
+            q, NeedleMotion(tuple(10e-6 * inward), (0.0, 0.0, 0.0)), x_rcm, lam, DT
+        )
+        assert result.outcome is StepOutcome.MOVED
+        q, lam = result.joint_targets, result.lambda_ratio
+    assert lam == pytest.approx(0.8 - 1e-3 / 0.03, abs=1e-9)
+    tip, base = WORKSPACE.needle_points(q)
+    np.testing.assert_allclose(tip - tip0, 1e-3 * inward, atol=EPS)
+    assert rcm_deviation(x_rcm, lam, tip, base) <= EPS
+
+
+@pytest.mark.parametrize("method", ["proposed", "reference"])
+@pytest.mark.parametrize("lam", [1.0, 0.8, 0.6])
+def test_paper_pivot_completes_within_one_micrometre(method: str, lam: float) -> None:
+    """30 deg at 12 deg/s (paper §IV-A) on the exact plant: e_rcm <= 1 um at ends and midpoints."""
+    result = run_ideal_pivot(PivotSpec(lambda_ratio=lam, speed_deg_s=12.0, method=method))
+    assert result.completed, result
+    assert result.swept_deg >= 29.4
+    assert result.worst_rcm_error_end_m <= EPS
+    assert result.worst_rcm_error_mid_m <= EPS
+    assert result.worst_rcm_deviation_m <= EPS
+    assert result.final_lambda == lam
+
+
+def test_pivot_about_x_completes_too() -> None:
+    result = run_ideal_pivot(PivotSpec(lambda_ratio=0.8, axis="x"))
+    assert result.completed
+    assert result.worst_rcm_error_mid_m <= EPS
+
+
+TILTED = np.array([0.003, 0.2, -0.002, -0.15, 0.008])
+
+
+def test_large_step_is_halved_by_the_proposed_method_only() -> None:
+    """3 deg in one loop (200 deg/s): the mid-step error exceeds eps2 unless the step is halved."""
+    q = TILTED
+    lam = 0.6
+    x_rcm = _registered(q, lam)
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(3.0), 0.0))
+    loose = math.radians(5.0)  # let the 3-degree step past the tilt bound
+    proposed = RcmController(NOMINAL, RcmControllerParams(max_step_tilt_rad=loose)).step(
+        q, motion, x_rcm, lam, DT
+    )
+    reference = RcmController(
+        NOMINAL, RcmControllerParams.reference_method(max_step_tilt_rad=loose)
+    ).step(q, motion, x_rcm, lam, DT)
+    assert proposed.outcome is StepOutcome.MOVED_REDUCED
+    assert proposed.halvings >= 1
+    assert proposed.applied_fraction == 0.5**proposed.halvings
+    assert proposed.rcm_error_mid_m <= EPS
+    assert reference.outcome is StepOutcome.MOVED
+    assert reference.applied_fraction == 1.0
+    assert reference.rcm_error_mid_m > EPS
+
+
+def test_midstep_deviation_that_halving_cannot_fix_holds() -> None:
+    q = TILTED
+    x_rcm = _registered(q, 0.6)
+    controller = RcmController(
+        NOMINAL, RcmControllerParams(max_halvings=0, max_step_tilt_rad=math.radians(5.0))
+    )
+    result = controller.step(
+        q, NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(3.0), 0.0)), x_rcm, 0.6, DT
+    )
+    assert result.outcome is StepOutcome.HOLD_MIDSTEP_DEVIATION
+    assert result.rcm_error_mid_m > EPS
+    np.testing.assert_array_equal(result.joint_targets, q)
+    assert not np.any(result.motor_speeds_m_s)
+
+
+def _pivot_into_limit(q: np.ndarray, lam: float = 1.0):
+    x_rcm = _registered(q, lam)
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(0.18), 0.0))
+    return PROPOSED.step(q, motion, x_rcm, lam, DT)
+
+
+def test_step_across_a_joint_limit_is_refused_and_nothing_moves() -> None:
+    q = np.array([-0.012, NOMINAL.joint_upper[1] - 1e-4, 0.0, 0.0, 0.005])
+    result = _pivot_into_limit(q)
+    assert result.outcome is StepOutcome.HOLD_JOINT_LIMIT
+    np.testing.assert_array_equal(result.joint_targets, q)
+    np.testing.assert_array_equal(
+        result.motor_targets_m, NOMINAL.transmission.motors_from_joints(q)
+    )
+    assert not np.any(result.motor_speeds_m_s)
+    assert result.applied_fraction == 0.0
+
+
+def test_step_across_a_motor_stroke_is_refused_and_nothing_moves() -> None:
+    q = np.array([0.0, math.atan(0.01499 / NOMINAL.transmission.unit_spacing_m), 0.0, 0.0, 0.005])
+    result = _pivot_into_limit(q)
+    assert result.outcome is StepOutcome.HOLD_MOTOR_LIMIT
+    np.testing.assert_array_equal(result.joint_targets, q)
+    assert not np.any(result.motor_speeds_m_s)
+
+
+def test_slider_limit_refuses_deeper_insertion() -> None:
+    q = np.array([0.0, 0.0, 0.0, 0.0, NOMINAL.joint_upper[4] - 1e-6])
+    x_rcm = _registered(q, 0.5)
+    result = PROPOSED.step(q, NeedleMotion((0.0, 0.0, -10e-6), (0.0, 0.0, 0.0)), x_rcm, 0.5, DT)
+    assert result.outcome is StepOutcome.HOLD_JOINT_LIMIT
+
+
+def test_tip_cannot_be_withdrawn_through_the_trocar_in_rcm_mode() -> None:
+    q = NOMINAL.home_q
+    lam = 1.0 - 50e-6 / NOMINAL.needle_length_m  # tip 50 um inside the eye
+    x_rcm = _registered(q, lam)
+    result = PROPOSED.step(q, NeedleMotion((0.0, 0.0, 100e-6), (0.0, 0.0, 0.0)), x_rcm, lam, DT)
+    assert result.outcome is StepOutcome.HOLD_TIP_LEAVES_TROCAR
+    assert not np.any(result.motor_speeds_m_s)
+
+
+def test_insertion_beyond_the_operative_segment_is_refused() -> None:
+    q = NOMINAL.home_q
+    lam = 50e-6 / NOMINAL.needle_length_m  # RCM 50 um in front of the needle base
+    x_rcm = _registered(q, lam)
+    result = PROPOSED.step(q, NeedleMotion((0.0, 0.0, -100e-6), (0.0, 0.0, 0.0)), x_rcm, lam, DT)
+    assert result.outcome is StepOutcome.HOLD_BEYOND_OPERATIVE_SEGMENT
+
+
+def test_at_lambda_one_only_straight_insertion_moves() -> None:
+    q = NOMINAL.home_q
+    x_rcm = _registered(q, 1.0)
+    inserted = PROPOSED.step(q, NeedleMotion((0.0, 0.0, -10e-6), (0.0, 0.0, 0.0)), x_rcm, 1.0, DT)
+    assert inserted.outcome is StepOutcome.MOVED
+    assert inserted.lambda_ratio == pytest.approx(1.0 - 10e-6 / NOMINAL.needle_length_m)
+    for controller in (PROPOSED, REFERENCE):
+        sideways = controller.step(
+            q, NeedleMotion((10e-6, 0.0, 0.0), (0.0, 0.0, 0.0)), x_rcm, 1.0, DT
+        )
+        # With the RCM at the tip, a lateral tip move would swing the needle by 90 degrees.
+        assert sideways.outcome is StepOutcome.HOLD_STEP_TOO_LARGE
+        assert not np.any(sideways.motor_speeds_m_s)
+
+
+def test_translation_near_the_rcm_is_halved_to_a_bounded_tilt() -> None:
+    q = NOMINAL.home_q
+    lam = 1.0 - 300e-6 / NOMINAL.needle_length_m  # tip 0.3 mm inside: 15 um sideways = 2.9 deg
+    x_rcm = _registered(q, lam)
+    motion = NeedleMotion((15e-6, 0.0, 0.0), (0.0, 0.0, 0.0))
+    proposed = PROPOSED.step(q, motion, x_rcm, lam, DT)
+    assert proposed.outcome is StepOutcome.MOVED_REDUCED
+    tip, base = WORKSPACE.needle_points(proposed.joint_targets)
+    tilt = math.degrees(math.acos(float((base - tip) @ np.array([0.0, 0.0, 1.0])) / 0.03))
+    assert 0.0 < tilt <= 1.0
+    assert REFERENCE.step(q, motion, x_rcm, lam, DT).outcome is StepOutcome.HOLD_STEP_TOO_LARGE
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["nan_q", "inf_rcm", "nan_motion", "lambda_above_one", "lambda_nan", "zero_dt", "short_q"],
+)
+def test_bad_input_holds_without_non_finite_commands(case: str) -> None:
+    q = NOMINAL.home_q
+    x_rcm = _registered(q, 0.8)
+    lam, dt = 0.8, DT
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, 0.001, 0.0))
+    if case == "nan_q":
+        q = q.copy()
+        q[2] = math.nan
+    elif case == "inf_rcm":
+        x_rcm = np.array([0.0, math.inf, 0.0])
+    elif case == "nan_motion":
+        motion = NeedleMotion((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0))
+    elif case == "lambda_above_one":
+        lam = 1.2
+    elif case == "lambda_nan":
+        lam = math.nan
+    elif case == "zero_dt":
+        dt = 0.0
+    elif case == "short_q":
+        q = q[:4]
+    result = PROPOSED.step(q, motion, x_rcm, lam, dt)
+    assert result.outcome is StepOutcome.HOLD_BAD_INPUT
+    assert not np.any(result.motor_speeds_m_s)
+    assert np.all(np.isfinite(result.motor_speeds_m_s))
+    if result.motor_targets_m is not None:
+        assert np.all(np.isfinite(result.motor_targets_m))
+
+
+def test_newton_that_cannot_converge_holds() -> None:
+    q = NOMINAL.home_q
+    x_rcm = _registered(q, 0.8)
+    strict = RcmController(
+        NOMINAL, RcmControllerParams(tip_tolerance_m=1e-15, max_newton_iterations=1)
+    )
+    result = strict.step(q, NeedleMotion((0.0, 0.0, 0.0), (0.0, 0.003, 0.0)), x_rcm, 0.8, DT)
+    assert result.outcome is StepOutcome.HOLD_IK_NOT_CONVERGED
+    assert result.target_error_m > 1e-15
+    assert not np.any(result.motor_speeds_m_s)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("tip_tolerance_m", 0.0),
+        ("rcm_tolerance_m", -1.0),
+        ("max_newton_iterations", 0),
+        ("max_halvings", 31),
+        ("min_lambda", 1.5),
+        ("step_size_decrease", "yes"),
+        ("max_step_tilt_rad", 0.0),
+    ],
+)
+def test_controller_params_validate_their_fields(field: str, value: object) -> None:
+    with pytest.raises(ConfigError, match=field):
+        RcmControllerParams(**{field: value})  # type: ignore[arg-type]
