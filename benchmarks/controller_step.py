@@ -9,6 +9,8 @@ object with the same figures.
     python benchmarks/controller_step.py [--loops 50000] [--lambda 0.8] [--json]
 
 Bar (issue 2): p99 <= 1 ms on the 2-core development machine; aim p50 <= 100 us.
+``--worst-case`` times a loop whose every step exhausts the step-size decrease and holds: the
+bounded worst-case work per loop, to compare with the 15 ms loop.
 """
 
 from __future__ import annotations
@@ -24,18 +26,26 @@ import numpy as np
 
 from safety_core.input_shaping import SpeedLimits, shape_master_input
 from safety_core.kinematics import RobotModel
-from safety_core.rcm_controller import NeedleMotion, RcmController, RcmControllerParams
+from safety_core.needle_motion import NeedleMotion
+from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_point
 
 LOOP_PERIOD_S = 0.015
 WARMUP_LOOPS = 200
 
 
-def run(loops: int, lambda_ratio: float, method: str, speed_deg_s: float) -> dict[str, object]:
+def run(
+    loops: int, lambda_ratio: float, method: str, speed_deg_s: float, worst_case: bool = False
+) -> dict[str, object]:
     model = RobotModel.nominal()
-    params = (
-        RcmControllerParams.reference_method() if method == "reference" else RcmControllerParams()
-    )
+    if worst_case:
+        # An eps2 no step can meet: every loop exhausts the step-size decrease (max_halvings
+        # solves and mid-step checks) and then holds. This is the bounded worst-case work.
+        params = RcmControllerParams(rcm_tolerance_m=1e-300)
+    elif method == "reference":
+        params = RcmControllerParams.reference_method()
+    else:
+        params = RcmControllerParams()
     controller = RcmController(model, params)
     limits = SpeedLimits()
     q = model.home_q
@@ -74,7 +84,7 @@ def run(loops: int, lambda_ratio: float, method: str, speed_deg_s: float) -> dic
         "benchmark": "controller_step",
         "loops": loops,
         "lambda": lambda_ratio,
-        "method": method,
+        "method": "worst-case (every step exhausts the decrease)" if worst_case else method,
         "speed_deg_s": speed_deg_s,
         "p50_us": float(np.percentile(micros, 50)),
         "p99_us": float(np.percentile(micros, 99)),
@@ -92,9 +102,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lambda", dest="lambda_ratio", type=float, default=0.8)
     parser.add_argument("--method", choices=("proposed", "reference"), default="proposed")
     parser.add_argument("--speed-deg-s", type=float, default=12.0)
+    parser.add_argument(
+        "--worst-case",
+        action="store_true",
+        help="time the bounded worst case: every step decreased to the limit",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args(argv)
-    figures = run(args.loops, args.lambda_ratio, args.method, args.speed_deg_s)
+    figures = run(args.loops, args.lambda_ratio, args.method, args.speed_deg_s, args.worst_case)
     if args.json:
         print(json.dumps(figures))
     else:

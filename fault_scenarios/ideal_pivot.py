@@ -18,13 +18,8 @@ import numpy as np
 
 from safety_core.input_shaping import SpeedLimits, shape_master_input
 from safety_core.kinematics import RobotModel
-from safety_core.rcm_controller import (
-    NeedleMotion,
-    RcmController,
-    RcmControllerParams,
-    RcmStepResult,
-    StepOutcome,
-)
+from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult
+from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_point
 from safety_core.validation import ConfigError, require_choice, require_in_range, require_positive
 
@@ -75,7 +70,7 @@ class PivotLoop:
     time_s: float
     phase: str
     angle_deg: float
-    step: RcmStepResult
+    step: StepResult
     rcm_deviation_m: float
 
 

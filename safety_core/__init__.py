@@ -5,13 +5,8 @@ Imports none of rcm-bench's other packages (DEVELOPERS.md); everything here is i
 
 from safety_core.input_shaping import ShapedInput, ShapingReason, SpeedLimits, shape_master_input
 from safety_core.kinematics import KinematicsWorkspace, RobotModel
-from safety_core.rcm_controller import (
-    NeedleMotion,
-    RcmController,
-    RcmControllerParams,
-    RcmStepResult,
-    StepOutcome,
-)
+from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult
+from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
 from safety_core.robot_description import (
     RobotDescription,
@@ -27,13 +22,13 @@ __all__ = [
     "NeedleMotion",
     "RcmController",
     "RcmControllerParams",
-    "RcmStepResult",
     "RobotDescription",
     "RobotModel",
     "ShapedInput",
     "ShapingReason",
     "SpeedLimits",
     "StepOutcome",
+    "StepResult",
     "Transmission",
     "load_robot_description",
     "nominal_robot_description",

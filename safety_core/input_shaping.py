@@ -19,6 +19,7 @@ zero motion and a reason; it never reaches the motors.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -92,9 +93,16 @@ def _stopped(reason: ShapingReason) -> ShapedInput:
     return ShapedInput(np.zeros(AXIS_COUNT), None, reason)
 
 
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 def _as_floats(values: Sequence[float] | np.ndarray) -> tuple[float, ...] | None:
+    """Five real numbers as floats (numpy scalars welcome); None for anything else."""
+    if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
+        return None
     try:
-        if len(values) != AXIS_COUNT:
+        if len(values) != AXIS_COUNT or not all(_is_real(v) for v in values):
             return None
         return tuple(float(v) for v in values)
     except (TypeError, ValueError):
@@ -112,14 +120,11 @@ def shape_master_input(
 
     ``vmax_scale`` in [0, 1] is the online Vmax reset's factor on both full-scale speeds.
     """
-    if not (
-        isinstance(loop_period_s, int | float)
-        and math.isfinite(loop_period_s)
-        and loop_period_s > 0.0
-    ):
+    if not (_is_real(loop_period_s) and math.isfinite(loop_period_s) and loop_period_s > 0.0):
         return _stopped(ShapingReason.BAD_LOOP_PERIOD)
-    if not (isinstance(vmax_scale, int | float) and 0.0 <= vmax_scale <= 1.0):
+    if not (_is_real(vmax_scale) and 0.0 <= vmax_scale <= 1.0):
         return _stopped(ShapingReason.BAD_VMAX_SCALE)
+    loop_period_s, vmax_scale = float(loop_period_s), float(vmax_scale)
     m = _as_floats(master)
     if m is None:
         return _stopped(ShapingReason.MALFORMED_INPUT)

@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from safety_core.robot_description import JointSpec, RobotDescription, nominal_robot_description
 from safety_core.transmission import Transmission
+from safety_core.validation import ConfigError
 
 TIP_FRAME = "needle_tip"
 BASE_FRAME = "needle_base"
@@ -94,6 +95,20 @@ class RobotModel:
         self.motor_upper_m = description.motor_upper_m
         for array in (self.joint_lower, self.joint_upper, self.motor_lower_m, self.motor_upper_m):
             array.setflags(write=False)
+        self._check_regular_at_home()
+
+    def _check_regular_at_home(self) -> None:
+        """Refuse a chain whose two-point Jacobian is (near) singular at the home pose."""
+        singular = np.linalg.svd(
+            self.create_workspace().stacked_jacobian(self.home_q), compute_uv=False
+        )
+        if singular[-1] < 1e-6 * singular[0]:
+            raise ConfigError(
+                "joints",
+                f"the chain is singular at the home pose (singular values {singular[0]:.3g} .. "
+                f"{singular[-1]:.3g}): check the joint axes",
+                self.description.source,
+            )
 
     @classmethod
     def nominal(cls) -> RobotModel:

@@ -134,6 +134,13 @@ class RobotDescription:
                     f"joints[{index}].kind",
                     f"must be {kind!r} (units A and B are prismatic+revolute, q5 the slider)",
                 )
+        for kind, names in (
+            ("joints", [j.name for j in self.joints]),
+            ("motors", [m.name for m in self.motors]),
+        ):
+            duplicates = sorted({n for n in names if names.count(n) > 1})
+            if duplicates:
+                raise ConfigError(kind, f"names must be unique, {duplicates[0]!r} repeats")
         if len(self.motors) != JOINT_COUNT:
             raise ConfigError(
                 "motors", f"must list exactly {JOINT_COUNT} motors, got {len(self.motors)}"
@@ -146,6 +153,15 @@ class RobotDescription:
                 raise ConfigError(
                     f"home.q[{index}]",
                     f"must lie within joint limits [{joint.lower!r}, {joint.upper!r}]",
+                )
+        # q1, q3 and q5 are motor positions (eq. 1): their limits cannot exceed those strokes.
+        for index in (0, 2, 4):
+            joint, motor = self.joints[index], self.motors[index]
+            if joint.lower < motor.lower_m or joint.upper > motor.upper_m:
+                raise ConfigError(
+                    f"joints[{index}].lower",
+                    f"limits [{joint.lower!r}, {joint.upper!r}] must lie within motor "
+                    f"{motor.name}'s stroke [{motor.lower_m!r}, {motor.upper_m!r}]",
                 )
         home_motors = self.transmission.motors_from_joints(home)
         for index, motor in enumerate(self.motors):

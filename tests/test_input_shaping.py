@@ -117,6 +117,10 @@ def test_lowered_vmax_slows_at_once() -> None:
         ([0, 0, 0, 0], DT, 1.0, ShapingReason.MALFORMED_INPUT),
         (["fast", 0, 0, 0, 0], DT, 1.0, ShapingReason.MALFORMED_INPUT),
         (None, DT, 1.0, ShapingReason.MALFORMED_INPUT),
+        ("12345", DT, 1.0, ShapingReason.MALFORMED_INPUT),
+        ({1, 2, 3, 4, 5}, DT, 1.0, ShapingReason.MALFORMED_INPUT),
+        ([True, 0, 0, 0, 0], DT, 1.0, ShapingReason.MALFORMED_INPUT),
+        ([1e-3, 0, 0, 0, 0], True, 1.0, ShapingReason.BAD_LOOP_PERIOD),
         ([1e-3, 0, 0, 0, 0], 0.0, 1.0, ShapingReason.BAD_LOOP_PERIOD),
         ([1e-3, 0, 0, 0, 0], math.nan, 1.0, ShapingReason.BAD_LOOP_PERIOD),
         ([1e-3, 0, 0, 0, 0], DT, 1.5, ShapingReason.BAD_VMAX_SCALE),
@@ -150,3 +154,10 @@ def test_non_finite_previous_speed_is_treated_as_rest() -> None:
 def test_speed_limits_validate_fields(field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         SpeedLimits(**{field: -1.0})
+
+
+def test_numpy_scalars_are_accepted() -> None:
+    master = np.array([1e-3, 0, 0, 0, 0], dtype=np.float32)
+    shaped = shape_master_input(master, np.zeros(5), LIMITS, np.float32(DT), np.float64(0.5))
+    assert shaped.reason is ShapingReason.MOVING
+    assert shaped.speeds[0] == pytest.approx(LIMITS.amax_translation_m_s2 * DT, rel=1e-6)

@@ -10,12 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
-from safety_core.rcm_controller import (
-    NeedleMotion,
-    RcmController,
-    RcmControllerParams,
-    StepOutcome,
-)
+from safety_core.needle_motion import NeedleMotion, StepOutcome
+from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import lambda_of_projection, rcm_deviation, rcm_line_error, rcm_point
 from safety_core.validation import ConfigError
 from tests.strategies import NOMINAL, reachable_joint_vectors
@@ -39,6 +35,18 @@ motions = st.builds(
 )
 
 
+MAX_MOTOR_SPEEDS = np.array([m.unloaded_speed_m_s for m in NOMINAL.description.motors])
+# Refusals a random full-speed step from a pose on the RCM may legitimately meet: a tip
+# translation with the RCM just behind the tip swings the needle faster than tilt bound or motors
+# allow, however far it is decreased.
+EXPECTED_HOLDS = {
+    StepOutcome.NO_MOTION_REQUESTED,
+    StepOutcome.HOLD_TIP_LEAVES_TROCAR,
+    StepOutcome.HOLD_STEP_TOO_LARGE,
+    StepOutcome.HOLD_MOTOR_SPEED,
+}
+
+
 def _registered(q: np.ndarray, lam: float) -> np.ndarray:
     tip, base = WORKSPACE.needle_points(q)
     return np.array(rcm_point(lam, tip, base))
@@ -60,17 +68,19 @@ def test_moved_steps_keep_the_needle_through_the_rcm(
     x_rcm = _registered(q, lam)
     result = PROPOSED.step(q, motion, x_rcm, lam, DT)
     if not result.moved:
+        assert result.outcome in EXPECTED_HOLDS, result.outcome
         np.testing.assert_array_equal(result.joint_targets, q)
         assert not np.any(result.motor_speeds_m_s)
         assert result.lambda_ratio == lam
         return
+    assert np.all(result.motor_speeds_m_s <= MAX_MOTOR_SPEEDS * (1 + 1e-12))
+    assert _path_excess(q, result.joint_targets, x_rcm, samples=5) <= 1.5 * EPS
     tip, base = WORKSPACE.needle_points(result.joint_targets)
     assert rcm_line_error(x_rcm, tip, base) <= EPS
     assert result.rcm_error_end_m <= EPS
     assert result.rcm_error_mid_m <= EPS
     # The RCM sits at the tracked lambda on the new needle, within the Newton tolerance.
     assert rcm_deviation(x_rcm, result.lambda_ratio, tip, base) <= EPS
-    assert np.linalg.norm(tip - base) == pytest.approx(NOMINAL.needle_length_m, abs=1e-12)
     # Motors arrive together at the end of the loop.
     motors_now = NOMINAL.transmission.motors_from_joints(q)
     np.testing.assert_allclose(
@@ -155,26 +165,65 @@ def test_pivot_about_x_completes_too() -> None:
 TILTED = np.array([0.003, 0.2, -0.002, -0.15, 0.008])
 
 
+LOOSE_TILT = RcmControllerParams(max_step_tilt_rad=math.radians(5.0))
+SLOW_LOOP_S = 1.0  # 3 degrees in a second: slow enough for every motor
+
+
+def _path_excess(q: np.ndarray, q_new: np.ndarray, x_rcm: np.ndarray, samples: int = 21) -> float:
+    """Largest e_rcm along the motor-linear path in excess of the straight line between its
+    end values: what a step adds to the deviation, computed independently of the controller."""
+    motors, motors_new = (NOMINAL.transmission.motors_from_joints(v) for v in (q, q_new))
+    errors = [
+        rcm_line_error(
+            x_rcm,
+            *WORKSPACE.needle_points(
+                NOMINAL.transmission.joints_from_motors(motors + s * (motors_new - motors))
+            ),
+        )
+        for s in np.linspace(0.0, 1.0, samples)
+    ]
+    return max(
+        e - (errors[0] + s * (errors[-1] - errors[0]))
+        for e, s in zip(errors, np.linspace(0.0, 1.0, samples), strict=True)
+    )
+
+
 def test_large_step_is_halved_by_the_proposed_method_only() -> None:
-    """3 deg in one loop (200 deg/s): the mid-step error exceeds eps2 unless the step is halved."""
+    """3 deg in one step from a tilted pose: the mid-step error exceeds eps2 unless halved."""
     q = TILTED
     lam = 0.6
     x_rcm = _registered(q, lam)
     motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(3.0), 0.0))
-    loose = math.radians(5.0)  # let the 3-degree step past the tilt bound
-    proposed = RcmController(NOMINAL, RcmControllerParams(max_step_tilt_rad=loose)).step(
-        q, motion, x_rcm, lam, DT
-    )
+    proposed = RcmController(NOMINAL, LOOSE_TILT).step(q, motion, x_rcm, lam, SLOW_LOOP_S)
     reference = RcmController(
-        NOMINAL, RcmControllerParams.reference_method(max_step_tilt_rad=loose)
-    ).step(q, motion, x_rcm, lam, DT)
+        NOMINAL, RcmControllerParams.reference_method(max_step_tilt_rad=math.radians(5.0))
+    ).step(q, motion, x_rcm, lam, SLOW_LOOP_S)
     assert proposed.outcome is StepOutcome.MOVED_REDUCED
     assert proposed.halvings >= 1
     assert proposed.applied_fraction == 0.5**proposed.halvings
     assert proposed.rcm_error_mid_m <= EPS
+    assert _path_excess(q, proposed.joint_targets, x_rcm) <= EPS
     assert reference.outcome is StepOutcome.MOVED
     assert reference.applied_fraction == 1.0
     assert reference.rcm_error_mid_m > EPS
+    assert _path_excess(q, reference.joint_targets, x_rcm) > EPS
+
+
+def test_step_faster_than_the_motors_is_scaled_down_by_the_proposed_method() -> None:
+    q = NOMINAL.home_q
+    x_rcm = _registered(q, 1.0)
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(0.5), 0.0))  # 33 deg/s
+    max_speeds = np.array([m.unloaded_speed_m_s for m in NOMINAL.description.motors])
+    proposed = RcmController(NOMINAL).step(q, motion, x_rcm, 1.0, DT)
+    assert proposed.outcome is StepOutcome.MOVED_REDUCED
+    assert 0.0 < proposed.applied_fraction < 1.0
+    assert np.all(proposed.motor_speeds_m_s <= max_speeds)
+    assert np.max(proposed.motor_speeds_m_s / max_speeds) > 0.95, "scaled to the limit, not below"
+    assert not proposed.motor_speed_saturated
+    reference = REFERENCE.step(q, motion, x_rcm, 1.0, DT)
+    assert reference.outcome is StepOutcome.MOVED
+    assert reference.motor_speed_saturated
+    np.testing.assert_array_less(reference.motor_speeds_m_s, max_speeds * (1 + 1e-12))
 
 
 def test_midstep_deviation_that_halving_cannot_fix_holds() -> None:
@@ -184,7 +233,7 @@ def test_midstep_deviation_that_halving_cannot_fix_holds() -> None:
         NOMINAL, RcmControllerParams(max_halvings=0, max_step_tilt_rad=math.radians(5.0))
     )
     result = controller.step(
-        q, NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(3.0), 0.0)), x_rcm, 0.6, DT
+        q, NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(3.0), 0.0)), x_rcm, 0.6, SLOW_LOOP_S
     )
     assert result.outcome is StepOutcome.HOLD_MIDSTEP_DEVIATION
     assert result.rcm_error_mid_m > EPS
@@ -329,3 +378,87 @@ def test_newton_that_cannot_converge_holds() -> None:
 def test_controller_params_validate_their_fields(field: str, value: object) -> None:
     with pytest.raises(ConfigError, match=field):
         RcmControllerParams(**{field: value})  # type: ignore[arg-type]
+
+
+def _offset_pose(q: np.ndarray, lateral_m: float) -> np.ndarray:
+    """The joints of the same needle shifted sideways by ``lateral_m`` (a plant that lagged)."""
+    return q + np.array([lateral_m, 0.0, 0.0, 0.0, 0.0])
+
+
+def test_measured_deviation_is_corrected_gradually_and_never_freezes() -> None:
+    """A plant left 50 um off the RCM: each loop corrects at most max_correction_m, pivots on."""
+    lam = 0.8
+    x_rcm = _registered(NOMINAL.home_q, lam)
+    q = _offset_pose(NOMINAL.home_q, 50e-6)
+    limit = PROPOSED.params.max_correction_m
+    pivot = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(0.18), 0.0))
+    deviation = rcm_deviation(x_rcm, lam, *WORKSPACE.needle_points(q))
+    assert deviation == pytest.approx(50e-6, rel=1e-6)
+    for _ in range(8):
+        result = PROPOSED.step(q, pivot, x_rcm, lam, DT)
+        assert result.outcome is StepOutcome.MOVED
+        q = result.joint_targets
+        new_deviation = rcm_deviation(x_rcm, lam, *WORKSPACE.needle_points(q))
+        assert new_deviation >= deviation - limit - EPS
+        assert new_deviation <= max(deviation - limit, 0.0) + EPS
+        deviation = new_deviation
+    assert deviation <= EPS
+
+
+def test_lambda_inconsistent_with_the_pose_moves_no_more_than_the_correction_bound() -> None:
+    """x_rcm registered at lambda 0.8 but 0.6 passed: a 6 mm disagreement, never a 6 mm jump."""
+    q = NOMINAL.home_q
+    x_rcm = _registered(q, 0.8)
+    tip, _ = WORKSPACE.needle_points(q)
+    result = PROPOSED.step(q, NeedleMotion((0.0, 0.0, 0.0), (0.0, 1e-4, 0.0)), x_rcm, 0.6, DT)
+    assert result.moved
+    new_tip, _ = WORKSPACE.needle_points(result.joint_targets)
+    assert np.linalg.norm(new_tip - tip) <= PROPOSED.params.max_correction_m + 10e-6
+
+
+@pytest.mark.parametrize(
+    "motion",
+    [
+        NeedleMotion((0.0, 0.0, 0.0), (0.0, 2 * math.pi + 0.01, 0.0)),
+        NeedleMotion((0.0, 0.0, 0.0), (1e154, 0.0, 0.0)),
+        NeedleMotion((0.0, 0.0, 0.0), (1e300, 1e300, 0.0)),
+        NeedleMotion((2.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        NeedleMotion((0.0, 0.0), (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
+        NeedleMotion(("a", 0.0, 0.0), (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
+        NeedleMotion((True, 0.0, 0.0), (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
+        None,
+    ],
+)
+def test_corrupt_motion_requests_hold_without_raising(motion: NeedleMotion | None) -> None:
+    q = NOMINAL.home_q
+    result = PROPOSED.step(q, motion, _registered(q, 0.8), 0.8, DT)  # type: ignore[arg-type]
+    assert result.outcome is StepOutcome.HOLD_BAD_INPUT
+    assert not np.any(result.motor_speeds_m_s)
+
+
+@pytest.mark.parametrize(
+    ("q", "x_rcm", "lam", "dt"),
+    [
+        ("home", [0.0, 0.0, -0.1], 0.8, DT),
+        (None, [0.0, 0.0, -0.1], 0.8, DT),
+        ([0.0] * 5, "centre", 0.8, DT),
+        ([0.0] * 5, [0.0, 0.0, -0.1], True, DT),
+        ([0.0] * 5, [0.0, 0.0, -0.1], 0.8, 1e-300),
+        ([0.0] * 5, [0.0, 0.0, -0.1], 0.8, "15 ms"),
+    ],
+)
+def test_non_numeric_inputs_hold_without_raising(
+    q: object, x_rcm: object, lam: object, dt: object
+) -> None:
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, 1e-3, 0.0))
+    result = PROPOSED.step(q, motion, x_rcm, lam, dt)  # type: ignore[arg-type]
+    assert result.outcome is StepOutcome.HOLD_BAD_INPUT
+    assert not np.any(result.motor_speeds_m_s)
+
+
+def test_numpy_scalars_are_accepted() -> None:
+    q = NOMINAL.home_q
+    x_rcm = _registered(q, 0.8)
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, np.float32(1e-3), 0.0))
+    result = PROPOSED.step(q, motion, x_rcm, np.float64(0.8), np.float32(DT))
+    assert result.outcome is StepOutcome.MOVED

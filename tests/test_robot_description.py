@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from importlib import resources
 from pathlib import Path
 
@@ -50,6 +49,9 @@ def test_user_file_loads_and_builds_a_model(tmp_path: Path) -> None:
         ("q = [0.0, 0.0, 0.0, 0.0, 0.005]", "q = [0.0, 0.0, 0.0, 0.0, 0.5]", "home.q[4]"),
         ("schema_version = 1", "schema_version = 2", "schema_version"),
         ("tip_m = [0.0, 0.0, -0.097]", "tip_m = [0.0, 0.0, -0.067]", "needle.base_m"),
+        ('name = "q3"', 'name = "q1"', "joints"),
+        ('name = "M2"', 'name = "M1"', "motors"),
+        ("lower = -0.015\nupper = 0.015", "lower = -1.0\nupper = 1.0", "joints[0].lower"),
     ],
 )
 def test_bad_values_name_file_and_field(tmp_path: Path, old: str, new: str, field: str) -> None:
@@ -64,8 +66,6 @@ def test_bad_values_name_file_and_field(tmp_path: Path, old: str, new: str, fiel
 
 
 def test_wrong_joint_kind_order_is_rejected(tmp_path: Path) -> None:
-    document = tomllib.loads(NOMINAL_TEXT)
-    document["joints"][0]["kind"] = "revolute"
     path = tmp_path / "robot.toml"
     path.write_text(NOMINAL_TEXT.replace('kind = "prismatic"', 'kind = "revolute"', 1))
     with pytest.raises(ConfigError, match=r"joints\[0\]\.kind: must be 'prismatic'"):
@@ -87,3 +87,16 @@ def test_missing_required_key(tmp_path: Path) -> None:
     path.write_text(NOMINAL_TEXT.replace("[home]\nq = [0.0, 0.0, 0.0, 0.0, 0.005]\n", ""))
     with pytest.raises(ConfigError, match=r"robot\.toml: home: is required"):
         load_robot_description(path)
+
+
+def test_singular_chain_is_refused_when_the_model_is_built(tmp_path: Path) -> None:
+    """q3 along x like q1: two identical translations, rank 4."""
+    text = NOMINAL_TEXT.replace(
+        'name = "q3"\nkind = "prismatic"\naxis = [0.0, 1.0, 0.0]',
+        'name = "q3"\nkind = "prismatic"\naxis = [1.0, 0.0, 0.0]',
+    )
+    assert text != NOMINAL_TEXT
+    path = tmp_path / "robot.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"robot\.toml: joints: the chain is singular"):
+        RobotModel(load_robot_description(path))

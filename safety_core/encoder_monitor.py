@@ -1,0 +1,126 @@
+"""Encoder plausibility monitor: missing, non-finite, frozen and implausible readings (SPEC §5).
+
+Each loop brings one reading per motor with the time it was sampled. A reading is
+
+* **missing** when absent (``None``);
+* **non-finite** when its position or timestamp is NaN or infinite;
+* **frozen** when its sample time lags the loop time by more than ``max_age_s`` (the encoder or
+  its link stopped delivering new samples);
+* **implausible** when it jumps faster than any motor can move since the last accepted sample
+  (``speed_margin`` x the motor's unloaded speed, plus a small allowance for quantisation and
+  noise), when its timestamp runs backwards, or when it lies outside the motor's stroke by more
+  than ``stroke_margin_m``.
+
+Only readings that pass every check become the reference for the next jump check.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety_core.kinematics import RobotModel
+from safety_core.safety_states import EStopCause
+from safety_core.validation import require_non_negative, require_positive
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class EncoderMonitorParams:
+    max_age_s: float = 0.045
+    """Three 15 ms loops without a new sample is a frozen encoder."""
+    speed_margin: float = 1.5
+    jump_allowance_m: float = 2.0e-6
+    """Quantisation (0.05 um) and noise never explain more than this between two samples."""
+    stroke_margin_m: float = 0.5e-3
+
+    def __post_init__(self) -> None:
+        require_positive("max_age_s", self.max_age_s)
+        require_positive("speed_margin", self.speed_margin)
+        require_non_negative("jump_allowance_m", self.jump_allowance_m)
+        require_non_negative("stroke_margin_m", self.stroke_margin_m)
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderReading:
+    """One encoder sample: position in metres and the time it was taken, in seconds."""
+
+    position_m: float
+    timestamp_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class EncoderCheck:
+    """The loop's verdict on the encoders."""
+
+    positions_m: np.ndarray | None
+    """The five positions when every reading passed, else None."""
+    causes: frozenset[EStopCause]
+    faulty_motors: tuple[int, ...]
+
+    @property
+    def valid(self) -> bool:
+        return self.positions_m is not None
+
+
+class EncoderMonitor:
+    """Checks each loop's readings against the previous accepted ones."""
+
+    __slots__ = ("_last_positions", "_last_times", "_lower", "_max_speeds", "_upper", "params")
+
+    def __init__(self, model: RobotModel, params: EncoderMonitorParams | None = None) -> None:
+        self.params = params or EncoderMonitorParams()
+        motors = model.description.motors
+        self._max_speeds = [m.unloaded_speed_m_s * self.params.speed_margin for m in motors]
+        self._lower = [m.lower_m - self.params.stroke_margin_m for m in motors]
+        self._upper = [m.upper_m + self.params.stroke_margin_m for m in motors]
+        self._last_positions: list[float | None] = [None] * len(motors)
+        self._last_times: list[float | None] = [None] * len(motors)
+
+    def check(self, readings: Sequence[EncoderReading | None] | None, now_s: float) -> EncoderCheck:
+        count = len(self._max_speeds)
+        if readings is None or len(readings) != count:
+            return EncoderCheck(None, frozenset({EStopCause.ENCODER_MISSING}), tuple(range(count)))
+        causes: set[EStopCause] = set()
+        faulty: list[int] = []
+        positions = [0.0] * count
+        for index, reading in enumerate(readings):
+            cause = self._check_one(index, reading, now_s)
+            if cause is None:
+                positions[index] = reading.position_m  # type: ignore[union-attr]
+            else:
+                causes.add(cause)
+                faulty.append(index)
+        for index, reading in enumerate(readings):
+            if index not in faulty and reading is not None:
+                self._last_positions[index] = reading.position_m
+                self._last_times[index] = reading.timestamp_s
+        if faulty:
+            return EncoderCheck(None, frozenset(causes), tuple(faulty))
+        return EncoderCheck(np.array(positions), frozenset(), ())
+
+    def _check_one(
+        self, index: int, reading: EncoderReading | None, now_s: float
+    ) -> EStopCause | None:
+        if reading is None:
+            return EStopCause.ENCODER_MISSING
+        position, stamp = reading.position_m, reading.timestamp_s
+        if not (isinstance(position, int | float) and isinstance(stamp, int | float)):
+            return EStopCause.ENCODER_MISSING
+        if not (math.isfinite(position) and math.isfinite(stamp)):
+            return EStopCause.ENCODER_NON_FINITE
+        if now_s - stamp > self.params.max_age_s:
+            return EStopCause.ENCODER_FROZEN
+        if not self._lower[index] <= position <= self._upper[index]:
+            return EStopCause.ENCODER_IMPLAUSIBLE
+        last_position, last_time = self._last_positions[index], self._last_times[index]
+        if last_position is not None and last_time is not None:
+            elapsed = stamp - last_time
+            if elapsed < 0.0:
+                return EStopCause.ENCODER_IMPLAUSIBLE
+            reach = self._max_speeds[index] * elapsed + self.params.jump_allowance_m
+            if abs(position - last_position) > reach:
+                return EStopCause.ENCODER_IMPLAUSIBLE
+        return None

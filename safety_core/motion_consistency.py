@@ -1,0 +1,108 @@
+"""Motion-consistency monitor: measured motor motion against commanded motion (SPEC §5).
+
+As dVRK compares potentiometers with encoders, this monitor compares each motor's encoder with
+what its commands say it should have done. A Kalman filter (``filterpy``) predicts each motor's
+position from the previous command (the servo drives a motor towards its target at the commanded
+speed, so the predicted displacement over ``dt`` is ``clip(target - x, +-speed*dt)``) and
+corrects it with the encoder. The filter trusts the command more than a single sample (small
+process noise), so a stalled, slipping or runaway motor shows up as an innovation that grows and
+stays. The monitor trips when a motor's innovation stays beyond ``innovation_limit_m`` for
+longer than ``latency_s``.
+
+The five motors are independent; one 5-state filter with diagonal matrices is exactly five
+per-motor filters, at a fifth of the Python overhead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from safety_core.validation import require_positive
+
+MOTORS = 5
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class MotionConsistencyParams:
+    innovation_limit_m: float = 100.0e-6
+    """A tenth of the clinical tolerance: well above encoder noise and 10 % step-to-step noise
+    accumulated over the filter's memory, well below a millimetre."""
+    latency_s: float = 0.1
+    """About seven 15 ms loops: long enough to ride out a stick-slip hiccup."""
+    process_noise_m_per_sqrt_s: float = 1.0e-6
+    measurement_noise_m: float = 1.0e-6
+    """Q and R set the filter's memory (steady gain about sqrt(Q dt / R), 0.12 at 15 ms), not
+    just the sensors' noise: the prediction is re-aimed at the target every loop, so a motor
+    that lags its target shows an innovation of about its tracking error, and one that stalls
+    an innovation that grows with every loop it misses."""
+
+    def __post_init__(self) -> None:
+        require_positive("innovation_limit_m", self.innovation_limit_m)
+        require_positive("latency_s", self.latency_s)
+        require_positive("process_noise_m_per_sqrt_s", self.process_noise_m_per_sqrt_s)
+        require_positive("measurement_noise_m", self.measurement_noise_m)
+
+
+@dataclass(frozen=True, slots=True)
+class ConsistencyCheck:
+    innovation_m: np.ndarray
+    """Measured minus predicted position per motor, this loop."""
+    beyond_s: np.ndarray
+    """How long each motor's innovation has stayed beyond the limit."""
+    tripped_motors: tuple[int, ...]
+
+    @property
+    def tripped(self) -> bool:
+        return bool(self.tripped_motors)
+
+
+class MotionConsistencyMonitor:
+    """One filter over the five motors; :meth:`reset` re-anchors it at measured positions."""
+
+    __slots__ = ("_beyond_s", "_eye", "_filter", "_zeros", "params")
+
+    def __init__(self, params: MotionConsistencyParams | None = None) -> None:
+        self.params = params or MotionConsistencyParams()
+        self._eye = np.eye(MOTORS)
+        self._zeros = np.zeros(MOTORS)
+        kf = KalmanFilter(dim_x=MOTORS, dim_z=MOTORS, dim_u=MOTORS)
+        kf.F = self._eye.copy()
+        kf.H = self._eye.copy()
+        kf.B = self._eye.copy()
+        kf.R = self._eye * self.params.measurement_noise_m**2
+        self._filter = kf
+        self._beyond_s = np.zeros(MOTORS)
+        self._filter.x = None  # type: ignore[assignment]
+
+    @property
+    def anchored(self) -> bool:
+        return self._filter.x is not None
+
+    def reset(self, measured_m: np.ndarray) -> None:
+        """Anchor the filter at ``measured_m`` with no accumulated disagreement."""
+        kf = self._filter
+        kf.x = np.asarray(measured_m, dtype=float).copy()
+        kf.P = self._eye * self.params.measurement_noise_m**2
+        self._beyond_s[:] = 0.0
+
+    def update(
+        self, measured_m: np.ndarray, targets_m: np.ndarray, speeds_m_s: np.ndarray, dt_s: float
+    ) -> ConsistencyCheck:
+        """Predict over ``dt_s`` from the last command, correct with ``measured_m``."""
+        if not self.anchored:
+            self.reset(measured_m)
+            return ConsistencyCheck(self._zeros.copy(), self._beyond_s.copy(), ())
+        kf = self._filter
+        reach = np.asarray(speeds_m_s) * dt_s
+        displacement = np.clip(np.asarray(targets_m) - kf.x, -reach, reach)
+        kf.Q = self._eye * (self.params.process_noise_m_per_sqrt_s**2 * dt_s)
+        kf.predict(u=displacement)
+        innovation = np.asarray(measured_m) - kf.x
+        kf.update(np.asarray(measured_m))
+        beyond = np.abs(innovation) > self.params.innovation_limit_m
+        self._beyond_s = np.where(beyond, self._beyond_s + dt_s, 0.0)
+        tripped = tuple(int(i) for i in np.flatnonzero(self._beyond_s >= self.params.latency_s))
+        return ConsistencyCheck(innovation, self._beyond_s.copy(), tripped)

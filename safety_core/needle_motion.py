@@ -1,0 +1,161 @@
+"""One loop's needle motion request and the result of a motion step, shared by every mode.
+
+:class:`NeedleMotion` is what the shaped master input asks for over one loop (a tip translation
+and a rotation vector); :class:`StepResult` is what a mode's motion step commands (joint and
+motor targets, synchronised motor speeds) and why (:class:`StepOutcome`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from safety_core.kinematics import RobotModel
+
+MAX_TRANSLATION_M = 1.0
+MAX_ROTATION_RAD = math.pi / 2
+
+
+class StepOutcome(StrEnum):
+    """What one motion step did. Every ``HOLD_*`` outcome commands no motion."""
+
+    MOVED = "moved"
+    MOVED_REDUCED = "moved_reduced"
+    NO_MOTION_REQUESTED = "no_motion_requested"
+    HOLD_BAD_INPUT = "hold_bad_input"
+    HOLD_IK_NOT_CONVERGED = "hold_ik_not_converged"
+    HOLD_JOINT_LIMIT = "hold_joint_limit"
+    HOLD_MOTOR_LIMIT = "hold_motor_limit"
+    HOLD_MIDSTEP_DEVIATION = "hold_midstep_deviation"
+    HOLD_STEP_TOO_LARGE = "hold_step_too_large"
+    HOLD_MOTOR_SPEED = "hold_motor_speed"
+    HOLD_TIP_LEAVES_TROCAR = "hold_tip_leaves_trocar"
+    HOLD_BEYOND_OPERATIVE_SEGMENT = "hold_beyond_operative_segment"
+
+    @property
+    def moved(self) -> bool:
+        return self in (StepOutcome.MOVED, StepOutcome.MOVED_REDUCED)
+
+
+@dataclass(frozen=True, slots=True)
+class NeedleMotion:
+    """One loop's requested needle motion: a tip translation and a pivot about ``x_rcm``."""
+
+    tip_translation_m: tuple[float, float, float]
+    pivot_rotation_rad: tuple[float, float, float]
+
+    @classmethod
+    def from_speeds(cls, speeds: np.ndarray, loop_period_s: float) -> NeedleMotion:
+        """From shaped master speeds ``[vx, vy, vz, wx, wy]`` held over one loop period."""
+        s = [float(v) * loop_period_s for v in speeds]
+        return cls((s[0], s[1], s[2]), (s[3], s[4], 0.0))
+
+    @property
+    def is_zero(self) -> bool:
+        return not any(self.tip_translation_m) and not any(self.pivot_rotation_rad)
+
+    @property
+    def is_valid(self) -> bool:
+        """Three real, finite numbers each, at most a metre and a quarter turn: anything else
+        is a corrupted request, not a motion."""
+        try:
+            values = [float(v) for v in (*self.tip_translation_m, *self.pivot_rotation_rad)]
+        except (TypeError, ValueError):
+            return False
+        return (
+            len(self.tip_translation_m) == 3
+            and len(self.pivot_rotation_rad) == 3
+            and not any(
+                isinstance(v, bool) for v in (*self.tip_translation_m, *self.pivot_rotation_rad)
+            )
+            and all(math.isfinite(v) for v in values)
+            and math.hypot(*values[:3]) <= MAX_TRANSLATION_M
+            and math.hypot(*values[3:]) <= MAX_ROTATION_RAD
+        )
+
+    @property
+    def rotation_angle_rad(self) -> float:
+        return math.hypot(*self.pivot_rotation_rad)
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """Motor command of one motion step and the record of how it was obtained."""
+
+    outcome: StepOutcome
+    joint_targets: np.ndarray | None
+    """q + dq; the measured q on hold; None only when q itself was not five finite numbers."""
+    motor_targets_m: np.ndarray | None
+    motor_speeds_m_s: np.ndarray
+    """Per-motor speeds that bring every motor to its target at the end of the loop."""
+    lambda_ratio: float
+    """lambda after the step (unchanged on hold)."""
+    applied_fraction: float
+    """Fraction of the requested motion commanded: 1, 1/2, 1/4 ... or 0 on hold."""
+    newton_iterations: int
+    """Newton updates summed over every solve, halvings included."""
+    halvings: int
+    target_error_m: float
+    rcm_error_end_m: float
+    """e_rcm at the commanded pose (or the current one on hold)."""
+    rcm_error_mid_m: float
+    """e_rcm at mid-step of the commanded motion (or of the last refused attempt)."""
+    motor_speed_saturated: bool = False
+    """A motor was asked for more than its speed limit and its speed was clamped (reference
+    method only: the proposed method decreases the step instead)."""
+
+    @property
+    def moved(self) -> bool:
+        return self.outcome.moved
+
+
+def rotate_about(
+    point: np.ndarray, center: np.ndarray, rho: tuple[float, float, float]
+) -> np.ndarray:
+    """Rotate ``point`` about ``center`` by rotation vector ``rho`` (Rodrigues' formula)."""
+    angle = math.hypot(*rho)
+    if angle == 0.0:
+        return point.copy()
+    kx, ky, kz = rho[0] / angle, rho[1] / angle, rho[2] / angle
+    vx, vy, vz = (float(point[i] - center[i]) for i in range(3))
+    c, s = math.cos(angle), math.sin(angle)
+    dot = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+    return np.array(
+        [
+            center[0] + vx * c + (ky * vz - kz * vy) * s + kx * dot,
+            center[1] + vy * c + (kz * vx - kx * vz) * s + ky * dot,
+            center[2] + vz * c + (kx * vy - ky * vx) * s + kz * dot,
+        ]
+    )
+
+
+def hold_result(
+    model: RobotModel,
+    q: np.ndarray,
+    lambda_ratio: float,
+    outcome: StepOutcome,
+    e_now: float = math.nan,
+    *,
+    iterations: int = 0,
+    halvings: int = 0,
+    target_error: float = math.nan,
+    e_mid: float = math.nan,
+) -> StepResult:
+    """A step that commands no motion: targets at the measured pose, zero speeds."""
+    valid_q = q.shape == (5,) and bool(np.isfinite(q).all())
+    return StepResult(
+        outcome=outcome,
+        joint_targets=q.copy() if valid_q else None,
+        motor_targets_m=model.transmission.motors_from_joints(q) if valid_q else None,
+        motor_speeds_m_s=np.zeros(5),
+        lambda_ratio=lambda_ratio,
+        applied_fraction=0.0,
+        newton_iterations=iterations,
+        halvings=halvings,
+        target_error_m=target_error,
+        rcm_error_end_m=e_now,
+        rcm_error_mid_m=e_mid,
+    )
