@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety_core.kinematics import KinematicsWorkspace
+from safety_core.kinematics import KinematicsWorkspace, RobotModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,3 +58,43 @@ def solve_needle_ik(
         except np.linalg.LinAlgError:
             break
     return IkSolution(np.zeros(5), tip, base, max_iterations, error, False)
+
+
+@dataclass(frozen=True, slots=True)
+class CheckedMove:
+    """A solved joint change checked against joint limits, strokes and motor speeds."""
+
+    limit: str | None
+    """'joint' or 'motor' when a limit refuses the move, else None."""
+    joints: np.ndarray
+    motors_m: np.ndarray
+    speeds_m_s: np.ndarray
+    overspeed: float
+    """Largest ratio of a commanded motor speed to that motor's speed limit."""
+
+
+def check_move(
+    model: RobotModel,
+    q: np.ndarray,
+    dq: np.ndarray,
+    motors_now_m: np.ndarray,
+    loop_period_s: float,
+    max_motor_speeds_m_s: np.ndarray,
+) -> CheckedMove:
+    """Limits and speeds of moving from ``q`` to ``q + dq`` within one loop."""
+    q_new = q + dq
+    motors_new = model.transmission.motors_from_joints(q_new)
+    speeds = np.abs(motors_new - motors_now_m) / loop_period_s
+    limit = None
+    if not model.joints_within_limits(q_new):
+        limit = "joint"
+    elif not model.motors_within_limits(motors_new):
+        limit = "motor"
+    return CheckedMove(
+        limit, q_new, motors_new, speeds, float(np.max(speeds / max_motor_speeds_m_s))
+    )
+
+
+def max_motor_speeds(model: RobotModel, fraction: float = 1.0) -> np.ndarray:
+    """Each motor's usable speed: ``fraction`` of its unloaded speed."""
+    return np.array([m.unloaded_speed_m_s * fraction for m in model.description.motors])

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safety_core.kinematics import RobotModel
-from safety_core.needle_ik import solve_needle_ik
+from safety_core.needle_ik import check_move, max_motor_speeds, solve_needle_ik
 from safety_core.needle_motion import (
     NeedleMotion,
     StepOutcome,
@@ -143,12 +143,7 @@ class RcmController:
         self.model = model
         self.params = params or RcmControllerParams()
         self._workspace = model.create_workspace()
-        self._max_motor_speeds = np.array(
-            [
-                m.unloaded_speed_m_s * self.params.motor_speed_fraction
-                for m in model.description.motors
-            ]
-        )
+        self._max_motor_speeds = max_motor_speeds(model, self.params.motor_speed_fraction)
 
     # -- public -------------------------------------------------------------------------------
 
@@ -231,30 +226,28 @@ class RcmController:
                         halvings=reductions,
                         target_error=solved.error,
                     )
-                q_new = q + solved.dq
-                if not self.model.joints_within_limits(q_new):
+                move = check_move(self.model, q, solved.dq, motors_now, dt, self._max_motor_speeds)
+                if move.limit is not None:
+                    outcome = (
+                        StepOutcome.HOLD_JOINT_LIMIT
+                        if move.limit == "joint"
+                        else StepOutcome.HOLD_MOTOR_LIMIT
+                    )
                     return hold_result(
                         self.model,
                         q,
                         lam,
-                        StepOutcome.HOLD_JOINT_LIMIT,
+                        outcome,
                         e_now,
                         iterations=iterations,
                         halvings=reductions,
                     )
-                motors_new = self.model.transmission.motors_from_joints(q_new)
-                if not self.model.motors_within_limits(motors_new):
-                    return hold_result(
-                        self.model,
-                        q,
-                        lam,
-                        StepOutcome.HOLD_MOTOR_LIMIT,
-                        e_now,
-                        iterations=iterations,
-                        halvings=reductions,
-                    )
-                speeds = np.abs(motors_new - motors_now) / dt
-                overspeed = float(np.max(speeds / self._max_motor_speeds))
+                q_new, motors_new, speeds, overspeed = (
+                    move.joints,
+                    move.motors_m,
+                    move.speeds_m_s,
+                    move.overspeed,
+                )
                 e_end = rcm_line_error(x_rcm, solved.tip, solved.base)
                 q_mid = self.model.transmission.joints_from_motors(0.5 * (motors_now + motors_new))
                 e_mid = rcm_line_error(x_rcm, *self._workspace.needle_points(q_mid))

@@ -65,21 +65,27 @@ def mode_transitions() -> tuple[dict[str, Any], ...]:
 class CommandResult:
     """Whether a command was accepted, and if not, why (one line)."""
 
-    command: Command
+    command: Command | None
+    """None when the request named no known command."""
     accepted: bool
     reason: str
 
 
-class _States:
-    """The model both ``transitions`` machines write their state into."""
+class _ModeState:
+    """The model the mode machine writes its state into (and binds its triggers to)."""
 
     mode: str
+
+
+class _LevelState:
+    """The model the safety-level machine writes its state into."""
+
     level: str
 
 
-def _build(model: object) -> tuple[Machine, Machine]:
+def _build(mode_model: object, level_model: object) -> tuple[Machine, Machine]:
     mode_machine = Machine(
-        model=model,
+        model=mode_model,
         states=[m.value for m in Mode],
         transitions=list(mode_transitions()),
         initial=Mode.IDLE.value,
@@ -87,7 +93,7 @@ def _build(model: object) -> tuple[Machine, Machine]:
         model_attribute="mode",
     )
     level_machine = Machine(
-        model=model,
+        model=level_model,
         states=[s.value for s in SafetyLevel],
         transitions=list(LEVEL_TRANSITIONS),
         initial=SafetyLevel.NORMAL.value,
@@ -100,19 +106,20 @@ def _build(model: object) -> tuple[Machine, Machine]:
 class SafetyStateMachine:
     """Mode and safety level, changed only through table-checked commands and monitor events."""
 
-    __slots__ = ("_level_machine", "_mode_machine", "_states")
+    __slots__ = ("_level", "_level_machine", "_mode", "_mode_machine")
 
     def __init__(self) -> None:
-        self._states = _States()
-        self._mode_machine, self._level_machine = _build(self._states)
+        self._mode = _ModeState()
+        self._level = _LevelState()
+        self._mode_machine, self._level_machine = _build(self._mode, self._level)
 
     @property
     def mode(self) -> Mode:
-        return Mode(self._states.mode)
+        return Mode(self._mode.mode)
 
     @property
     def level(self) -> SafetyLevel:
-        return SafetyLevel(self._states.level)
+        return SafetyLevel(self._level.level)
 
     def check(self, command: Command, facts: Mapping[Guard, bool]) -> CommandResult:
         """Whether ``command`` would be accepted now, without changing anything."""
@@ -141,41 +148,41 @@ class SafetyStateMachine:
             return result
         rule = COMMAND_TABLE[command]
         if rule.dest_mode is not None:
-            getattr(self._states, command.value)()
+            getattr(self._mode, command.value)()
         elif command is Command.ESTOP:
             self.trip()
         elif command is Command.RESET:
-            getattr(self._states, LEVEL_RESET)()
+            getattr(self._level, LEVEL_RESET)()
         LOGGER.info(
             "command %s accepted: mode %s, level %s",
             command.value,
-            self._states.mode,
-            self._states.level,
+            self._mode.mode,
+            self._level.level,
         )
         return result
 
     def trip(self) -> bool:
         """Enter the latched emergency stop; False if already there."""
-        if self._states.level == SafetyLevel.ESTOP.value:
+        if self._level.level == SafetyLevel.ESTOP.value:
             return False
-        getattr(self._states, LEVEL_TRIP)()
+        getattr(self._level, LEVEL_TRIP)()
         return True
 
     def set_speed_limited(self, limited: bool) -> bool:
         """Follow the Vmax reset between normal and speed-limited; never leaves the e-stop."""
-        level = self._states.level
+        level = self._level.level
         if limited and level == SafetyLevel.NORMAL.value:
-            getattr(self._states, LEVEL_LIMIT)()
+            getattr(self._level, LEVEL_LIMIT)()
             return True
         if not limited and level == SafetyLevel.SPEED_LIMITED.value:
-            getattr(self._states, LEVEL_RESTORE)()
+            getattr(self._level, LEVEL_RESTORE)()
             return True
         return False
 
     def restore(self, mode: Mode, level: SafetyLevel) -> None:
         """Put the machine in a given state (for replays and the exhaustive graph check)."""
-        self._mode_machine.set_state(mode.value, model=self._states)
-        self._level_machine.set_state(level.value, model=self._states)
+        self._mode_machine.set_state(mode.value, model=self._mode)
+        self._level_machine.set_state(level.value, model=self._level)
 
 
 def state_machine_mermaid() -> str:
@@ -183,17 +190,24 @@ def state_machine_mermaid() -> str:
     from transitions.extensions import GraphMachine
 
     diagrams = []
-    for title, states, transitions, initial, attribute in (
-        ("Mode", [m.value for m in Mode], list(mode_transitions()), Mode.IDLE.value, "mode"),
+    for title, states, transitions, initial, attribute, model in (
+        (
+            "Mode",
+            [m.value for m in Mode],
+            list(mode_transitions()),
+            Mode.IDLE.value,
+            "mode",
+            _ModeState(),
+        ),
         (
             "Safety level",
             [s.value for s in SafetyLevel],
             list(LEVEL_TRANSITIONS),
             SafetyLevel.NORMAL.value,
             "level",
+            _LevelState(),
         ),
     ):
-        model = _States()
         GraphMachine(
             model=model,
             states=states,

@@ -60,3 +60,7 @@ class EStopCause(StrEnum):
     OCT_STALE = "oct_stale"
     OCT_DEPTH_LIMIT = "oct_depth_limit"
     OPERATOR = "operator"
+    CLOCK_INVALID = "clock_invalid"
+    """The loop's own time stamp is not a finite number: no freshness check can be trusted."""
+    COMMAND_NON_FINITE = "command_non_finite"
+    """The computed motor command was not finite; it was replaced by a hold (a defect)."""

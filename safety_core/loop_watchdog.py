@@ -1,0 +1,65 @@
+"""Control-loop watchdog: overrun detection against the fixed 15 ms loop (SPEC §5, §6).
+
+The paper measured every loop below 14 ms and fixed the period at 15 ms (Fig. 8). Each loop's
+commands assume the motors have one period to reach their targets, so a late loop means motion
+planned for 15 ms ran for longer. Thresholds, relative to the period:
+
+* one loop longer than ``overrun_factor`` x the period (default 2, i.e. 30 ms: a whole loop
+  missed) trips at once;
+* ``late_streak`` consecutive loops longer than the period (default 3) trip too: a loop that is
+  persistently late has lost its real-time guarantee even if no single loop is far off.
+
+A loop time that is not a finite positive number trips as well: the clock itself is broken.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+from safety_core.validation import require_int_in_range, require_positive
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class WatchdogParams:
+    period_s: float = 0.015
+    overrun_factor: float = 2.0
+    late_streak: int = 3
+
+    def __post_init__(self) -> None:
+        require_positive("period_s", self.period_s)
+        require_positive("overrun_factor", self.overrun_factor)
+        require_int_in_range("late_streak", self.late_streak, 1, 1000)
+
+
+class LoopWatchdog:
+    """Counts late loops; :meth:`check` says whether this loop's time trips the e-stop."""
+
+    __slots__ = ("_late", "params")
+
+    def __init__(self, params: WatchdogParams | None = None) -> None:
+        self.params = params or WatchdogParams()
+        self._late = 0
+
+    @property
+    def late_loops(self) -> int:
+        return self._late
+
+    def check(self, loop_time_s: object) -> bool:
+        params = self.params
+        if (
+            isinstance(loop_time_s, bool)
+            or not isinstance(loop_time_s, numbers.Real)
+            or not math.isfinite(loop_time_s)
+            or loop_time_s <= 0.0
+        ):
+            return True
+        if loop_time_s > params.period_s * params.overrun_factor:
+            self._late += 1
+            return True
+        self._late = self._late + 1 if loop_time_s > params.period_s else 0
+        return self._late >= params.late_streak
+
+    def reset(self) -> None:
+        self._late = 0
