@@ -2,12 +2,13 @@
 
 As dVRK compares potentiometers with encoders, this monitor compares each motor's encoder with
 what its commands say it should have done. A Kalman filter (``filterpy``) predicts each motor's
-position from the previous command (the servo drives a motor towards its target at the commanded
-speed, so the predicted displacement over ``dt`` is ``clip(target - x, +-speed*dt)``) and
-corrects it with the encoder. The filter trusts the command more than a single sample (small
-process noise), so a stalled, slipping or runaway motor shows up as an innovation that grows and
-stays. The monitor trips when a motor's innovation stays beyond ``innovation_limit_m`` for
-longer than ``latency_s``.
+position by adding the displacement the last command asked for (the servo drives a motor
+towards its target at the commanded speed: ``clip(target - origin, +-speed*dt)``, ``origin``
+the position the command was computed from) and corrects it with the encoder. The filter trusts
+the commands more than a single sample (small process noise), so the shortfall of a stalled or
+slipping motor, or the motion of a runaway one, accumulates in the innovation instead of being
+forgiven loop by loop. The monitor trips when a motor's innovation stays beyond
+``innovation_limit_m`` for longer than ``latency_s``.
 
 The five motors are independent; one 5-state filter with diagonal matrices is exactly five
 per-motor filters, at a fifth of the Python overhead.
@@ -34,10 +35,9 @@ class MotionConsistencyParams:
     """About seven 15 ms loops: long enough to ride out a stick-slip hiccup."""
     process_noise_m_per_sqrt_s: float = 1.0e-6
     measurement_noise_m: float = 1.0e-6
-    """Q and R set the filter's memory (steady gain about sqrt(Q dt / R), 0.12 at 15 ms), not
-    just the sensors' noise: the prediction is re-aimed at the target every loop, so a motor
-    that lags its target shows an innovation of about its tracking error, and one that stalls
-    an innovation that grows with every loop it misses."""
+    """Q and R set the filter's memory (steady gain K about sqrt(Q dt / R), 0.12 at 15 ms), not
+    just the sensors' noise: a motor that falls short of its commanded displacement by ``s``
+    every loop settles at an innovation of about ``s / K``, eight loops' worth of shortfall."""
 
     def __post_init__(self) -> None:
         require_positive("innovation_limit_m", self.innovation_limit_m)
@@ -89,15 +89,15 @@ class MotionConsistencyMonitor:
         self._beyond_s[:] = 0.0
 
     def update(
-        self, measured_m: np.ndarray, targets_m: np.ndarray, speeds_m_s: np.ndarray, dt_s: float
+        self, measured_m: np.ndarray, expected_displacement_m: np.ndarray, dt_s: float
     ) -> ConsistencyCheck:
-        """Predict over ``dt_s`` from the last command, correct with ``measured_m``."""
+        """Predict by the displacement the last command asked for over ``dt_s``, correct with
+        ``measured_m``."""
         if not self.anchored:
             self.reset(measured_m)
             return ConsistencyCheck(self._zeros.copy(), self._beyond_s.copy(), ())
         kf = self._filter
-        reach = np.asarray(speeds_m_s) * dt_s
-        displacement = np.clip(np.asarray(targets_m) - kf.x, -reach, reach)
+        displacement = np.asarray(expected_displacement_m, dtype=float)
         kf.Q = self._eye * (self.params.process_noise_m_per_sqrt_s**2 * dt_s)
         kf.predict(u=displacement)
         innovation = np.asarray(measured_m) - kf.x

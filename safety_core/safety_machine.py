@@ -185,8 +185,9 @@ class SafetyStateMachine:
         self._level_machine.set_state(level.value, model=self._level)
 
 
-def state_machine_mermaid() -> str:
-    """Both machines as Mermaid ``stateDiagram-v2`` text, in their initial states."""
+def state_machine_mermaid() -> tuple[str, str]:
+    """The mode and the safety-level machines as Mermaid ``stateDiagram-v2`` text, each in its
+    initial state."""
     from transitions.extensions import GraphMachine
 
     diagrams = []
@@ -218,5 +219,15 @@ def state_machine_mermaid() -> str:
             graph_engine="mermaid",
             title=title,
         )
-        diagrams.append(model.get_graph().draw(None))  # type: ignore[attr-defined]
-    return "\n".join(diagrams)
+        text = model.get_graph().draw(None)  # type: ignore[attr-defined]
+        diagrams.append(_normalise_mermaid(text, title))
+    return diagrams[0], diagrams[1]
+
+
+def _normalise_mermaid(text: str, title: str) -> str:
+    """Mermaid's documented syntax: a ``title:`` front matter key and lowercase ``class``."""
+    lines = [line.rstrip() for line in text.splitlines()]
+    if lines[:3] == ["---", title, "---"]:
+        lines[1] = f"title: {title}"
+    lines = [("  class " + line[8:]) if line.startswith("  Class ") else line for line in lines]
+    return "\n".join(lines) + "\n"

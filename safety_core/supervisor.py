@@ -137,6 +137,8 @@ class LoopRecord:
     previous_shaped_speeds: np.ndarray
     shaping_reason: ShapingReason | None
     step_outcome: StepOutcome | None
+    step_fraction: float
+    """Fraction of the shaped motion the step commanded (1 unless decreased; 0 on hold)."""
     command_result: CommandResult | None
     present_causes: frozenset[EStopCause]
     """E-stop causes detected this loop."""
@@ -172,6 +174,8 @@ class SafetySupervisor:
         self._shaped = np.zeros(AXIS_COUNT)
         self._targets: np.ndarray = model.transmission.motors_from_joints(model.home_q)
         self._speeds = np.zeros(5)
+        self._command_origin = self._targets.copy()
+        """The measured motor positions the last command was computed from."""
         self._latched: np.ndarray | None = None
         self._active: set[EStopCause] = set()
         self._present_before: frozenset[EStopCause] = frozenset()
@@ -199,9 +203,9 @@ class SafetySupervisor:
                 if _is_finite_real(loop.loop_time_s) and loop.loop_time_s > 0.0
                 else p.loop_period_s
             )
-            consistency = self._consistency.update(
-                motors, self._targets, self._speeds, float(elapsed)
-            )
+            reach = self._speeds * float(elapsed)
+            expected = np.clip(self._targets - self._command_origin, -reach, reach)
+            consistency = self._consistency.update(motors, expected, float(elapsed))
             max_innovation = float(np.max(np.abs(consistency.innovation_m)))
             if consistency.tripped:
                 present.add(EStopCause.MOTION_INCONSISTENT)
@@ -235,12 +239,17 @@ class SafetySupervisor:
                 if EStopCause.OPERATOR not in self._active:
                     new.add(EStopCause.OPERATOR)
                 self._active.add(EStopCause.OPERATOR)
+            if command_result.accepted and command is Command.REGISTER:
+                # x_rcm is the measured tip: no deviation by definition.
+                registered, d_rcm, e_rcm = True, 0.0, 0.0
         for cause in sorted(new):
             LOGGER.warning("e-stop cause %s at t=%.3f s", cause.value, now)
 
         # Unregistered, nothing to deviate from; registered with invalid encoders, d_rcm is NaN
         # and counts as large.
         deviation_for_vmax = d_rcm if registered and self._x_rcm is not None else 0.0
+        if self._x_rcm is None:
+            d_rcm = e_rcm = math.nan
         self._vmax_scale = update_vmax_scale(
             self._vmax_scale, deviation_for_vmax, p.loop_period_s, p.deviation
         )
@@ -249,6 +258,7 @@ class SafetySupervisor:
         previous_shaped = self._shaped
         shaping_reason = None
         outcome = None
+        fraction = 0.0
         mode, level = self.machine.mode, self.machine.level
         if level is SafetyLevel.ESTOP or mode is Mode.IDLE or q is None:
             self._shaped = _ZEROS
@@ -259,7 +269,7 @@ class SafetySupervisor:
             )
             self._shaped = shaped.speeds
             shaping_reason = shaped.reason
-            outcome = self._move(mode, q, tip, base, shaped.speeds)
+            outcome, fraction = self._move(mode, q, tip, base, shaped.speeds)
             if outcome in SOLVER_FAILURES:
                 self._ik_streak += 1
                 if self._ik_streak >= p.ik_failure_streak:
@@ -286,6 +296,8 @@ class SafetySupervisor:
             self._trip(present)
 
         self._present_before = frozenset(present)
+        if motors is not None:
+            self._command_origin = motors
         limits = p.limits
         x_rcm = (
             None
@@ -308,6 +320,7 @@ class SafetySupervisor:
             previous_shaped_speeds=previous_shaped,
             shaping_reason=shaping_reason,
             step_outcome=outcome,
+            step_fraction=fraction,
             command_result=command_result,
             present_causes=frozenset(present),
             active_causes=frozenset(self._active) if level is SafetyLevel.ESTOP else frozenset(),
@@ -371,7 +384,7 @@ class SafetySupervisor:
 
     def _move(
         self, mode: Mode, q: np.ndarray, tip: np.ndarray, base: np.ndarray, speeds: np.ndarray
-    ) -> StepOutcome:
+    ) -> tuple[StepOutcome, float]:
         dt = self.params.loop_period_s
         motion = NeedleMotion.from_speeds(speeds, dt)
         if mode is Mode.UNCONSTRAINED:
@@ -391,7 +404,7 @@ class SafetySupervisor:
                 self._lambda = result.lambda_ratio
         else:
             self._speeds = np.zeros(5)
-        return result.outcome
+        return result.outcome, result.applied_fraction
 
 
 def _is_finite_real(value: object) -> bool:

@@ -8,20 +8,31 @@ a motor can be shoved (slip), an encoder can be overridden.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 
 import numpy as np
 
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
-from safety_core.supervisor import MotorCommand
+from safety_core.oct_monitor import OctReading
+from safety_core.safety_states import Command, Mode
+from safety_core.supervisor import (
+    LoopInput,
+    LoopRecord,
+    MotorCommand,
+    SafetySupervisor,
+    SupervisorParams,
+)
+
+DT = 0.015
+NOMINAL = RobotModel.nominal()
+Readings = list[EncoderReading | None]
 
 
 class ExactPlant:
     def __init__(self, model: RobotModel, q: np.ndarray | None = None) -> None:
         self.model = model
-        self.motors_m = model.transmission.motors_from_joints(
-            model.home_q if q is None else q)
+        self.motors_m = model.transmission.motors_from_joints(model.home_q if q is None else q)
         self.time_s = 0.0
 
     def readings(self) -> list[EncoderReading | None]:
@@ -43,5 +54,50 @@ class ExactPlant:
         return self.model.transmission.joints_from_motors(self.motors_m)
 
 
-def finite(value: float) -> bool:
-    return math.isfinite(value)
+class Bench:
+    """Supervisor and exact plant stepped together, with hooks to corrupt what is measured."""
+
+    def __init__(self, params: SupervisorParams | None = None) -> None:
+        self.supervisor = SafetySupervisor(NOMINAL, params)
+        self.plant = ExactPlant(NOMINAL)
+        self.corrupt: Callable[[Readings], Readings | None] | None = None
+        self.oct: OctReading | None = None
+        self.records: list[LoopRecord] = []
+
+    def loop(
+        self,
+        master=(0.0, 0.0, 0.0, 0.0, 0.0),
+        command=None,
+        loop_time_s=DT,
+        time_s: float | None = None,
+    ) -> LoopRecord:
+        readings: Readings | None = self.plant.readings()
+        if self.corrupt is not None:
+            readings = self.corrupt(readings)
+        record = self.supervisor.step(
+            LoopInput(
+                time_s=self.plant.time_s if time_s is None else time_s,
+                encoders=readings,
+                master=master,
+                loop_time_s=loop_time_s,
+                oct=self.oct,
+                command=command,
+            )
+        )
+        self.plant.apply(record.command, DT)
+        self.records.append(record)
+        return record
+
+    def run(self, loops: int, master=(0.0, 0.0, 0.0, 0.0, 0.0)) -> LoopRecord:
+        record = self.records[-1] if self.records else None
+        for _ in range(loops):
+            record = self.loop(master)
+        assert record is not None
+        return record
+
+    def into_rcm(self, insert_m: float = 0.0) -> LoopRecord:
+        assert self.loop(command=Command.ENABLE).mode is Mode.UNCONSTRAINED
+        assert self.loop(command=Command.REGISTER).mode is Mode.RCM
+        if insert_m:
+            self.run(int(insert_m / (1e-3 * DT)) + 20, (0.0, 0.0, -1e-3, 0.0, 0.0))
+        return self.run(1)

@@ -1,0 +1,209 @@
+"""The safety monitors one by one: Vmax reset, encoders, motion consistency, watchdog, OCT."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
+from safety_core.encoder_monitor import EncoderMonitor, EncoderReading
+from safety_core.loop_watchdog import LoopWatchdog
+from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
+from safety_core.oct_monitor import (
+    OctMonitorParams,
+    OctReading,
+    insertion_causes,
+    tip_near_retina,
+)
+from safety_core.safety_states import EStopCause
+from safety_core.validation import ConfigError
+from tests.strategies import NOMINAL
+
+DT = 0.015
+PARAMS = DeviationSafetyParams()
+
+# -- Vmax reset -------------------------------------------------------------------------------
+
+
+@given(scale=st.floats(PARAMS.floor_scale, 1.0), d_rcm=st.floats(0.0, 5e-3))
+def test_vmax_scale_follows_the_deviation(scale: float, d_rcm: float) -> None:
+    new = update_vmax_scale(scale, d_rcm, DT, PARAMS)
+    assert PARAMS.floor_scale <= new <= 1.0
+    if d_rcm >= PARAMS.limit_threshold_m:
+        assert new <= max(PARAMS.floor_scale, scale * PARAMS.decrease_factor)
+    elif d_rcm < PARAMS.restore_threshold_m:
+        assert new == pytest.approx(min(1.0, scale + PARAMS.restore_per_s * DT))
+    else:
+        assert new == scale, "hysteresis band: hold"
+
+
+def test_vmax_halves_to_the_floor_and_restores_in_about_a_second() -> None:
+    scale = 1.0
+    for _ in range(10):
+        scale = update_vmax_scale(scale, 0.9e-3, DT, PARAMS)
+    assert scale == PARAMS.floor_scale
+    loops = 0
+    while scale < 1.0:
+        scale = update_vmax_scale(scale, 0.1e-3, DT, PARAMS)
+        loops += 1
+    assert loops * DT == pytest.approx((1.0 - PARAMS.floor_scale) / PARAMS.restore_per_s, abs=DT)
+
+
+def test_unknown_deviation_counts_as_large_and_reference_never_limits() -> None:
+    assert update_vmax_scale(1.0, math.nan, DT, PARAMS) == 0.5
+    reference = DeviationSafetyParams.reference_configuration()
+    assert update_vmax_scale(0.3, 5e-3, DT, reference) == 1.0
+    assert not reference.deviation_estop
+
+
+def test_deviation_params_validate() -> None:
+    with pytest.raises(ConfigError, match="kappa"):
+        DeviationSafetyParams(kappa=1.5)
+
+
+# -- encoders ---------------------------------------------------------------------------------
+
+
+def _readings(positions: list[float], stamp: float) -> list[EncoderReading | None]:
+    return [EncoderReading(p, stamp) for p in positions]
+
+
+HOME = list(NOMINAL.transmission.motors_from_joints(NOMINAL.home_q))
+
+
+def test_plausible_readings_pass() -> None:
+    monitor = EncoderMonitor(NOMINAL)
+    check = monitor.check(_readings(HOME, 0.0), 0.0)
+    assert check.valid and not check.causes
+    moved = [p + 0.1e-3 for p in HOME]  # 0.1 mm in 15 ms: 6.7 mm/s, below 10 mm/s
+    assert monitor.check(_readings(moved, DT), DT).valid
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "cause"),
+    [
+        (lambda r: None, EStopCause.ENCODER_MISSING),
+        (lambda r: EncoderReading(math.nan, r.timestamp_s), EStopCause.ENCODER_NON_FINITE),
+        (lambda r: EncoderReading(r.position_m, math.inf), EStopCause.ENCODER_NON_FINITE),
+        (lambda r: EncoderReading(r.position_m, r.timestamp_s - 0.1), EStopCause.ENCODER_FROZEN),
+        (
+            lambda r: EncoderReading(r.position_m + 1e-3, r.timestamp_s),
+            EStopCause.ENCODER_IMPLAUSIBLE,
+        ),
+        (lambda r: EncoderReading(0.5, r.timestamp_s), EStopCause.ENCODER_IMPLAUSIBLE),
+        (lambda r: EncoderReading("3", r.timestamp_s), EStopCause.ENCODER_MISSING),
+    ],
+)
+def test_each_encoder_fault_is_named(corrupt, cause: EStopCause) -> None:
+    monitor = EncoderMonitor(NOMINAL)
+    monitor.check(_readings(HOME, 0.0), 0.0)
+    readings = _readings(HOME, DT)
+    readings[2] = corrupt(readings[2])
+    check = monitor.check(readings, DT)
+    assert not check.valid
+    assert check.causes == {cause}
+    assert check.faulty_motors == (2,)
+
+
+def test_time_running_backwards_is_implausible() -> None:
+    monitor = EncoderMonitor(NOMINAL)
+    monitor.check(_readings(HOME, 1.0), 1.0)
+    assert monitor.check(_readings(HOME, 0.99), 1.0).causes == {EStopCause.ENCODER_IMPLAUSIBLE}
+
+
+def test_wrong_count_of_readings_is_missing() -> None:
+    monitor = EncoderMonitor(NOMINAL)
+    assert monitor.check(_readings(HOME[:4], 0.0), 0.0).causes == {EStopCause.ENCODER_MISSING}
+    assert monitor.check(None, 0.0).causes == {EStopCause.ENCODER_MISSING}
+
+
+# -- motion consistency -----------------------------------------------------------------------
+
+
+def _track(
+    monitor: MotionConsistencyMonitor,
+    loops: int,
+    follows: float,
+    rng: np.random.Generator,
+    speed: float = 5e-3,
+    noise: float = 0.0,
+) -> int | None:
+    """Command motor 0 at ``speed``; the motor achieves ``follows`` of each step. Returns the
+    loop at which the monitor tripped, or None."""
+    position = np.zeros(5)
+    monitor.reset(position)
+    commanded = np.zeros(5)
+    commanded[0] = speed * DT
+    for loop in range(loops):
+        position = position.copy()
+        position[0] += speed * DT * follows * (1.0 + noise * rng.standard_normal())
+        check = monitor.update(position, commanded, DT)
+        if check.tripped:
+            return loop
+    return None
+
+
+def test_faithful_motor_with_step_noise_never_trips() -> None:
+    rng = np.random.default_rng(7)
+    assert _track(MotionConsistencyMonitor(), 2000, 1.0, rng, noise=0.1) is None
+
+
+def test_stalled_motor_trips_after_the_latency() -> None:
+    params = MotionConsistencyParams()
+    tripped = _track(MotionConsistencyMonitor(params), 200, 0.0, np.random.default_rng(1))
+    assert tripped is not None
+    assert tripped * DT >= params.latency_s - DT
+    assert tripped * DT <= params.latency_s + 0.2
+
+
+def test_runaway_motor_trips() -> None:
+    monitor = MotionConsistencyMonitor()
+    position = np.zeros(5)
+    monitor.reset(position)
+    tripped = None
+    for loop in range(100):
+        position = position + np.array([0.0, 0.0, 2e-3 * DT, 0.0, 0.0])  # moves, uncommanded
+        if monitor.update(position, np.zeros(5), DT).tripped_motors == (2,):
+            tripped = loop
+            break
+    assert tripped is not None
+
+
+# -- watchdog ---------------------------------------------------------------------------------
+
+
+def test_watchdog_trips_on_one_missed_loop_or_a_late_streak() -> None:
+    dog = LoopWatchdog()
+    assert not dog.check(0.014)
+    assert dog.check(0.031)
+    dog.reset()
+    assert [dog.check(t) for t in (0.016, 0.016, 0.014, 0.016, 0.016, 0.016)] == [
+        False,
+        False,
+        False,
+        False,
+        False,
+        True,
+    ]
+    for bad in (math.nan, -0.01, 0.0, math.inf, "15 ms", True):
+        assert LoopWatchdog().check(bad)
+
+
+# -- OCT --------------------------------------------------------------------------------------
+
+
+def test_oct_guard_stale_and_depth() -> None:
+    params = OctMonitorParams()
+    near = OctReading(0.4e-3, 10.0)
+    assert tip_near_retina(near, 10.5, params)
+    assert not tip_near_retina(OctReading(0.6e-3, 10.0), 10.5, params)
+    assert not tip_near_retina(near, 10.0 + params.max_age_s + 0.1, params)
+    assert not tip_near_retina(None, 10.0, params)
+    assert insertion_causes(None, 1.0, params) == {EStopCause.OCT_STALE}
+    assert insertion_causes(OctReading(-0.1e-3, 1.0), 1.5, params) == frozenset()
+    assert insertion_causes(OctReading(-0.25e-3, 1.0), 1.5, params) == {EStopCause.OCT_DEPTH_LIMIT}
+    assert insertion_causes(OctReading(math.nan, 1.0), 1.5, params) == {EStopCause.OCT_STALE}

@@ -1,0 +1,271 @@
+"""The supervisor loop by loop on an exact plant: the workflow, every e-stop cause, reset."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pytest
+
+from safety_core.encoder_monitor import EncoderReading
+from safety_core.oct_monitor import OctReading
+from safety_core.rcm_controller import RcmControllerParams
+from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
+from safety_core.supervisor import LoopRecord, SupervisorParams
+from tests.exact_plant import NOMINAL, Bench, Readings
+
+PIVOT = (0.0, 0.0, 0.0, 0.0, math.radians(12.0))
+
+
+def test_the_whole_workflow_from_idle_back_to_idle() -> None:
+    bench = Bench()
+    assert bench.loop().mode is Mode.IDLE
+    bench.into_rcm()
+    # Insert 1.5 mm along the needle, then pivot 5 degrees.
+    record = bench.run(110, (0.0, 0.0, -1e-3, 0.0, 0.0))
+    assert record.lambda_ratio == pytest.approx(1.0 - 1.5e-3 / 0.03, abs=2e-3)
+    record = bench.run(40, PIVOT)
+    assert record.level is SafetyLevel.NORMAL
+    assert max(r.d_rcm_m for r in bench.records if r.registered) < 1e-6
+    # Not near the retina yet: insertion refused, with the guard named.
+    bench.oct = OctReading(1.0e-3, bench.plant.time_s)
+    refused = bench.loop(command=Command.TO_INSERTION)
+    assert not refused.command_result.accepted
+    assert "tip_near_retina" in refused.command_result.reason
+    bench.oct = OctReading(0.4e-3, bench.plant.time_s)
+    entered = bench.loop(command=Command.TO_INSERTION)
+    assert entered.mode is Mode.INSERTION
+    latched = bench.records[-2].command.targets_m[:4].copy()
+    lam = entered.lambda_ratio
+    record = bench.run(20, (0.0, 0.0, -0.5e-3, 0.0, 0.0))
+    assert all(np.array_equal(r.command.targets_m[:4], latched) for r in bench.records[-21:])
+    assert record.lambda_ratio < lam
+    assert bench.loop(command=Command.TO_RCM).mode is Mode.RCM
+    # Out of the eye: pivot back upright, retract to the trocar, then leave RCM mode.
+    assert not bench.loop(command=Command.TO_UNCONSTRAINED).command_result.accepted
+    workspace = NOMINAL.create_workspace()
+    for _ in range(400):
+        tip, base = workspace.needle_points(bench.plant.joints)
+        tilt = math.atan2(base[0] - tip[0], base[2] - tip[2])  # about y, 0 = upright
+        if abs(tilt) < math.radians(0.05) and not bench.records[-1].command.moving:
+            break
+        rate = max(-PIVOT[4], min(PIVOT[4], -3.0 * tilt))
+        bench.loop((0.0, 0.0, 0.0, 0.0, rate))
+    assert abs(tilt) < math.radians(0.05)
+    for _ in range(400):
+        record = bench.loop((0.0, 0.0, 1e-3, 0.0, 0.0))
+        if (1.0 - record.lambda_ratio) * 0.03 <= 40e-6:
+            break
+    assert (1.0 - record.lambda_ratio) * 0.03 <= 40e-6, record.step_outcome
+    assert bench.loop(command=Command.TO_UNCONSTRAINED).mode is Mode.UNCONSTRAINED
+    final = bench.loop(command=Command.DISABLE)
+    assert final.mode is Mode.IDLE
+    assert final.x_rcm is None
+    assert all(r.level is not SafetyLevel.ESTOP for r in bench.records)
+
+
+def test_refused_command_changes_nothing_and_says_why() -> None:
+    bench = Bench()
+    record = bench.loop(command=Command.REGISTER)
+    assert record.mode is Mode.IDLE
+    assert record.command_result.reason == "register is valid only in mode unconstrained, not idle"
+    unknown = bench.loop(command="launch")
+    assert unknown.command_result.command is None
+    assert "unknown command 'launch'" in unknown.command_result.reason
+    assert bench.loop(command="enable").mode is Mode.UNCONSTRAINED
+
+
+def _drift(bench: Bench, motor: int, per_loop_m: float, loops: int) -> list[LoopRecord]:
+    """Shove ``motor`` a little every loop (plausible for the encoder, wrong for the RCM)."""
+    records = []
+    for _ in range(loops):
+        bench.plant.shove(motor, per_loop_m)
+        records.append(bench.loop())
+    return records
+
+
+def test_deviation_lowers_vmax_then_trips_the_estop_in_the_same_loop() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=6e-3)
+    records = _drift(bench, 0, 0.1e-3, 15)
+    for record in records:
+        if record.d_rcm_m >= 0.8e-3:
+            assert record.vmax_scale < 1.0
+            assert record.level in (SafetyLevel.SPEED_LIMITED, SafetyLevel.ESTOP)
+        if record.d_rcm_m >= 1e-3:
+            assert record.level is SafetyLevel.ESTOP
+            assert EStopCause.RCM_DEVIATION in record.present_causes
+            break
+    else:
+        pytest.fail("the deviation never reached eps")
+    assert any(r.level is SafetyLevel.SPEED_LIMITED for r in records)
+
+
+def test_reference_configuration_neither_limits_nor_stops_on_deviation() -> None:
+    params = SupervisorParams.reference_configuration()
+    params = SupervisorParams(
+        controller=params.controller,
+        deviation=params.deviation,
+        motion=params.motion.__class__(innovation_limit_m=1.0),
+    )
+    bench = Bench(params)
+    bench.into_rcm(insert_m=6e-3)
+    records = _drift(bench, 0, 0.1e-3, 20)
+    assert records[-1].d_rcm_m > 1.5e-3
+    assert all(r.vmax_scale == 1.0 and r.level is SafetyLevel.NORMAL for r in records)
+
+
+def _nan_reading(readings: Readings) -> Readings:
+    readings[1] = EncoderReading(math.nan, readings[1].timestamp_s)
+    return readings
+
+
+def _missing_reading(readings: Readings) -> Readings:
+    readings[3] = None
+    return readings
+
+
+def _frozen_reading(readings: Readings) -> Readings:
+    readings[0] = EncoderReading(readings[0].position_m, readings[0].timestamp_s - 0.2)
+    return readings
+
+
+def _jumping_reading(readings: Readings) -> Readings:
+    readings[4] = EncoderReading(readings[4].position_m + 2e-3, readings[4].timestamp_s)
+    return readings
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "cause"),
+    [
+        (_nan_reading, EStopCause.ENCODER_NON_FINITE),
+        (_missing_reading, EStopCause.ENCODER_MISSING),
+        (_frozen_reading, EStopCause.ENCODER_FROZEN),
+        (_jumping_reading, EStopCause.ENCODER_IMPLAUSIBLE),
+        (lambda readings: None, EStopCause.ENCODER_MISSING),
+    ],
+)
+def test_encoder_faults_stop_at_once_and_reset_waits_for_them_to_clear(corrupt, cause) -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    bench.run(5, PIVOT)
+    bench.corrupt = corrupt
+    record = bench.loop(PIVOT)
+    assert record.level is SafetyLevel.ESTOP
+    assert cause in record.new_causes
+    assert not record.command.moving
+    refused = bench.loop(command=Command.RESET)
+    assert not refused.command_result.accepted
+    assert refused.level is SafetyLevel.ESTOP
+    bench.corrupt = None
+    bench.run(2)
+    reset = bench.loop(command=Command.RESET)
+    assert reset.command_result.accepted
+    assert reset.level is not SafetyLevel.ESTOP
+    assert bench.run(10, PIVOT).command.moving
+
+
+def test_stalled_motor_is_a_motion_inconsistency() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    apply = bench.plant.apply
+
+    def stalled(command, dt):
+        before = bench.plant.motors_m[0]
+        apply(command, dt)
+        bench.plant.motors_m[0] = before
+
+    bench.plant.apply = stalled
+    records = [bench.loop((1e-3, 0.0, 0.0, 0.0, 0.0)) for _ in range(40)]
+    tripped = [r for r in records if EStopCause.MOTION_INCONSISTENT in r.new_causes]
+    assert tripped, "a motor that never moves must be caught"
+
+
+@pytest.mark.parametrize("loop_times", [[0.031], [0.016, 0.016, 0.016], [math.nan]])
+def test_overrun_trips_the_watchdog(loop_times: list[float]) -> None:
+    bench = Bench()
+    bench.into_rcm()
+    for loop_time in loop_times:
+        record = bench.loop(loop_time_s=loop_time)
+    assert EStopCause.LOOP_OVERRUN in record.new_causes
+    assert record.level is SafetyLevel.ESTOP
+
+
+def test_invalid_clock_trips() -> None:
+    bench = Bench()
+    record = bench.loop(time_s=math.nan)
+    assert EStopCause.CLOCK_INVALID in record.present_causes
+    assert record.level is SafetyLevel.ESTOP
+
+
+def test_solver_failure_streak_trips() -> None:
+    strict = RcmControllerParams(tip_tolerance_m=1e-300, max_newton_iterations=1)
+    bench = Bench(SupervisorParams(controller=strict))
+    bench.loop(command=Command.ENABLE)
+    bench.loop(command=Command.REGISTER)
+    records = [bench.loop(PIVOT) for _ in range(10)]
+    streak = next(r for r in records if EStopCause.IK_FAILURE_STREAK in r.new_causes)
+    assert streak.level is SafetyLevel.ESTOP
+    assert records.index(streak) + 1 >= 5
+
+
+def _into_insertion(bench: Bench) -> LoopRecord:
+    bench.into_rcm(insert_m=3e-3)
+    bench.oct = OctReading(0.3e-3, bench.plant.time_s)
+    record = bench.loop(command=Command.TO_INSERTION)
+    assert record.mode is Mode.INSERTION
+    return record
+
+
+def test_stale_oct_in_insertion_trips() -> None:
+    bench = Bench()
+    _into_insertion(bench)
+    bench.oct = OctReading(0.1e-3, bench.plant.time_s - 10.0)
+    record = bench.loop()
+    assert EStopCause.OCT_STALE in record.new_causes
+
+
+def test_oct_depth_beyond_the_limit_trips() -> None:
+    bench = Bench()
+    _into_insertion(bench)
+    bench.oct = OctReading(-0.25e-3, bench.plant.time_s)
+    record = bench.loop((0.0, 0.0, -0.5e-3, 0.0, 0.0))
+    assert EStopCause.OCT_DEPTH_LIMIT in record.new_causes
+    assert not record.command.moving
+
+
+def test_operator_estop_latches_until_reset_and_causes_log_once(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    with caplog.at_level(logging.WARNING, logger="safety_core.supervisor"):
+        stopped = bench.loop(PIVOT, command=Command.ESTOP)
+        later = [bench.loop(PIVOT) for _ in range(20)]
+    assert stopped.level is SafetyLevel.ESTOP
+    assert EStopCause.OPERATOR in stopped.new_causes
+    assert all(r.level is SafetyLevel.ESTOP and not r.command.moving for r in later)
+    assert all(EStopCause.OPERATOR in r.active_causes for r in later)
+    assert sum("operator" in message for message in caplog.messages) == 1
+    reset = bench.loop(command=Command.RESET)
+    assert reset.level is SafetyLevel.NORMAL
+    assert reset.active_causes == frozenset()
+
+
+def test_repeated_cause_is_logged_once_per_rising_edge(caplog: pytest.LogCaptureFixture) -> None:
+    bench = Bench()
+    bench.into_rcm()
+    bench.corrupt = _nan_reading
+    with caplog.at_level(logging.WARNING, logger="safety_core.supervisor"):
+        bench.run(30)
+    assert sum("encoder_non_finite" in m for m in caplog.messages) == 1
+
+
+def test_non_finite_master_input_never_moves() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    for bad in ([math.nan, 0, 0, 0, 0], [0, 0, 0, math.inf, 0], [1e308] * 5, "fast", None):
+        record = bench.loop(bad)
+        assert np.all(np.isfinite(record.command.targets_m))
+        assert np.all(np.isfinite(record.command.speeds_m_s))
