@@ -1,4 +1,4 @@
 """The simulated world: motors, servo, encoders, trocar and eye, tissue, OCT, surgeon input.
 
-May use safety_core's robot model, nothing else of rcm-bench's (DEVELOPERS.md). Built in issue 4.
+May use safety_core's robot model, nothing else of rcm-bench's. Built in issue 4.
 """

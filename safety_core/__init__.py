@@ -1,6 +1,6 @@
 """What would run on the robot: robot model, RCM controller, input shaping, safety logic.
 
-Imports none of rcm-bench's other packages (DEVELOPERS.md); everything here is in SI units.
+Imports none of rcm-bench's other packages (the layout rule in README.md); SI units throughout.
 """
 
 from safety_core.input_shaping import ShapedInput, ShapingReason, SpeedLimits, shape_master_input
