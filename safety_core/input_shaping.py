@@ -94,12 +94,19 @@ def _stopped(reason: ShapingReason) -> ShapedInput:
 
 
 def _is_real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+    kind = type(value)
+    if kind is float or kind is int:  # the common case, without the ABC machinery
+        return True
+    return isinstance(value, numbers.Real) and kind is not bool
 
 
 def _as_floats(values: Sequence[float] | np.ndarray) -> tuple[float, ...] | None:
     """Five real numbers as floats (numpy scalars welcome); None for anything else."""
-    if isinstance(values, str | bytes) or not isinstance(values, Sequence | np.ndarray):
+    if type(values) is np.ndarray:
+        if values.shape != (AXIS_COUNT,) or values.dtype.kind not in "fiu":
+            return None
+        return tuple(values.tolist())
+    if isinstance(values, str | bytes) or not isinstance(values, Sequence):
         return None
     try:
         if len(values) != AXIS_COUNT or not all(_is_real(v) for v in values):

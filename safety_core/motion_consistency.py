@@ -26,6 +26,10 @@ from safety_core.validation import require_positive
 MOTORS = 5
 
 
+def _diagonal_inverse(matrix: np.ndarray) -> np.ndarray:
+    return np.diag(1.0 / np.diagonal(matrix))
+
+
 @dataclass(frozen=True, kw_only=True, slots=True)
 class MotionConsistencyParams:
     innovation_limit_m: float = 100.0e-6
@@ -73,6 +77,9 @@ class MotionConsistencyMonitor:
         kf.H = self._eye.copy()
         kf.B = self._eye.copy()
         kf.R = self._eye * self.params.measurement_noise_m**2
+        # Every matrix is diagonal, so the innovation covariance is too: invert it as such
+        # (filterpy lets the inverse be replaced; a general 5x5 inverse is half its update).
+        kf.inv = _diagonal_inverse
         self._filter = kf
         self._beyond_s = np.zeros(MOTORS)
         self._filter.x = None  # type: ignore[assignment]
