@@ -35,14 +35,28 @@ MOVING_LEVELS = frozenset({SafetyLevel.NORMAL, SafetyLevel.SPEED_LIMITED})
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class CommandRule:
-    """Where a command is valid, what it requires, and the mode it leads to."""
+    """Where a command is valid, what it requires, and the mode it leads to.
+
+    A command is valid in every (mode, level) of ``modes`` x ``levels``, and also in every mode
+    of ``estop_modes`` at the e-stop level (the recovery paths out of a latched stop).
+    """
 
     modes: frozenset[Mode]
     levels: frozenset[SafetyLevel]
+    estop_modes: frozenset[Mode] = frozenset()
     guard: Guard | None
     dest_mode: Mode | None
     """The mode the command switches to; None for the safety-level commands."""
     effect: str
+
+    def valid_in(self, mode: Mode, level: SafetyLevel) -> bool:
+        return (mode in self.modes and level in self.levels) or (
+            level is SafetyLevel.ESTOP and mode in self.estop_modes
+        )
+
+    @property
+    def source_modes(self) -> frozenset[Mode]:
+        return self.modes | self.estop_modes
 
 
 COMMAND_TABLE: MappingProxyType[Command, CommandRule] = MappingProxyType(
@@ -57,9 +71,11 @@ COMMAND_TABLE: MappingProxyType[Command, CommandRule] = MappingProxyType(
         Command.DISABLE: CommandRule(
             modes=frozenset({Mode.UNCONSTRAINED}),
             levels=ALL_LEVELS,
+            estop_modes=frozenset({Mode.RCM, Mode.INSERTION}),
             guard=None,
             dest_mode=Mode.IDLE,
-            effect="stop commanding the motors (they hold unpowered)",
+            effect="stop commanding the motors (they hold unpowered); in e-stop also from RCM or "
+            "insertion: power down for manual withdrawal, x_rcm forgotten, e-stop stays latched",
         ),
         Command.REGISTER: CommandRule(
             modes=frozenset({Mode.UNCONSTRAINED}),
@@ -118,6 +134,10 @@ def command_table_markdown() -> str:
     for command, rule in COMMAND_TABLE.items():
         modes = ", ".join(m.value for m in mode_order if m in rule.modes)
         levels = ", ".join(level.value for level in level_order if level in rule.levels)
+        if rule.estop_modes:
+            extra = ", ".join(m.value for m in mode_order if m in rule.estop_modes)
+            modes += f"; {extra}"
+            levels += "; estop"
         guard = rule.guard.value if rule.guard else "—"
         dest = rule.dest_mode.value if rule.dest_mode else "(safety level)"
         lines.append(

@@ -9,7 +9,7 @@ Each loop brings one reading per motor with the time it was sampled. A reading i
 * **implausible** when it jumps faster than any motor can move since the last accepted sample
   (``speed_margin`` x the motor's unloaded speed, plus a small allowance for quantisation and
   noise), when its timestamp runs backwards, or when it lies outside the motor's stroke by more
-  than ``stroke_margin_m``.
+  than ``stroke_margin_m``, or when it is stamped in the future.
 
 Only readings that pass every check become the reference for the next jump check.
 """
@@ -17,6 +17,7 @@ Only readings that pass every check become the reference for the next jump check
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -35,12 +36,15 @@ class EncoderMonitorParams:
     jump_allowance_m: float = 2.0e-6
     """Quantisation (0.05 um) and noise never explain more than this between two samples."""
     stroke_margin_m: float = 0.5e-3
+    future_tolerance_s: float = 1.0e-3
+    """A sample stamped later than the loop by more than this is implausible."""
 
     def __post_init__(self) -> None:
         require_positive("max_age_s", self.max_age_s)
         require_positive("speed_margin", self.speed_margin)
         require_non_negative("jump_allowance_m", self.jump_allowance_m)
         require_non_negative("stroke_margin_m", self.stroke_margin_m)
+        require_non_negative("future_tolerance_s", self.future_tolerance_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,39 +84,67 @@ class EncoderMonitor:
         self._last_times: list[float | None] = [None] * len(motors)
 
     def check(self, readings: Sequence[EncoderReading | None] | None, now_s: float) -> EncoderCheck:
+        """Judge one loop's readings at loop time ``now_s``; never raises."""
         count = len(self._max_speeds)
-        if readings is None or len(readings) != count:
+        if (
+            not isinstance(readings, Sequence)
+            or isinstance(readings, str | bytes)
+            or (len(readings) != count)
+        ):
             return EncoderCheck(None, frozenset({EStopCause.ENCODER_MISSING}), tuple(range(count)))
         causes: set[EStopCause] = set()
         faulty: list[int] = []
-        positions = [0.0] * count
+        accepted: list[tuple[float, float]] = []
         for index, reading in enumerate(readings):
-            cause = self._check_one(index, reading, now_s)
-            if cause is None:
-                positions[index] = reading.position_m  # type: ignore[union-attr]
-            else:
-                causes.add(cause)
+            verdict = self._check_one(index, reading, now_s)
+            if isinstance(verdict, EStopCause):
+                causes.add(verdict)
                 faulty.append(index)
-        for index, reading in enumerate(readings):
-            if index not in faulty and reading is not None:
-                self._last_positions[index] = reading.position_m
-                self._last_times[index] = reading.timestamp_s
+            else:
+                accepted.append(verdict)
         if faulty:
+            # Only readings that pass become the reference for the next jump check.
+            for index, reading in enumerate(readings):
+                if index not in faulty:
+                    self._accept(index, *self._values(reading))  # type: ignore[misc]
             return EncoderCheck(None, frozenset(causes), tuple(faulty))
-        return EncoderCheck(np.array(positions), frozenset(), ())
+        for index, (position, stamp) in enumerate(accepted):
+            self._accept(index, position, stamp)
+        return EncoderCheck(np.array([position for position, _ in accepted]), frozenset(), ())
+
+    def _accept(self, index: int, position: float, stamp: float) -> None:
+        self._last_positions[index] = position
+        self._last_times[index] = stamp
+
+    @staticmethod
+    def _values(reading: object) -> tuple[float, float] | None:
+        """(position, stamp) as floats if ``reading`` is an :class:`EncoderReading` of real
+        numbers, else None."""
+        if not isinstance(reading, EncoderReading):
+            return None
+        position, stamp = reading.position_m, reading.timestamp_s
+        if not all(
+            isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (position, stamp)
+        ):
+            return None
+        try:
+            return float(position), float(stamp)
+        except (OverflowError, ValueError):
+            return math.inf, math.inf
 
     def _check_one(
-        self, index: int, reading: EncoderReading | None, now_s: float
-    ) -> EStopCause | None:
-        if reading is None:
+        self, index: int, reading: object, now_s: float
+    ) -> EStopCause | tuple[float, float]:
+        values = self._values(reading)
+        if values is None:
             return EStopCause.ENCODER_MISSING
-        position, stamp = reading.position_m, reading.timestamp_s
-        if not (isinstance(position, int | float) and isinstance(stamp, int | float)):
-            return EStopCause.ENCODER_MISSING
+        position, stamp = values
         if not (math.isfinite(position) and math.isfinite(stamp)):
             return EStopCause.ENCODER_NON_FINITE
-        if now_s - stamp > self.params.max_age_s:
+        if not math.isfinite(now_s) or now_s - stamp > self.params.max_age_s:
             return EStopCause.ENCODER_FROZEN
+        if stamp > now_s + self.params.future_tolerance_s:
+            return EStopCause.ENCODER_IMPLAUSIBLE  # a sample from the future
         if not self._lower[index] <= position <= self._upper[index]:
             return EStopCause.ENCODER_IMPLAUSIBLE
         last_position, last_time = self._last_positions[index], self._last_times[index]
@@ -123,4 +155,4 @@ class EncoderMonitor:
             reach = self._max_speeds[index] * elapsed + self.params.jump_allowance_m
             if abs(position - last_position) > reach:
                 return EStopCause.ENCODER_IMPLAUSIBLE
-        return None
+        return position, stamp

@@ -4,7 +4,7 @@ Motors 1-4 keep the targets latched on entering insertion, at zero speed, exactl
 advances the needle along its own axis, so the needle keeps passing through ``x_rcm`` and lambda
 falls by the advance over the operative length (eq. 8 along the needle). A step past the
 slider's stroke or past the end of the operative segment is refused; one faster than the slider
-motor is scaled down to its speed.
+motor, or deeper than the depth budget left before the hard limit, is shortened to fit.
 """
 
 from __future__ import annotations
@@ -28,8 +28,10 @@ def insertion_step(
     lambda_ratio: float,
     loop_period_s: float,
     params: RcmControllerParams,
+    max_advance_m: float = math.inf,
 ) -> StepResult:
-    """Advance the slider by ``advance_m`` (positive = deeper) from measured joints ``q``."""
+    """Advance the slider by ``advance_m`` (positive = deeper) from measured joints ``q``, by
+    at most ``max_advance_m`` deeper (the depth budget left before the hard limit)."""
     if not (
         math.isfinite(advance_m)
         and abs(advance_m) <= 1.0
@@ -41,8 +43,12 @@ def insertion_step(
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_BAD_INPUT)
     if advance_m == 0.0:
         return hold_result(model, q, lambda_ratio, StepOutcome.NO_MOTION_REQUESTED)
+    if advance_m > 0.0 and max_advance_m <= 0.0:
+        return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_DEPTH_LIMIT)
     slider = model.description.motors[SLIDER]
     reach = slider.unloaded_speed_m_s * params.motor_speed_fraction * loop_period_s
+    if advance_m > 0.0:
+        reach = min(reach, max_advance_m)
     fraction = min(1.0, reach / abs(advance_m))
     advance = advance_m * fraction
     new_lambda = lambda_ratio - advance / model.needle_length_m

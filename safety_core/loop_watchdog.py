@@ -2,14 +2,16 @@
 
 The paper measured every loop below 14 ms and fixed the period at 15 ms (Fig. 8). Each loop's
 commands assume the motors have one period to reach their targets, so a late loop means motion
-planned for 15 ms ran for longer. Thresholds, relative to the period:
+planned for 15 ms ran for longer. The watchdog judges the measured period between loop starts,
+which jitters around 15 ms on a healthy system (about half of all periods are a little over):
 
-* one loop longer than ``overrun_factor`` x the period (default 2, i.e. 30 ms: a whole loop
+* one period longer than ``overrun_factor`` x the nominal (default 2, i.e. 30 ms: a whole loop
   missed) trips at once;
-* ``late_streak`` consecutive loops longer than the period (default 3) trip too: a loop that is
-  persistently late has lost its real-time guarantee even if no single loop is far off.
+* ``late_streak`` consecutive periods longer than ``late_factor`` x the nominal (default 3 over
+  18 ms) trip too: a loop that is persistently late has lost its real-time guarantee even if no
+  single period is far off, while jitter of a few tenths of a millisecond never trips.
 
-A loop time that is not a finite positive number trips as well: the clock itself is broken.
+A period that is not a finite positive number trips as well: the clock itself is broken.
 """
 
 from __future__ import annotations
@@ -25,16 +27,29 @@ from safety_core.validation import require_int_in_range, require_positive
 class WatchdogParams:
     period_s: float = 0.015
     overrun_factor: float = 2.0
+    late_factor: float = 1.2
     late_streak: int = 3
 
     def __post_init__(self) -> None:
         require_positive("period_s", self.period_s)
         require_positive("overrun_factor", self.overrun_factor)
+        require_positive("late_factor", self.late_factor)
         require_int_in_range("late_streak", self.late_streak, 1, 1000)
 
 
+def finite_real(value: object) -> float | None:
+    """``value`` as a finite float if it is a real number (bool excluded), else None."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    try:
+        number = float(value)
+    except (OverflowError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
 class LoopWatchdog:
-    """Counts late loops; :meth:`check` says whether this loop's time trips the e-stop."""
+    """Counts late loops; :meth:`check` says whether this loop's period trips the e-stop."""
 
     __slots__ = ("_late", "params")
 
@@ -48,17 +63,13 @@ class LoopWatchdog:
 
     def check(self, loop_time_s: object) -> bool:
         params = self.params
-        if (
-            isinstance(loop_time_s, bool)
-            or not isinstance(loop_time_s, numbers.Real)
-            or not math.isfinite(loop_time_s)
-            or loop_time_s <= 0.0
-        ):
+        period = finite_real(loop_time_s)
+        if period is None or period <= 0.0:
             return True
-        if loop_time_s > params.period_s * params.overrun_factor:
+        if period > params.period_s * params.overrun_factor:
             self._late += 1
             return True
-        self._late = self._late + 1 if loop_time_s > params.period_s else 0
+        self._late = self._late + 1 if period > params.period_s * params.late_factor else 0
         return self._late >= params.late_streak
 
     def reset(self) -> None:

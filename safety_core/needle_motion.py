@@ -32,6 +32,7 @@ class StepOutcome(StrEnum):
     HOLD_MIDSTEP_DEVIATION = "hold_midstep_deviation"
     HOLD_STEP_TOO_LARGE = "hold_step_too_large"
     HOLD_MOTOR_SPEED = "hold_motor_speed"
+    HOLD_DEPTH_LIMIT = "hold_depth_limit"
     HOLD_TIP_LEAVES_TROCAR = "hold_tip_leaves_trocar"
     HOLD_BEYOND_OPERATIVE_SEGMENT = "hold_beyond_operative_segment"
 

@@ -8,6 +8,12 @@ needle: positive above the surface, negative below it (``depth = -distance``). I
 * in insertion, e-stop causes: a reading older than ``max_age_s`` (or none) is stale, and a
   depth beyond ``max_depth_m`` is past the hard limit before the RPE.
 
+A reading describes the tip when the volume was taken, seconds ago, and the slider may have
+advanced since. :class:`DepthTracker` therefore *predicts* the depth now: the reading's depth
+plus the slider's advance since the reading's timestamp (from a history of slider positions).
+Tissue deforms before it is punctured, so the true depth grows by at most the advance: the
+prediction errs on the safe side. The insertion step may advance only up to the hard limit.
+
 A volume takes about 2.4 s to scan (128 x 512 A-scans at 27,000 A-scans/s) plus 0.4 s to
 process [paper], so readings arrive every few seconds; the default maximum age allows one late
 volume.
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections import deque
 from dataclasses import dataclass
 
 from safety_core.safety_states import EStopCause
@@ -44,31 +51,79 @@ class OctReading:
     timestamp_s: float
 
 
-def _fresh(reading: OctReading | None, now_s: float, params: OctMonitorParams) -> bool:
-    if reading is None:
+def _fresh(reading: object, now_s: float, params: OctMonitorParams) -> bool:
+    if not isinstance(reading, OctReading):
         return False
-    distance, stamp = reading.distance_to_surface_m, reading.timestamp_s
+    values = (reading.distance_to_surface_m, reading.timestamp_s)
+    if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in values):
+        return False
+    try:
+        distance, stamp = (float(v) for v in values)
+    except (OverflowError, ValueError):
+        return False
     return (
-        all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (distance, stamp))
-        and math.isfinite(distance)
+        math.isfinite(distance)
         and math.isfinite(stamp)
-        and 0.0 <= now_s - stamp <= params.max_age_s
+        and (0.0 <= now_s - stamp <= params.max_age_s)
     )
 
 
-def tip_near_retina(reading: OctReading | None, now_s: float, params: OctMonitorParams) -> bool:
-    """The insertion guard: a fresh reading within the insertion distance of the retina."""
-    return _fresh(reading, now_s, params) and (
-        reading.distance_to_surface_m <= params.insertion_distance_m  # type: ignore[union-attr]
-    )
+class DepthTracker:
+    """Predicted tip-to-surface distance from the last OCT reading and the slider's advance."""
 
+    __slots__ = ("_history", "params")
 
-def insertion_causes(
-    reading: OctReading | None, now_s: float, params: OctMonitorParams
-) -> frozenset[EStopCause]:
-    """E-stop causes of the OCT channel while in insertion mode."""
-    if not _fresh(reading, now_s, params):
-        return frozenset({EStopCause.OCT_STALE})
-    if -reading.distance_to_surface_m > params.max_depth_m:  # type: ignore[union-attr]
-        return frozenset({EStopCause.OCT_DEPTH_LIMIT})
-    return frozenset()
+    def __init__(self, params: OctMonitorParams, history: int = 2048) -> None:
+        self.params = params
+        self._history: deque[tuple[float, float]] = deque(maxlen=history)
+
+    def record_slider(self, now_s: float, slider_m: float) -> None:
+        """Remember where the slider was at ``now_s`` (once per loop with valid encoders)."""
+        if not self._history or now_s > self._history[-1][0]:
+            self._history.append((now_s, slider_m))
+
+    def _slider_at(self, stamp_s: float) -> float | None:
+        """The slider position at ``stamp_s``: the last recorded at or before it."""
+        found = None
+        for time_s, slider in reversed(self._history):
+            if time_s <= stamp_s:
+                found = slider
+                break
+        return found
+
+    def predicted_distance_m(self, reading: object, now_s: float) -> float | None:
+        """Distance to the surface now (negative below it), or None without a fresh reading or
+        a slider history reaching back to it."""
+        if not _fresh(reading, now_s, self.params) or not self._history:
+            return None
+        assert isinstance(reading, OctReading)
+        then = self._slider_at(float(reading.timestamp_s))
+        if then is None:
+            return None
+        advance = self._history[-1][1] - then
+        return float(reading.distance_to_surface_m) - advance
+
+    def tip_near_retina(self, reading: object, now_s: float) -> bool:
+        """The insertion guard: the tip within the insertion distance of the retina, and not
+        already past the hard depth limit."""
+        distance = self.predicted_distance_m(reading, now_s)
+        return distance is not None and (
+            -self.params.max_depth_m < distance <= self.params.insertion_distance_m
+        )
+
+    def insertion_causes(self, reading: object, now_s: float) -> frozenset[EStopCause]:
+        """E-stop causes of the OCT channel while in insertion mode."""
+        distance = self.predicted_distance_m(reading, now_s)
+        if distance is None:
+            return frozenset({EStopCause.OCT_STALE})
+        if -distance > self.params.max_depth_m:
+            return frozenset({EStopCause.OCT_DEPTH_LIMIT})
+        return frozenset()
+
+    def depth_budget_m(self, reading: object, now_s: float) -> float:
+        """How much further the slider may advance before the predicted depth reaches the hard
+        limit (0 without a fresh reading)."""
+        distance = self.predicted_distance_m(reading, now_s)
+        if distance is None:
+            return 0.0
+        return max(0.0, distance + self.params.max_depth_m)

@@ -53,7 +53,7 @@ def mode_transitions() -> tuple[dict[str, Any], ...]:
     return tuple(
         {
             "trigger": command.value,
-            "source": [m.value for m in order if m in rule.modes],
+            "source": [m.value for m in order if m in rule.source_modes],
             "dest": rule.dest_mode.value,
         }
         for command, rule in COMMAND_TABLE.items()
@@ -125,15 +125,17 @@ class SafetyStateMachine:
         """Whether ``command`` would be accepted now, without changing anything."""
         rule = COMMAND_TABLE[command]
         mode, level = self.mode, self.level
-        if mode not in rule.modes:
-            valid = ", ".join(m.value for m in Mode if m in rule.modes)
+        if not rule.valid_in(mode, level):
+            modes = ", ".join(m.value for m in Mode if m in rule.modes)
+            levels = ", ".join(s.value for s in SafetyLevel if s in rule.levels)
+            where = f"mode {modes} at level {levels}"
+            if rule.estop_modes:
+                where += " (or " + ", ".join(m.value for m in Mode if m in rule.estop_modes)
+                where += " at estop)"
             return CommandResult(
-                command, False, f"{command.value} is valid only in mode {valid}, not {mode.value}"
-            )
-        if level not in rule.levels:
-            valid = ", ".join(s.value for s in SafetyLevel if s in rule.levels)
-            return CommandResult(
-                command, False, f"{command.value} is valid only at level {valid}, not {level.value}"
+                command,
+                False,
+                f"{command.value} is valid only in {where}, not in {mode.value} at {level.value}",
             )
         if rule.guard is not None and not facts.get(rule.guard, False):
             return CommandResult(

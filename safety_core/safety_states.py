@@ -62,5 +62,7 @@ class EStopCause(StrEnum):
     OPERATOR = "operator"
     CLOCK_INVALID = "clock_invalid"
     """The loop's own time stamp is not a finite number: no freshness check can be trusted."""
+    INPUT_UNREADABLE = "input_unreadable"
+    """The loop's input could not be processed at all (a defect upstream)."""
     COMMAND_NON_FINITE = "command_non_finite"
     """The computed motor command was not finite; it was replaced by a hold (a defect)."""

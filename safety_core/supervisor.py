@@ -6,7 +6,8 @@ command) and returns a :class:`LoopRecord`: the motor command (targets and speed
 everything that decided it (mode, safety level, d_rcm, Vmax, causes, reasons). Each loop:
 
 1. **Monitors** on the measurements: encoder plausibility, motion consistency (Kalman filter),
-   the loop watchdog, d_rcm against ``eps`` (when registered) and, in insertion, the OCT depth.
+   the loop watchdog and the loop clock, d_rcm against ``eps`` (when registered) and, in
+   insertion (including the loop that enters it), the predicted OCT depth.
    Any cause present trips the latched e-stop *in this loop*; causes are logged on their rising
    edge only.
 2. **Command**: checked against the command-validity table with this loop's guard facts; a
@@ -15,8 +16,9 @@ everything that decided it (mode, safety level, d_rcm, Vmax, causes, reasons). E
    moves the safety level between normal and speed-limited.
 4. **Motion** for the mode, unless in e-stop or idle: shaping (eq. 11-12), then free motion,
    Algorithm 1, or the slider alone. A streak of solver failures trips the e-stop.
-5. A last guard: a command that is not finite never leaves; it is replaced by a hold and trips
-   the e-stop.
+5. Last guards: a command that is not finite never leaves (it is replaced by a hold and trips
+   the e-stop), and an input the loop cannot even read (a defect upstream) gives a hold and an
+   e-stop instead of an exception: :meth:`step` never raises.
 
 In e-stop and idle the command is a hold: the last targets at zero speed (stick-slip motors hold
 position unpowered). In insertion, motors 1-4 keep the targets latched on entry, exactly.
@@ -26,7 +28,6 @@ from __future__ import annotations
 
 import logging
 import math
-import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -44,10 +45,10 @@ from safety_core.input_shaping import (
 )
 from safety_core.insertion_motion import insertion_step
 from safety_core.kinematics import RobotModel
-from safety_core.loop_watchdog import LoopWatchdog, WatchdogParams
+from safety_core.loop_watchdog import LoopWatchdog, WatchdogParams, finite_real
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
 from safety_core.needle_motion import NeedleMotion, StepOutcome
-from safety_core.oct_monitor import OctMonitorParams, OctReading, insertion_causes, tip_near_retina
+from safety_core.oct_monitor import DepthTracker, OctMonitorParams, OctReading
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_line_error
 from safety_core.safety_machine import CommandResult, SafetyStateMachine
@@ -154,6 +155,23 @@ class LoopRecord:
         return self.x_rcm is not None
 
 
+class _Monitors:
+    """What the monitors found this loop (a scratch record, not kept across loops)."""
+
+    __slots__ = ("base", "d_rcm", "e_rcm", "motors", "new", "present", "q", "registered", "tip")
+
+    def __init__(self) -> None:
+        self.present: set[EStopCause] = set()
+        self.new: set[EStopCause] = set()
+        self.motors: np.ndarray | None = None
+        self.q: np.ndarray | None = None
+        self.tip: np.ndarray | None = None
+        self.base: np.ndarray | None = None
+        self.d_rcm = math.nan
+        self.e_rcm = math.nan
+        self.registered = False
+
+
 class SafetySupervisor:
     """Mode and safety state machine, monitors and controllers for one robot."""
 
@@ -168,6 +186,7 @@ class SafetySupervisor:
         self._encoders = EncoderMonitor(model, p.encoders)
         self._consistency = MotionConsistencyMonitor(p.motion)
         self._watchdog = LoopWatchdog(p.watchdog)
+        self._depth = DepthTracker(p.oct)
         self._x_rcm: np.ndarray | None = None
         self._lambda = 1.0
         self._vmax_scale = 1.0
@@ -180,108 +199,47 @@ class SafetySupervisor:
         self._active: set[EStopCause] = set()
         self._present_before: frozenset[EStopCause] = frozenset()
         self._ik_streak = 0
+        self._last_now: float | None = None
 
     # -- the loop -------------------------------------------------------------------------------
 
     def step(self, loop: LoopInput) -> LoopRecord:
+        """One control loop. Never raises: an unreadable input is a hold and an e-stop."""
+        try:
+            return self._step(loop)
+        except Exception:  # a control loop must answer; the defect is logged and stops motion
+            LOGGER.exception("loop input could not be processed; holding in e-stop")
+            return self._failsafe_record(loop)
+
+    def _step(self, loop: LoopInput) -> LoopRecord:
         p = self.params
-        now = float(loop.time_s) if _is_finite_real(loop.time_s) else math.nan
-        present: set[EStopCause] = set()
-        if math.isnan(now):
-            present.add(EStopCause.CLOCK_INVALID)
+        now = finite_real(loop.time_s)
+        now = math.nan if now is None else now
+        seen = self._monitor(loop, now)
+        if seen.present:
+            self._trip(seen.present)
 
-        encoders = self._encoders.check(loop.encoders, now)
-        present |= encoders.causes
-        motors = encoders.positions_m
-        q = tip = base = None
-        max_innovation = 0.0
-        if motors is not None:
-            q = self.model.transmission.joints_from_motors(motors)
-            tip, base = self._workspace.needle_points(q)
-            elapsed = (
-                loop.loop_time_s
-                if _is_finite_real(loop.loop_time_s) and loop.loop_time_s > 0.0
-                else p.loop_period_s
-            )
-            reach = self._speeds * float(elapsed)
-            expected = np.clip(self._targets - self._command_origin, -reach, reach)
-            consistency = self._consistency.update(motors, expected, float(elapsed))
-            max_innovation = float(np.max(np.abs(consistency.innovation_m)))
-            if consistency.tripped:
-                present.add(EStopCause.MOTION_INCONSISTENT)
-        if self._watchdog.check(loop.loop_time_s):
-            present.add(EStopCause.LOOP_OVERRUN)
-
-        d_rcm = e_rcm = math.nan
-        registered = self._x_rcm is not None
-        if registered and tip is not None:
-            d_rcm = rcm_deviation(self._x_rcm, self._lambda, tip, base)
-            e_rcm = rcm_line_error(self._x_rcm, tip, base)
-            if p.deviation.deviation_estop and d_rcm >= p.deviation.tolerance_m:
-                present.add(EStopCause.RCM_DEVIATION)
+        command_result = self._command(loop, now, seen)
         if self.machine.mode is Mode.INSERTION:
-            present |= insertion_causes(loop.oct, now, p.oct)
-
-        new = set(present - self._present_before)
-        if present:
-            self._trip(present)
-
-        command_result = None
-        command = _as_command(loop.command)
-        if loop.command is not None and command is None:
-            valid = ", ".join(c.value for c in Command)
-            command_result = CommandResult(
-                None, False, f"unknown command {loop.command!r} (valid: {valid})"
-            )
-        elif command is not None:
-            command_result = self._apply_command(command, loop, now, present, motors, tip)
-            if command_result.accepted and command is Command.ESTOP:
-                if EStopCause.OPERATOR not in self._active:
-                    new.add(EStopCause.OPERATOR)
-                self._active.add(EStopCause.OPERATOR)
-            if command_result.accepted and command is Command.REGISTER:
-                # x_rcm is the measured tip: no deviation by definition.
-                registered, d_rcm, e_rcm = True, 0.0, 0.0
-        for cause in sorted(new):
-            LOGGER.warning("e-stop cause %s at t=%.3f s", cause.value, now)
+            # Also in the loop that enters insertion: the slider must not move on a bad depth.
+            depth_causes = self._depth.insertion_causes(loop.oct, now)
+            if depth_causes:
+                seen.present |= depth_causes
+                self._trip(seen.present)
+        seen.new |= seen.present - self._present_before
 
         # Unregistered, nothing to deviate from; registered with invalid encoders, d_rcm is NaN
         # and counts as large.
-        deviation_for_vmax = d_rcm if registered and self._x_rcm is not None else 0.0
+        deviation_for_vmax = seen.d_rcm if seen.registered and self._x_rcm is not None else 0.0
         if self._x_rcm is None:
-            d_rcm = e_rcm = math.nan
+            seen.d_rcm = seen.e_rcm = math.nan
         self._vmax_scale = update_vmax_scale(
             self._vmax_scale, deviation_for_vmax, p.loop_period_s, p.deviation
         )
         self.machine.set_speed_limited(self._vmax_scale < 1.0)
 
         previous_shaped = self._shaped
-        shaping_reason = None
-        outcome = None
-        fraction = 0.0
-        mode, level = self.machine.mode, self.machine.level
-        if level is SafetyLevel.ESTOP or mode is Mode.IDLE or q is None:
-            self._shaped = _ZEROS
-            self._speeds = np.zeros(5)
-        else:
-            shaped = shape_master_input(
-                loop.master, previous_shaped, p.limits, p.loop_period_s, self._vmax_scale
-            )
-            self._shaped = shaped.speeds
-            shaping_reason = shaped.reason
-            outcome, fraction = self._move(mode, q, tip, base, shaped.speeds)
-            if outcome in SOLVER_FAILURES:
-                self._ik_streak += 1
-                if self._ik_streak >= p.ik_failure_streak:
-                    present.add(EStopCause.IK_FAILURE_STREAK)
-                    new.add(EStopCause.IK_FAILURE_STREAK)
-                    LOGGER.warning(
-                        "e-stop cause %s at t=%.3f s", EStopCause.IK_FAILURE_STREAK.value, now
-                    )
-                    self._trip(present)
-                    self._speeds = np.zeros(5)
-            else:
-                self._ik_streak = 0
+        shaping_reason, outcome, fraction = self._motion(loop, now, seen, previous_shaped)
 
         if not (
             np.isfinite(self._targets).all()
@@ -289,30 +247,132 @@ class SafetySupervisor:
             and (self._speeds >= 0.0).all()
         ):
             LOGGER.error("non-finite motor command replaced by a hold at t=%.3f s", now)
-            self._targets = self._fallback_targets(motors)
+            self._targets = self._fallback_targets(seen.motors)
             self._speeds = np.zeros(5)
-            present.add(EStopCause.COMMAND_NON_FINITE)
-            new.add(EStopCause.COMMAND_NON_FINITE)
-            self._trip(present)
+            seen.present.add(EStopCause.COMMAND_NON_FINITE)
+            seen.new.add(EStopCause.COMMAND_NON_FINITE)
+            self._trip(seen.present)
 
-        self._present_before = frozenset(present)
-        if motors is not None:
-            self._command_origin = motors
-        limits = p.limits
-        x_rcm = (
-            None
-            if self._x_rcm is None
-            else (float(self._x_rcm[0]), float(self._x_rcm[1]), float(self._x_rcm[2]))
+        for cause in sorted(seen.new):
+            LOGGER.warning("e-stop cause %s at t=%.3f s", cause.value, now)
+        self._present_before = frozenset(seen.present)
+        if seen.motors is not None:
+            self._command_origin = seen.motors
+        return self._record(
+            now, seen, previous_shaped, shaping_reason, outcome, fraction, command_result
         )
+
+    # -- phases ---------------------------------------------------------------------------------
+
+    def _monitor(self, loop: LoopInput, now: float) -> _Monitors:
+        p = self.params
+        seen = _Monitors()
+        loop_time = finite_real(loop.loop_time_s)
+        if math.isnan(now) or not self._clock_consistent(now, loop_time):
+            seen.present.add(EStopCause.CLOCK_INVALID)
+        if not math.isnan(now):
+            self._last_now = now
+
+        encoders = self._encoders.check(loop.encoders, now)
+        seen.present |= encoders.causes
+        seen.motors = encoders.positions_m
+        if seen.motors is not None:
+            seen.q = self.model.transmission.joints_from_motors(seen.motors)
+            seen.tip, seen.base = self._workspace.needle_points(seen.q)
+            elapsed = loop_time if loop_time is not None and loop_time > 0.0 else p.loop_period_s
+            reach = self._speeds * elapsed
+            expected = np.clip(self._targets - self._command_origin, -reach, reach)
+            if self._consistency.update(seen.motors, expected, elapsed).tripped:
+                seen.present.add(EStopCause.MOTION_INCONSISTENT)
+            if not math.isnan(now):
+                self._depth.record_slider(now, float(seen.motors[4]))
+        if self._watchdog.check(loop.loop_time_s):
+            seen.present.add(EStopCause.LOOP_OVERRUN)
+
+        seen.registered = self._x_rcm is not None
+        if seen.registered and seen.tip is not None:
+            seen.d_rcm = rcm_deviation(self._x_rcm, self._lambda, seen.tip, seen.base)
+            seen.e_rcm = rcm_line_error(self._x_rcm, seen.tip, seen.base)
+            if p.deviation.deviation_estop and seen.d_rcm >= p.deviation.tolerance_m:
+                seen.present.add(EStopCause.RCM_DEVIATION)
+        if self.machine.mode is Mode.INSERTION:
+            seen.present |= self._depth.insertion_causes(loop.oct, now)
+        return seen
+
+    def _clock_consistent(self, now: float, loop_time: float | None) -> bool:
+        """The loop clock must advance, and by about the measured loop time."""
+        if self._last_now is None:
+            return True
+        elapsed = now - self._last_now
+        if elapsed <= 0.0:
+            return False
+        tolerance = 0.5 * self.params.loop_period_s
+        return loop_time is None or abs(elapsed - loop_time) <= tolerance
+
+    def _command(self, loop: LoopInput, now: float, seen: _Monitors) -> CommandResult | None:
+        command = _as_command(loop.command)
+        if loop.command is not None and command is None:
+            valid = ", ".join(c.value for c in Command)
+            return CommandResult(None, False, f"unknown command {loop.command!r} (valid: {valid})")
+        if command is None:
+            return None
+        result = self._apply_command(command, loop, now, seen)
+        if result.accepted and command is Command.ESTOP:
+            if EStopCause.OPERATOR not in self._active:
+                seen.new.add(EStopCause.OPERATOR)
+            self._active.add(EStopCause.OPERATOR)
+        if result.accepted and command is Command.REGISTER:
+            # x_rcm is the measured tip: no deviation by definition.
+            seen.registered, seen.d_rcm, seen.e_rcm = True, 0.0, 0.0
+        return result
+
+    def _motion(
+        self, loop: LoopInput, now: float, seen: _Monitors, previous_shaped: np.ndarray
+    ) -> tuple[ShapingReason | None, StepOutcome | None, float]:
+        p = self.params
+        mode, level = self.machine.mode, self.machine.level
+        if level is SafetyLevel.ESTOP or mode is Mode.IDLE or seen.q is None:
+            self._shaped = _ZEROS
+            self._speeds = np.zeros(5)
+            return None, None, 0.0
+        shaped = shape_master_input(
+            loop.master, previous_shaped, p.limits, p.loop_period_s, self._vmax_scale
+        )
+        self._shaped = shaped.speeds
+        budget = self._depth.depth_budget_m(loop.oct, now) if mode is Mode.INSERTION else 0.0
+        outcome, fraction = self._move(mode, seen.q, seen.tip, seen.base, shaped.speeds, budget)
+        if outcome in SOLVER_FAILURES:
+            self._ik_streak += 1
+            if self._ik_streak >= p.ik_failure_streak:
+                seen.present.add(EStopCause.IK_FAILURE_STREAK)
+                seen.new.add(EStopCause.IK_FAILURE_STREAK)
+                self._trip(seen.present)
+                self._speeds = np.zeros(5)
+        else:
+            self._ik_streak = 0
+        return shaped.reason, outcome, fraction
+
+    def _record(
+        self,
+        now: float,
+        seen: _Monitors,
+        previous_shaped: np.ndarray,
+        shaping_reason: ShapingReason | None,
+        outcome: StepOutcome | None,
+        fraction: float,
+        command_result: CommandResult | None,
+    ) -> LoopRecord:
+        limits = self.params.limits
+        x = self._x_rcm
         level = self.machine.level
         return LoopRecord(
             time_s=now,
             mode=self.machine.mode,
             level=level,
-            x_rcm=x_rcm,
+            x_rcm=None if x is None else (float(x[0]), float(x[1]), float(x[2])),
             lambda_ratio=self._lambda,
-            d_rcm_m=d_rcm,
-            e_rcm_m=e_rcm,
+            d_rcm_m=seen.d_rcm,
+            e_rcm_m=seen.e_rcm,
             vmax_scale=self._vmax_scale,
             vmax_translation_m_s=limits.vmax_translation_m_s * self._vmax_scale,
             vmax_rotation_rad_s=limits.vmax_rotation_rad_s * self._vmax_scale,
@@ -322,12 +382,28 @@ class SafetySupervisor:
             step_outcome=outcome,
             step_fraction=fraction,
             command_result=command_result,
-            present_causes=frozenset(present),
+            present_causes=frozenset(seen.present),
             active_causes=frozenset(self._active) if level is SafetyLevel.ESTOP else frozenset(),
-            new_causes=frozenset(new),
-            max_innovation_m=max_innovation,
+            new_causes=frozenset(seen.new),
+            max_innovation_m=self._consistency.worst_innovation_m,
             command=MotorCommand(self._targets.copy(), self._speeds.copy()),
         )
+
+    def _failsafe_record(self, loop: object) -> LoopRecord:
+        self._speeds = np.zeros(5)
+        self._shaped = _ZEROS
+        if not np.isfinite(self._targets).all():
+            self._targets = self._fallback_targets(None)
+        new = (
+            set() if EStopCause.INPUT_UNREADABLE in self._active else {EStopCause.INPUT_UNREADABLE}
+        )
+        self._trip({EStopCause.INPUT_UNREADABLE})
+        self._present_before = frozenset({EStopCause.INPUT_UNREADABLE})
+        seen = _Monitors()
+        seen.present = {EStopCause.INPUT_UNREADABLE}
+        seen.new = new
+        now = finite_real(getattr(loop, "time_s", None))
+        return self._record(math.nan if now is None else now, seen, _ZEROS, None, None, 0.0, None)
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -341,35 +417,34 @@ class SafetySupervisor:
         return self.model.transmission.motors_from_joints(self.model.home_q)
 
     def _apply_command(
-        self,
-        command: Command,
-        loop: LoopInput,
-        now: float,
-        present: set[EStopCause],
-        motors: np.ndarray | None,
-        tip: np.ndarray | None,
+        self, command: Command, loop: LoopInput, now: float, seen: _Monitors
     ) -> CommandResult:
+        p = self.params
         depth_inside = (1.0 - self._lambda) * self.model.needle_length_m
         facts = {
-            Guard.ENCODERS_VALID: motors is not None,
-            Guard.TIP_NEAR_RETINA: tip_near_retina(loop.oct, now, self.params.oct),
+            Guard.ENCODERS_VALID: seen.motors is not None,
+            Guard.TIP_NEAR_RETINA: self._depth.tip_near_retina(loop.oct, now),
             Guard.NEEDLE_OUT_OF_EYE: (
-                self._x_rcm is not None and depth_inside <= self.params.out_of_eye_depth_m
+                self._x_rcm is not None and depth_inside <= p.out_of_eye_depth_m
             ),
-            Guard.CAUSES_CLEARED: not (present - {EStopCause.OPERATOR}),
+            # A reset also waits for the commanded and measured motion to agree again.
+            Guard.CAUSES_CLEARED: not (seen.present - {EStopCause.OPERATOR})
+            and self._consistency.worst_innovation_m <= p.motion.innovation_limit_m,
         }
         result = self.machine.apply(command, facts)
         if not result.accepted:
             LOGGER.info("command refused: %s", result.reason)
             return result
+        motors, tip = seen.motors, seen.tip
         if command is Command.ENABLE and motors is not None:
             self._targets = motors.copy()
         elif command is Command.REGISTER and tip is not None:
             self._x_rcm = tip.copy()
             self._lambda = 1.0
-        elif command is Command.TO_UNCONSTRAINED:
+        elif command in (Command.TO_UNCONSTRAINED, Command.DISABLE):
             self._x_rcm = None
             self._lambda = 1.0
+            self._latched = None
         elif command is Command.TO_INSERTION:
             self._latched = self._targets.copy()
         elif command is Command.TO_RCM:
@@ -383,7 +458,13 @@ class SafetySupervisor:
         return result
 
     def _move(
-        self, mode: Mode, q: np.ndarray, tip: np.ndarray, base: np.ndarray, speeds: np.ndarray
+        self,
+        mode: Mode,
+        q: np.ndarray,
+        tip: np.ndarray,
+        base: np.ndarray,
+        speeds: np.ndarray,
+        depth_budget_m: float,
     ) -> tuple[StepOutcome, float]:
         dt = self.params.loop_period_s
         motion = NeedleMotion.from_speeds(speeds, dt)
@@ -395,7 +476,14 @@ class SafetySupervisor:
             inward = (tip - base) / self.model.needle_length_m
             advance = float(np.dot(speeds[:3], inward)) * dt
             result = insertion_step(
-                self.model, q, self._latched, advance, self._lambda, dt, self.params.controller
+                self.model,
+                q,
+                self._latched,
+                advance,
+                self._lambda,
+                dt,
+                self.params.controller,
+                max_advance_m=depth_budget_m,
             )
         if result.moved:
             self._targets = result.motor_targets_m
@@ -407,14 +495,10 @@ class SafetySupervisor:
         return result.outcome, result.applied_fraction
 
 
-def _is_finite_real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def _as_command(raw: object) -> Command | None:
     if raw is None or isinstance(raw, Command):
         return raw
     try:
         return Command(raw)
-    except ValueError:
+    except (ValueError, TypeError):
         return None

@@ -1,5 +1,9 @@
 """A test double of the plant: motors do exactly what they are told, encoders report it.
 
+``Bench`` steps the supervisor and the plant together: each loop, the plant first runs the
+previous command for the loop's period, then its encoders are read (stamped with its clock) and
+the supervisor decides the next command.
+
 Each loop every motor moves towards its target by at most its speed x the loop time (so the
 supervisor's synchronised speeds bring all of them to their targets at the loop's end), and the
 encoders report the positions, stamped with the loop's time. Faults are injected by the tests:
@@ -71,6 +75,12 @@ class Bench:
         loop_time_s=DT,
         time_s: float | None = None,
     ) -> LoopRecord:
+        # The plant runs the previous command for this loop's period, then is measured.
+        if self.records:
+            period = (
+                loop_time_s if isinstance(loop_time_s, float) and 0.0 < loop_time_s < 1.0 else DT
+            )
+            self.plant.apply(self.records[-1].command, period)
         readings: Readings | None = self.plant.readings()
         if self.corrupt is not None:
             readings = self.corrupt(readings)
@@ -84,7 +94,6 @@ class Bench:
                 command=command,
             )
         )
-        self.plant.apply(record.command, DT)
         self.records.append(record)
         return record
 

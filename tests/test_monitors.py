@@ -13,12 +13,7 @@ from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_sca
 from safety_core.encoder_monitor import EncoderMonitor, EncoderReading
 from safety_core.loop_watchdog import LoopWatchdog
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
-from safety_core.oct_monitor import (
-    OctMonitorParams,
-    OctReading,
-    insertion_causes,
-    tip_near_retina,
-)
+from safety_core.oct_monitor import DepthTracker, OctMonitorParams, OctReading
 from safety_core.safety_states import EStopCause
 from safety_core.validation import ConfigError
 from tests.strategies import NOMINAL
@@ -181,29 +176,50 @@ def test_watchdog_trips_on_one_missed_loop_or_a_late_streak() -> None:
     assert not dog.check(0.014)
     assert dog.check(0.031)
     dog.reset()
-    assert [dog.check(t) for t in (0.016, 0.016, 0.014, 0.016, 0.016, 0.016)] == [
-        False,
-        False,
-        False,
-        False,
-        False,
-        True,
-    ]
-    for bad in (math.nan, -0.01, 0.0, math.inf, "15 ms", True):
+    late = [dog.check(t) for t in (0.019, 0.019, 0.014, 0.019, 0.019, 0.019)]
+    assert late == [False, False, False, False, False, True]
+    jitter = np.random.default_rng(3).uniform(0.0148, 0.0152, 10_000)
+    assert not any(LoopWatchdog().check(float(t)) for t in jitter), "jitter must never trip"
+    for bad in (math.nan, -0.01, 0.0, math.inf, "15 ms", True, 10**400):
         assert LoopWatchdog().check(bad)
 
 
 # -- OCT --------------------------------------------------------------------------------------
 
 
+def _tracker(slider_history: list[tuple[float, float]]) -> DepthTracker:
+    tracker = DepthTracker(OctMonitorParams())
+    for time_s, slider in slider_history:
+        tracker.record_slider(time_s, slider)
+    return tracker
+
+
 def test_oct_guard_stale_and_depth() -> None:
     params = OctMonitorParams()
+    tracker = _tracker([(10.0, 0.005), (10.5, 0.005)])
     near = OctReading(0.4e-3, 10.0)
-    assert tip_near_retina(near, 10.5, params)
-    assert not tip_near_retina(OctReading(0.6e-3, 10.0), 10.5, params)
-    assert not tip_near_retina(near, 10.0 + params.max_age_s + 0.1, params)
-    assert not tip_near_retina(None, 10.0, params)
-    assert insertion_causes(None, 1.0, params) == {EStopCause.OCT_STALE}
-    assert insertion_causes(OctReading(-0.1e-3, 1.0), 1.5, params) == frozenset()
-    assert insertion_causes(OctReading(-0.25e-3, 1.0), 1.5, params) == {EStopCause.OCT_DEPTH_LIMIT}
-    assert insertion_causes(OctReading(math.nan, 1.0), 1.5, params) == {EStopCause.OCT_STALE}
+    assert tracker.tip_near_retina(near, 10.5)
+    assert not tracker.tip_near_retina(OctReading(0.6e-3, 10.0), 10.5)
+    assert not tracker.tip_near_retina(OctReading(-1.0e-3, 10.0), 10.5), "already too deep"
+    assert not tracker.tip_near_retina(near, 10.0 + params.max_age_s + 0.1)
+    assert not tracker.tip_near_retina(None, 10.0)
+    assert tracker.insertion_causes(None, 10.5) == {EStopCause.OCT_STALE}
+    assert tracker.insertion_causes(OctReading(-0.1e-3, 10.0), 10.5) == frozenset()
+    assert tracker.insertion_causes(OctReading(-0.25e-3, 10.0), 10.5) == {
+        EStopCause.OCT_DEPTH_LIMIT
+    }
+    assert tracker.insertion_causes(OctReading(math.nan, 10.0), 10.5) == {EStopCause.OCT_STALE}
+    assert tracker.insertion_causes(OctReading(10**400, 10.0), 10.5) == {EStopCause.OCT_STALE}
+    assert tracker.insertion_causes("deep", 10.5) == {EStopCause.OCT_STALE}
+
+
+def test_depth_is_predicted_from_the_slider_advance_since_the_reading() -> None:
+    """A reading 0.1 mm above the retina, then 0.25 mm of slider advance: 0.15 mm deep now."""
+    tracker = _tracker([(1.0, 0.010), (2.0, 0.01025)])
+    reading = OctReading(0.1e-3, 1.0)
+    assert tracker.predicted_distance_m(reading, 2.0) == pytest.approx(-0.15e-3)
+    assert tracker.insertion_causes(reading, 2.0) == frozenset()
+    assert tracker.depth_budget_m(reading, 2.0) == pytest.approx(0.05e-3)
+    tracker.record_slider(2.5, 0.01031)
+    assert tracker.insertion_causes(reading, 2.5) == {EStopCause.OCT_DEPTH_LIMIT}
+    assert tracker.depth_budget_m(reading, 2.5) == 0.0

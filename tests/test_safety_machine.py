@@ -42,7 +42,7 @@ def test_every_command_obeys_the_table_in_every_state(
         machine = _machine_in(mode, level)
         result = machine.apply(command, facts)
         guard_ok = rule.guard is None or facts[rule.guard]
-        expected = mode in rule.modes and level in rule.levels and guard_ok
+        expected = rule.valid_in(mode, level) and guard_ok
         assert result.accepted is expected, (command, mode, level, facts, result.reason)
         if not expected:
             assert (machine.mode, machine.level) == (mode, level), "a refusal changed the state"
@@ -155,11 +155,32 @@ def test_every_state_can_get_back_to_idle() -> None:
     assert can_idle == set(GRAPH)
 
 
+def test_every_state_gets_back_to_idle_even_if_no_guard_ever_holds() -> None:
+    """Causes that never clear (a reset always refused) must not trap the robot: the paths
+    back to idle that need no guard at all (monitor events and guard-free commands)."""
+    guard_free = {c.value for c, rule in COMMAND_TABLE.items() if rule.guard is None}
+    can_idle = {s for s in GRAPH if s[0] is Mode.IDLE}
+    changed = True
+    while changed:
+        changed = False
+        for state, edges in GRAPH.items():
+            if state in can_idle:
+                continue
+            if any(
+                (label in guard_free or label in EVENTS) and dest in can_idle
+                for label, dest in edges
+            ):
+                can_idle.add(state)
+                changed = True
+    assert can_idle == set(GRAPH)
+
+
 def test_docs_show_the_current_command_table_and_diagrams() -> None:
     text = DOCS.read_text(encoding="utf-8")
-    assert command_table_markdown() in text, "regenerate the table in docs/state_machine.md"
+    message = "docs/state_machine.md is out of date: run python tools/update_docs.py"
+    assert command_table_markdown() in text, message
     for diagram in state_machine_mermaid():
-        assert f"```mermaid\n{diagram.rstrip()}\n```" in text, "regenerate the diagrams"
+        assert f"```mermaid\n{diagram.rstrip()}\n```" in text, message
 
 
 def test_mermaid_lists_every_transition_of_the_table() -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from safety_core.encoder_monitor import EncoderReading
+from safety_core.motion_consistency import MotionConsistencyParams
 from safety_core.oct_monitor import OctReading
 from safety_core.rcm_controller import RcmControllerParams
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
@@ -69,7 +70,9 @@ def test_refused_command_changes_nothing_and_says_why() -> None:
     bench = Bench()
     record = bench.loop(command=Command.REGISTER)
     assert record.mode is Mode.IDLE
-    assert record.command_result.reason == "register is valid only in mode unconstrained, not idle"
+    assert record.command_result.reason == (
+        "register is valid only in mode unconstrained at level normal, not in idle at normal"
+    )
     unknown = bench.loop(command="launch")
     assert unknown.command_result.command is None
     assert "unknown command 'launch'" in unknown.command_result.reason
@@ -85,8 +88,13 @@ def _drift(bench: Bench, motor: int, per_loop_m: float, loops: int) -> list[Loop
     return records
 
 
+# The drift tests shove a holding motor, which the motion-consistency monitor would stop at
+# once; blind it so that the d_rcm monitor is the one under test.
+BLIND_CONSISTENCY = MotionConsistencyParams(innovation_limit_m=1.0, hold_tolerance_m=1.0)
+
+
 def test_deviation_lowers_vmax_then_trips_the_estop_in_the_same_loop() -> None:
-    bench = Bench()
+    bench = Bench(SupervisorParams(motion=BLIND_CONSISTENCY))
     bench.into_rcm(insert_m=6e-3)
     records = _drift(bench, 0, 0.1e-3, 15)
     for record in records:
@@ -107,7 +115,7 @@ def test_reference_configuration_neither_limits_nor_stops_on_deviation() -> None
     params = SupervisorParams(
         controller=params.controller,
         deviation=params.deviation,
-        motion=params.motion.__class__(innovation_limit_m=1.0),
+        motion=BLIND_CONSISTENCY,
     )
     bench = Bench(params)
     bench.into_rcm(insert_m=6e-3)
@@ -182,7 +190,7 @@ def test_stalled_motor_is_a_motion_inconsistency() -> None:
     assert tripped, "a motor that never moves must be caught"
 
 
-@pytest.mark.parametrize("loop_times", [[0.031], [0.016, 0.016, 0.016], [math.nan]])
+@pytest.mark.parametrize("loop_times", [[0.031], [0.019, 0.019, 0.019], [math.nan]])
 def test_overrun_trips_the_watchdog(loop_times: list[float]) -> None:
     bench = Bench()
     bench.into_rcm()
@@ -269,3 +277,12 @@ def test_non_finite_master_input_never_moves() -> None:
         record = bench.loop(bad)
         assert np.all(np.isfinite(record.command.targets_m))
         assert np.all(np.isfinite(record.command.speeds_m_s))
+
+
+def test_a_holding_motor_that_drifts_is_caught_at_once() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    assert not bench.run(30).command.moving
+    records = _drift(bench, 0, 10e-6, 5)  # 0.67 mm/s of drift while commanded to hold
+    tripped = [r for r in records if EStopCause.MOTION_INCONSISTENT in r.new_causes]
+    assert tripped and records.index(tripped[0]) <= 2
