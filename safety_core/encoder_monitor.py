@@ -6,10 +6,15 @@ Each loop brings one reading per motor with the time it was sampled. A reading i
 * **non-finite** when its position or timestamp is NaN or infinite;
 * **frozen** when its sample time lags the loop time by more than ``max_age_s`` (the encoder or
   its link stopped delivering new samples);
-* **implausible** when it jumps faster than any motor can move since the last accepted sample
-  (``speed_margin`` x the motor's unloaded speed, plus a small allowance for quantisation and
-  noise), when its timestamp runs backwards, or when it lies outside the motor's stroke by more
-  than ``stroke_margin_m``, or when it is stamped in the future.
+* **implausible** when it moved further since the last accepted sample than the motor can have
+  moved: ``speed_margin`` x its commanded speed over the elapsed time, plus ``slip_allowance_m``
+  (servo overshoot, a stick-slip step) and ``jump_allowance_m`` (quantisation and noise). A
+  motor commanded to hold may therefore move by at most those allowances however long the gap
+  since its last good sample (after a fault every motor holds), so an offset that appears while
+  the e-stop holds stays implausible instead of becoming "possible" as time passes. Without
+  commanded speeds the unloaded speed is the bound. Also implausible: a timestamp that runs
+  backwards or lies in the future, a reading outside the motor's stroke by more than
+  ``stroke_margin_m``.
 
 Only readings that pass every check become the reference for the next jump check.
 """
@@ -34,6 +39,7 @@ class EncoderMonitorParams:
     """Three 15 ms loops without a new sample is a frozen encoder."""
     speed_margin: float = 1.5
     jump_allowance_m: float = 2.0e-6
+    slip_allowance_m: float = 20.0e-6
     """Quantisation (0.05 um) and noise never explain more than this between two samples."""
     stroke_margin_m: float = 0.5e-3
     future_tolerance_s: float = 1.0e-3
@@ -43,6 +49,7 @@ class EncoderMonitorParams:
         require_positive("max_age_s", self.max_age_s)
         require_positive("speed_margin", self.speed_margin)
         require_non_negative("jump_allowance_m", self.jump_allowance_m)
+        require_non_negative("slip_allowance_m", self.slip_allowance_m)
         require_non_negative("stroke_margin_m", self.stroke_margin_m)
         require_non_negative("future_tolerance_s", self.future_tolerance_s)
 
@@ -72,7 +79,15 @@ class EncoderCheck:
 class EncoderMonitor:
     """Checks each loop's readings against the previous accepted ones."""
 
-    __slots__ = ("_last_positions", "_last_times", "_lower", "_max_speeds", "_upper", "params")
+    __slots__ = (
+        "_gap_speeds",
+        "_last_positions",
+        "_last_times",
+        "_lower",
+        "_max_speeds",
+        "_upper",
+        "params",
+    )
 
     def __init__(self, model: RobotModel, params: EncoderMonitorParams | None = None) -> None:
         self.params = params or EncoderMonitorParams()
@@ -82,10 +97,28 @@ class EncoderMonitor:
         self._upper = [m.upper_m + self.params.stroke_margin_m for m in motors]
         self._last_positions: list[float | None] = [None] * len(motors)
         self._last_times: list[float | None] = [None] * len(motors)
+        self._gap_speeds: list[float] = [0.0] * len(motors)
 
-    def check(self, readings: Sequence[EncoderReading | None] | None, now_s: float) -> EncoderCheck:
-        """Judge one loop's readings at loop time ``now_s``; never raises."""
+    def check(
+        self,
+        readings: Sequence[EncoderReading | None] | None,
+        now_s: float,
+        commanded_speeds_m_s: Sequence[float] | None = None,
+    ) -> EncoderCheck:
+        """Judge one loop's readings at loop time ``now_s`` given the speeds the motors were
+        commanded since the previous loop (None: any speed up to unloaded); never raises."""
         count = len(self._max_speeds)
+        if commanded_speeds_m_s is None:
+            commanded = self._max_speeds
+        else:
+            commanded = [
+                min(float(v) * self.params.speed_margin, cap)
+                for v, cap in zip(commanded_speeds_m_s, self._max_speeds, strict=True)
+            ]
+        # A motor may have moved at the fastest speed it was commanded since its last good
+        # sample (the gap covers loops whose readings were rejected).
+        self._gap_speeds = [max(gap, v) for gap, v in zip(self._gap_speeds, commanded, strict=True)]
+        speeds = self._gap_speeds
         if (
             not isinstance(readings, Sequence)
             or isinstance(readings, str | bytes)
@@ -96,7 +129,7 @@ class EncoderMonitor:
         faulty: list[int] = []
         accepted: list[tuple[float, float]] = []
         for index, reading in enumerate(readings):
-            verdict = self._check_one(index, reading, now_s)
+            verdict = self._check_one(index, reading, now_s, speeds[index])
             if isinstance(verdict, EStopCause):
                 causes.add(verdict)
                 faulty.append(index)
@@ -115,6 +148,7 @@ class EncoderMonitor:
     def _accept(self, index: int, position: float, stamp: float) -> None:
         self._last_positions[index] = position
         self._last_times[index] = stamp
+        self._gap_speeds[index] = 0.0
 
     @staticmethod
     def _values(reading: object) -> tuple[float, float] | None:
@@ -133,7 +167,7 @@ class EncoderMonitor:
             return math.inf, math.inf
 
     def _check_one(
-        self, index: int, reading: object, now_s: float
+        self, index: int, reading: object, now_s: float, speed_m_s: float
     ) -> EStopCause | tuple[float, float]:
         values = self._values(reading)
         if values is None:
@@ -152,7 +186,9 @@ class EncoderMonitor:
             elapsed = stamp - last_time
             if elapsed < 0.0:
                 return EStopCause.ENCODER_IMPLAUSIBLE
-            reach = self._max_speeds[index] * elapsed + self.params.jump_allowance_m
+            reach = (
+                speed_m_s * elapsed + self.params.slip_allowance_m + self.params.jump_allowance_m
+            )
             if abs(position - last_position) > reach:
                 return EStopCause.ENCODER_IMPLAUSIBLE
         return position, stamp

@@ -18,6 +18,8 @@ from safety_core.needle_motion import StepOutcome, StepResult, hold_result
 from safety_core.rcm_controller import RcmControllerParams
 
 SLIDER = 4
+MIN_ADVANCE_M = 50.0e-9
+"""A depth budget below one encoder count (0.05 um) is no budget: hold rather than creep."""
 
 
 def insertion_step(
@@ -43,7 +45,7 @@ def insertion_step(
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_BAD_INPUT)
     if advance_m == 0.0:
         return hold_result(model, q, lambda_ratio, StepOutcome.NO_MOTION_REQUESTED)
-    if advance_m > 0.0 and max_advance_m <= 0.0:
+    if advance_m > 0.0 and max_advance_m <= MIN_ADVANCE_M:
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_DEPTH_LIMIT)
     slider = model.description.motors[SLIDER]
     reach = slider.unloaded_speed_m_s * params.motor_speed_fraction * loop_period_s

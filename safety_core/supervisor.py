@@ -273,7 +273,7 @@ class SafetySupervisor:
         if not math.isnan(now):
             self._last_now = now
 
-        encoders = self._encoders.check(loop.encoders, now)
+        encoders = self._encoders.check(loop.encoders, now, self._speeds)
         seen.present |= encoders.causes
         seen.motors = encoders.positions_m
         if seen.motors is not None:

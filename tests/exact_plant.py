@@ -46,7 +46,7 @@ class ExactPlant:
         reach = command.speeds_m_s * dt_s
         step = np.clip(command.targets_m - self.motors_m, -reach, reach)
         # Arrive exactly where the arithmetic says (no rounding drift past the target).
-        arrived = np.abs(command.targets_m - self.motors_m) <= reach + 1e-15
+        arrived = (reach > 0.0) & (np.abs(command.targets_m - self.motors_m) <= reach * (1 + 1e-12))
         self.motors_m = np.where(arrived, command.targets_m, self.motors_m + step)
         self.time_s += dt_s
 

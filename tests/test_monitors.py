@@ -223,3 +223,35 @@ def test_depth_is_predicted_from_the_slider_advance_since_the_reading() -> None:
     tracker.record_slider(2.5, 0.01031)
     assert tracker.insertion_causes(reading, 2.5) == {EStopCause.OCT_DEPTH_LIMIT}
     assert tracker.depth_budget_m(reading, 2.5) == 0.0
+
+
+def test_motor_slowed_ten_percent_by_load_is_not_a_fault() -> None:
+    """The fastest motor of a 12 deg/s pivot, 10 % short of every step (SPEC §6: step size falls
+    with load), for ten seconds."""
+    assert (
+        _track(
+            MotionConsistencyMonitor(), 700, 0.9, np.random.default_rng(5), speed=7e-3, noise=0.05
+        )
+        is None
+    )
+
+
+def test_motor_delivering_half_its_steps_is_a_fault() -> None:
+    assert (
+        _track(MotionConsistencyMonitor(), 200, 0.5, np.random.default_rng(5), speed=7e-3)
+        is not None
+    )
+
+
+def test_slow_drift_while_holding_is_caught() -> None:
+    monitor = MotionConsistencyMonitor()
+    position = np.zeros(5)
+    monitor.reset(position)
+    loops = 0
+    for loops in range(1, 21):  # noqa: B007
+        position = position + np.array([0.3e-3 * DT, 0.0, 0.0, 0.0, 0.0])  # 0.3 mm/s
+        check = monitor.update(position, np.zeros(5), DT)
+        if check.tripped:
+            break
+    assert check.tripped_motors == (0,)
+    assert loops * 0.3e-3 * DT <= 20e-6 + 2 * 0.3e-3 * DT  # the tolerance plus two loops

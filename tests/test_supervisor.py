@@ -10,11 +10,12 @@ import pytest
 
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.motion_consistency import MotionConsistencyParams
+from safety_core.needle_motion import StepOutcome
 from safety_core.oct_monitor import OctReading
 from safety_core.rcm_controller import RcmControllerParams
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
-from safety_core.supervisor import LoopRecord, SupervisorParams
-from tests.exact_plant import NOMINAL, Bench, Readings
+from safety_core.supervisor import LoopInput, LoopRecord, SupervisorParams
+from tests.exact_plant import DT, NOMINAL, Bench, Readings
 
 PIVOT = (0.0, 0.0, 0.0, 0.0, math.radians(12.0))
 
@@ -96,7 +97,7 @@ BLIND_CONSISTENCY = MotionConsistencyParams(innovation_limit_m=1.0, hold_toleran
 def test_deviation_lowers_vmax_then_trips_the_estop_in_the_same_loop() -> None:
     bench = Bench(SupervisorParams(motion=BLIND_CONSISTENCY))
     bench.into_rcm(insert_m=6e-3)
-    records = _drift(bench, 0, 0.1e-3, 15)
+    records = _drift(bench, 0, 15e-6, 100)
     for record in records:
         if record.d_rcm_m >= 0.8e-3:
             assert record.vmax_scale < 1.0
@@ -119,7 +120,7 @@ def test_reference_configuration_neither_limits_nor_stops_on_deviation() -> None
     )
     bench = Bench(params)
     bench.into_rcm(insert_m=6e-3)
-    records = _drift(bench, 0, 0.1e-3, 20)
+    records = _drift(bench, 0, 15e-6, 130)
     assert records[-1].d_rcm_m > 1.5e-3
     assert all(r.vmax_scale == 1.0 and r.level is SafetyLevel.NORMAL for r in records)
 
@@ -286,3 +287,126 @@ def test_a_holding_motor_that_drifts_is_caught_at_once() -> None:
     records = _drift(bench, 0, 10e-6, 5)  # 0.67 mm/s of drift while commanded to hold
     tripped = [r for r in records if EStopCause.MOTION_INCONSISTENT in r.new_causes]
     assert tripped and records.index(tripped[0]) <= 2
+
+
+@pytest.mark.parametrize(
+    "hostile",
+    [
+        {"encoders": 5},
+        {"encoders": "readings"},
+        {"encoders": (x for x in range(5))},
+        {"encoders": [(0.0, 0.0)] * 5},
+        {"encoders": np.zeros(5)},
+        {"time_s": 10**400},
+        {"loop_time_s": 10**400},
+        {"master": [10**400, 0, 0, 0, 0]},
+        {"oct": "deep"},
+        {"command": 3.5},
+        {"command": ["reset"]},
+    ],
+)
+def test_hostile_inputs_never_raise_and_never_move(hostile: dict) -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    plant = bench.plant
+    loop = {
+        "time_s": plant.time_s + DT,
+        "encoders": plant.readings(),
+        "master": PIVOT,
+        "loop_time_s": DT,
+        "oct": None,
+        "command": None,
+    }
+    plant.time_s += DT
+    loop.update(hostile)
+    record = bench.supervisor.step(LoopInput(**loop))
+    assert np.all(np.isfinite(record.command.targets_m))
+    if record.level is SafetyLevel.ESTOP:
+        assert not record.command.moving
+
+
+def test_a_loop_input_that_is_not_one_is_a_failsafe_estop() -> None:
+    bench = Bench()
+    bench.into_rcm()
+    record = bench.supervisor.step(None)  # type: ignore[arg-type]
+    assert record.level is SafetyLevel.ESTOP
+    assert EStopCause.INPUT_UNREADABLE in record.new_causes
+    assert not record.command.moving
+
+
+def test_numpy_scalar_encoder_values_are_accepted() -> None:
+    bench = Bench()
+    bench.loop()
+    readings = [
+        EncoderReading(np.float32(p), np.float64(bench.plant.time_s + DT))
+        for p in bench.plant.motors_m
+    ]
+    bench.plant.time_s += DT
+    record = bench.supervisor.step(LoopInput(time_s=bench.plant.time_s, encoders=readings))
+    assert record.present_causes == frozenset()
+
+
+def test_a_stuck_loop_clock_trips() -> None:
+    bench = Bench()
+    bench.into_rcm()
+    stuck = bench.plant.time_s
+    bench.loop(time_s=stuck)
+    record = bench.loop(time_s=stuck)
+    assert EStopCause.CLOCK_INVALID in record.present_causes
+    assert record.level is SafetyLevel.ESTOP
+
+
+def test_loop_clock_that_disagrees_with_the_measured_period_trips() -> None:
+    bench = Bench()
+    bench.loop()
+    bench.loop()
+    record = bench.loop(time_s=bench.plant.time_s + 0.5)  # clock jumped half a second
+    assert EStopCause.CLOCK_INVALID in record.present_causes
+
+
+def test_encoder_sample_from_the_future_is_implausible() -> None:
+    bench = Bench()
+    bench.into_rcm()
+
+    def future(readings: Readings) -> Readings:
+        readings[1] = EncoderReading(readings[1].position_m + 1e-3, readings[1].timestamp_s + 1.0)
+        return readings
+
+    bench.corrupt = future
+    record = bench.loop()
+    assert EStopCause.ENCODER_IMPLAUSIBLE in record.new_causes
+
+
+def test_insertion_stops_at_the_hard_depth_limit_between_oct_volumes() -> None:
+    """One reading 0.1 mm above the retina, then the stick held deeper for seconds: the slider
+    may advance only until the predicted depth reaches the 200 um limit."""
+    bench = Bench()
+    bench.into_rcm(insert_m=3e-3)
+    bench.oct = OctReading(0.1e-3, bench.plant.time_s)
+    slider_before = bench.plant.motors_m[4]
+    assert bench.loop(command=Command.TO_INSERTION).mode is Mode.INSERTION
+    records = [bench.loop((0.0, 0.0, -1e-3, 0.0, 0.0)) for _ in range(200)]
+    advance = bench.plant.motors_m[4] - slider_before
+    assert advance == pytest.approx(0.3e-3, abs=1e-6)  # 0.1 mm to the surface + 0.2 mm
+    assert records[-1].step_outcome is StepOutcome.HOLD_DEPTH_LIMIT
+    assert all(r.level is not SafetyLevel.ESTOP for r in records)
+
+
+def test_insertion_is_refused_for_a_tip_already_too_deep() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=3e-3)
+    bench.oct = OctReading(-1.0e-3, bench.plant.time_s)
+    record = bench.loop(command=Command.TO_INSERTION)
+    assert record.mode is Mode.RCM
+    assert "tip_near_retina" in record.command_result.reason
+
+
+def test_disable_in_estop_is_the_way_out_when_the_cause_cannot_clear() -> None:
+    bench = Bench(SupervisorParams(motion=BLIND_CONSISTENCY))
+    bench.into_rcm(insert_m=6e-3)
+    _drift(bench, 0, 15e-6, 100)
+    assert bench.records[-1].level is SafetyLevel.ESTOP
+    assert not bench.loop(command=Command.RESET).command_result.accepted
+    record = bench.loop(command=Command.DISABLE)
+    assert (record.mode, record.level, record.x_rcm) == (Mode.IDLE, SafetyLevel.ESTOP, None)
+    assert bench.loop(command=Command.RESET).level is not SafetyLevel.ESTOP

@@ -14,22 +14,36 @@ that d_rcm grows), OCT readings and loop timings, and checks after *every* loop 
 7. the e-stop stays latched until a reset accepted in that loop;
 8. d_rcm >= eps => e-stop in the same loop;
 9. d_rcm >= kappa * eps => Vmax lowered in the same loop;
-10. no commanded motor speed above the motor's unloaded speed.
+10. no commanded motor speed above the motor's unloaded speed;
+
+and, against the plant itself: no motor moves over a loop commanded in e-stop or idle, motors
+1-4 do not move over a loop commanded in insertion, and a reset is never accepted while a fault
+is being injected. A coverage check asserts that the runs reach every mode and level, the
+deviation thresholds, insertion and unconstrained motion, and the recovery commands, so that
+the invariants are not passing vacuously.
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 from hypothesis import settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+from hypothesis.stateful import (
+    RuleBasedStateMachine,
+    initialize,
+    invariant,
+    rule,
+    run_state_machine_as_test,
+)
 
 from safety_core.encoder_monitor import EncoderReading
+from safety_core.motion_consistency import MotionConsistencyParams
 from safety_core.oct_monitor import OctReading
 from safety_core.safety_states import Command, Mode, SafetyLevel
-from safety_core.supervisor import LoopRecord
+from safety_core.supervisor import LoopRecord, SupervisorParams
 from tests.exact_plant import NOMINAL, Bench, Readings
 from tests.strategies import any_float
 
@@ -59,7 +73,22 @@ def _corruption(kind: str, motor: int):
         readings[motor] = replacement
         return readings
 
-    return corrupt
+    def future(readings: Readings) -> Readings:
+        reading = readings[motor]
+        assert reading is not None
+        readings[motor] = EncoderReading(reading.position_m + 0.5e-3, reading.timestamp_s + 0.5)
+        return readings
+
+    def offset(readings: Readings) -> Readings:
+        reading = readings[motor]
+        assert reading is not None
+        readings[motor] = EncoderReading(reading.position_m + 0.3e-3, reading.timestamp_s)
+        return readings
+
+    return {"future": future, "offset": offset}.get(kind, corrupt)
+
+
+COVERAGE: Counter[str] = Counter()
 
 
 class SupervisorMachine(RuleBasedStateMachine):
@@ -74,14 +103,93 @@ class SupervisorMachine(RuleBasedStateMachine):
     # -- driving ----------------------------------------------------------------------------
 
     def _loop(self, **kwargs: object) -> None:
+        before = self.bench.plant.motors_m.copy()
         record = self.bench.loop(self.master, **kwargs)  # type: ignore[arg-type]
+        self._check_plant(before)
         self._check(record)
+        self._count(record)
         self.previous = record
         self.loops += 1
 
-    @initialize()
-    def start(self) -> None:
+    def _check_plant(self, before: np.ndarray) -> None:
+        """Over the loop just run the plant executed the previous command."""
+        previous = self.previous
+        if previous is None:
+            return
+        after = self.bench.plant.motors_m
+        if previous.level is SafetyLevel.ESTOP or previous.mode is Mode.IDLE:
+            assert np.array_equal(after, before), "a motor moved in e-stop or idle"
+        if previous.mode is Mode.INSERTION:
+            assert np.array_equal(after[:4], before[:4]), "motors 1-4 moved in insertion"
+
+    def _count(self, record: LoopRecord) -> None:
+        COVERAGE[f"{record.mode.value}/{record.level.value}"] += 1
+        COVERAGE[f"mode {record.mode.value}"] += 1
+        COVERAGE[f"level {record.level.value}"] += 1
+        deviation = self.bench.supervisor.params.deviation
+        if record.d_rcm_m >= deviation.limit_threshold_m:
+            COVERAGE["d_rcm >= kappa eps"] += 1
+        if record.d_rcm_m >= deviation.tolerance_m:
+            COVERAGE["d_rcm >= eps"] += 1
+        if record.command.moving:
+            COVERAGE[f"moving in {record.mode.value}"] += 1
+        result = record.command_result
+        if result is not None and result.accepted and result.command is not None:
+            COVERAGE[f"accepted {result.command.value}"] += 1
+
+    @initialize(blind=st.booleans())
+    def start(self, blind: bool) -> None:
+        """Half the runs blind the motion-consistency monitor, so that plant drift can take
+        d_rcm past kappa*eps and eps and the deviation monitor is the one that must act."""
+        if blind:
+            self.bench = Bench(
+                SupervisorParams(
+                    motion=MotionConsistencyParams(innovation_limit_m=1.0, hold_tolerance_m=1.0)
+                )
+            )
         self._loop()
+
+    @rule(motor=st.integers(0, 3), per_loop=st.floats(8e-6, 18e-6), loops=st.integers(40, 120))
+    def deviation_excursion(self, motor: int, per_loop: float, loops: int) -> None:
+        """Register, insert, then let one motor creep off: d_rcm grows through kappa*eps."""
+        self.into_rcm(120)
+        for _ in range(loops):
+            self.bench.plant.shove(motor, per_loop)
+            self._loop()
+
+    @rule(pivot_loops=st.integers(0, 60), advance_loops=st.integers(0, 40), oct_lost=st.booleans())
+    def workflow(self, pivot_loops: int, advance_loops: int, oct_lost: bool) -> None:
+        """The whole surgical workflow in one rule: enable, register, insert, pivot, insertion
+        mode, advance the slider, back to RCM."""
+        self.into_rcm(80)
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.2)
+        for _ in range(pivot_loops):
+            self._loop()
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
+        for _ in range(20):
+            self._loop()
+        self.into_insertion(0.2e-3)
+        self.master = (0.0, 0.0, -0.3e-3, 0.0, 0.0)
+        for index in range(advance_loops):
+            if oct_lost and index == advance_loops // 2:
+                self.bench.oct = None
+            self._loop()
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
+        self._loop(command=Command.TO_RCM)
+        self._pivot_upright()
+        self.withdraw_and_leave()
+        self._loop(command=Command.DISABLE)
+
+    def _pivot_upright(self) -> None:
+        workspace = NOMINAL.create_workspace()
+        for _ in range(300):
+            tip, base = workspace.needle_points(self.bench.plant.joints)
+            tilt = float(np.arctan2(base[0] - tip[0], base[2] - tip[2]))
+            if abs(tilt) < 1e-3 or self.previous is None or self.previous.mode is not Mode.RCM:
+                break
+            self.master = (0.0, 0.0, 0.0, 0.0, max(-0.2, min(0.2, -3.0 * tilt)))
+            self._loop()
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     @rule(command=st.sampled_from(list(Command)))
     def operator_command(self, command: Command) -> None:
@@ -97,7 +205,42 @@ class SupervisorMachine(RuleBasedStateMachine):
             self._loop()
         self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
 
-    @rule(distance=st.floats(0.0, 0.5e-3))
+    @rule(loops=st.integers(1, 30))
+    def free_motion(self, loops: int) -> None:
+        """Enable without registering, and move freely outside the eye."""
+        self._loop(command=Command.ENABLE)
+        self.master = (0.5e-3, -0.3e-3, 0.2e-3, 0.05, 0.0)
+        for _ in range(loops):
+            self._loop()
+
+    @rule()
+    def withdraw_and_leave(self) -> None:
+        """Retract along the needle to the trocar, then leave RCM mode."""
+        workspace = NOMINAL.create_workspace()
+        for _ in range(500):
+            record = self.previous
+            if record is None or record.mode is not Mode.RCM or record.level is SafetyLevel.ESTOP:
+                break
+            if (1.0 - record.lambda_ratio) * NOMINAL.needle_length_m <= 40e-6:
+                break
+            tip, base = workspace.needle_points(self.bench.plant.joints)
+            outward = (base - tip) / np.linalg.norm(base - tip)
+            self.master = (*(1e-3 * outward), 0.0, 0.0)
+            self._loop()
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
+        self._loop(command=Command.TO_UNCONSTRAINED)
+
+    @rule(loops=st.integers(0, 20))
+    def leave_insertion(self, loops: int) -> None:
+        for _ in range(loops):
+            self._loop()
+        self._loop(command=Command.TO_RCM)
+
+    @rule()
+    def power_down(self) -> None:
+        self._loop(command=Command.DISABLE)
+
+    @rule(distance=st.floats(-0.4e-3, 0.6e-3))
     def into_insertion(self, distance: float) -> None:
         self.bench.oct = OctReading(distance, self.bench.plant.time_s)
         self._loop(command=Command.TO_INSERTION)
@@ -115,9 +258,15 @@ class SupervisorMachine(RuleBasedStateMachine):
     )
     def encoder_fault(self, kind: str, motor: int, loops: int) -> None:
         self.bench.corrupt = _corruption(kind, motor)
-        for _ in range(loops):
-            self._loop()
+        for index in range(loops):
+            self._loop(command=Command.RESET if index == loops - 1 else None)
         self.bench.corrupt = None
+
+    @rule(loops=st.integers(2, 5))
+    def stuck_clock(self, loops: int) -> None:
+        stuck = self.bench.plant.time_s
+        for _ in range(loops):
+            self._loop(time_s=stuck)
 
     @rule(motor=st.integers(0, 4), distance=st.floats(-40e-6, 40e-6), loops=st.integers(1, 40))
     def plant_drift(self, motor: int, distance: float, loops: int) -> None:
@@ -190,6 +339,9 @@ class SupervisorMachine(RuleBasedStateMachine):
             result = record.command_result
             assert result is not None and result.accepted
             assert result.command is Command.RESET
+        result = record.command_result
+        if result is not None and result.accepted and result.command is Command.RESET:
+            assert self.bench.corrupt is None, "reset accepted while a fault is injected"
         # 8. and 9. deviation monitor in the same loop
         deviation = params.deviation
         if record.d_rcm_m >= deviation.tolerance_m:
@@ -208,7 +360,36 @@ class SupervisorMachine(RuleBasedStateMachine):
         assert np.all(np.isfinite(self.bench.plant.motors_m))
 
 
-# Example counts come from the hypothesis profile (tests/conftest.py); each example runs up to
-# 30 rules of up to 25 loops.
-TestSupervisorInvariants = SupervisorMachine.TestCase
-TestSupervisorInvariants.settings = settings(stateful_step_count=30)
+def test_supervisor_invariants_hold_and_cover_the_state_space() -> None:
+    """Runs the machine (example count from the hypothesis profile, derandomised so that the
+    coverage below is reproducible) and checks that the invariants were exercised."""
+    COVERAGE.clear()
+    run_state_machine_as_test(
+        SupervisorMachine,
+        settings=settings(
+            settings.default, stateful_step_count=30, derandomize=True, database=None
+        ),
+    )
+    required = [
+        "mode idle",
+        "mode unconstrained",
+        "mode rcm",
+        "mode insertion",
+        "level normal",
+        "level speed_limited",
+        "level estop",
+        "d_rcm >= kappa eps",
+        "d_rcm >= eps",
+        "moving in unconstrained",
+        "moving in rcm",
+        "moving in insertion",
+        "accepted reset",
+        "accepted to_rcm",
+        "accepted to_unconstrained",
+        "accepted disable",
+        "accepted to_insertion",
+        "rcm/speed_limited",
+        "insertion/estop",
+    ]
+    missing = [name for name in required if COVERAGE[name] == 0]
+    assert not missing, f"never reached: {missing}; reached: {dict(COVERAGE)}"
