@@ -88,12 +88,7 @@ class FreeMotionController:
                 )
             move = check_move(self.model, q, solved.dq, motors_now, loop_period_s, self._max_speeds)
             if move.limit is not None:
-                outcome = (
-                    StepOutcome.HOLD_JOINT_LIMIT
-                    if move.limit == "joint"
-                    else StepOutcome.HOLD_MOTOR_LIMIT
-                )
-                return hold_result(self.model, q, 1.0, outcome, iterations=iterations)
+                return hold_result(self.model, q, 1.0, move.limit, iterations=iterations)
             if move.overspeed <= 1.0:
                 return StepResult(
                     outcome=StepOutcome.MOVED if fraction == 1.0 else StepOutcome.MOVED_REDUCED,

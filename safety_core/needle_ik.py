@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safety_core.kinematics import KinematicsWorkspace, RobotModel
+from safety_core.needle_motion import StepOutcome
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,8 +65,8 @@ def solve_needle_ik(
 class CheckedMove:
     """A solved joint change checked against joint limits, strokes and motor speeds."""
 
-    limit: str | None
-    """'joint' or 'motor' when a limit refuses the move, else None."""
+    limit: StepOutcome | None
+    """HOLD_JOINT_LIMIT or HOLD_MOTOR_LIMIT when a limit refuses the move, else None."""
     joints: np.ndarray
     motors_m: np.ndarray
     speeds_m_s: np.ndarray
@@ -87,9 +88,9 @@ def check_move(
     speeds = np.abs(motors_new - motors_now_m) / loop_period_s
     limit = None
     if not model.joints_within_limits(q_new):
-        limit = "joint"
+        limit = StepOutcome.HOLD_JOINT_LIMIT
     elif not model.motors_within_limits(motors_new):
-        limit = "motor"
+        limit = StepOutcome.HOLD_MOTOR_LIMIT
     return CheckedMove(
         limit, q_new, motors_new, speeds, float(np.max(speeds / max_motor_speeds_m_s))
     )

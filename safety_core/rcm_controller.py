@@ -228,16 +228,11 @@ class RcmController:
                     )
                 move = check_move(self.model, q, solved.dq, motors_now, dt, self._max_motor_speeds)
                 if move.limit is not None:
-                    outcome = (
-                        StepOutcome.HOLD_JOINT_LIMIT
-                        if move.limit == "joint"
-                        else StepOutcome.HOLD_MOTOR_LIMIT
-                    )
                     return hold_result(
                         self.model,
                         q,
                         lam,
-                        outcome,
+                        move.limit,
                         e_now,
                         iterations=iterations,
                         halvings=reductions,

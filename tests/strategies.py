@@ -10,11 +10,8 @@ from safety_core.kinematics import RobotModel
 NOMINAL = RobotModel.nominal()
 
 
-def joint_vectors(
-    model: RobotModel = NOMINAL, margin: float = 0.0
-) -> st.SearchStrategy[np.ndarray]:
-    """Joint vectors inside the joint box shrunk by ``margin`` (a fraction of each range)."""
-    lows, highs = model.joint_lower, model.joint_upper
+def _box(lows: np.ndarray, highs: np.ndarray, margin: float) -> st.SearchStrategy[np.ndarray]:
+    """Vectors inside the box [lows, highs] shrunk by ``margin`` (a fraction of each side)."""
     pad = (highs - lows) * margin
     return st.tuples(
         *(
@@ -22,20 +19,20 @@ def joint_vectors(
             for lo, hi, p in zip(lows, highs, pad, strict=True)
         )
     ).map(np.array)
+
+
+def joint_vectors(
+    model: RobotModel = NOMINAL, margin: float = 0.0
+) -> st.SearchStrategy[np.ndarray]:
+    """Joint vectors inside the joint box shrunk by ``margin``."""
+    return _box(model.joint_lower, model.joint_upper, margin)
 
 
 def motor_vectors(
     model: RobotModel = NOMINAL, margin: float = 0.0
 ) -> st.SearchStrategy[np.ndarray]:
-    """Motor positions inside the strokes shrunk by ``margin`` (a fraction of each stroke)."""
-    lows, highs = model.motor_lower_m, model.motor_upper_m
-    pad = (highs - lows) * margin
-    return st.tuples(
-        *(
-            st.floats(float(lo + p), float(hi - p), allow_nan=False)
-            for lo, hi, p in zip(lows, highs, pad, strict=True)
-        )
-    ).map(np.array)
+    """Motor positions inside the strokes shrunk by ``margin``."""
+    return _box(model.motor_lower_m, model.motor_upper_m, margin)
 
 
 def reachable_joint_vectors(
