@@ -1,0 +1,301 @@
+"""Closed-loop simulation: the stochastic plant and the safety core stepped at the 15 ms loop.
+
+Each control loop the supervisor (``safety_core``) reads the encoders and the joystick and sends
+motor targets and speeds; the plant (``plant_models``) then runs those commands for one loop
+period in servo sub-steps: the FPGA servo drives the piezo motors, the trocar pushes the needle
+and loads the motors through the Jacobian, the eye moves the trocar. The *true* RCM deviation
+(the physical trocar point's distance from the true needle axis) is evaluated at every sub-step,
+so what happens within a loop is seen, not only its end. The controller keeps the nominal model;
+the plant moves the true, perturbed one.
+
+The sub-step rate is the fidelity: 10 kHz is the FPGA's own rate (the reference); the default is
+coarser (:data:`DEFAULT_SUBSTEP_HZ`), validated against the reference by the tests.
+
+All randomness flows from one seed: ``np.random.SeedSequence(seed)`` spawns independent streams
+for the geometry, the motors, the encoders, the trocar, the eye and the operator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from plant_models.encoder import EncoderParams, encoder_readings
+from plant_models.eye_motion import EyeMotion, EyeMotionParams
+from plant_models.piezo_motor import MotorBank, PiezoMotorParams, motor_step
+from plant_models.servo import ServoParams, servo_drive
+from plant_models.trocar import TrocarParams, motor_loads_n, trocar_contact
+from plant_models.true_geometry import MANUFACTURING_SIGMA_M, true_model
+from safety_core.encoder_monitor import EncoderReading
+from safety_core.kinematics import RobotModel
+from safety_core.safety_states import Command, Mode, SafetyLevel
+from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
+from safety_core.validation import ConfigError, require_in_range, require_non_negative
+
+DEFAULT_SUBSTEP_HZ = 1_000.0
+REFERENCE_SUBSTEP_HZ = 10_000.0
+INSERTION_SPEED_M_S = 1.0e-3
+STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator")
+
+
+class MasterProfile(Protocol):
+    """What the operator does with the joystick (plant_models.surgeon provides them)."""
+
+    @property
+    def duration_s(self) -> float: ...
+
+    def master(self, time_s: float, rng: np.random.Generator) -> tuple[float, ...]: ...
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class PlantParams:
+    """Every setting of the simulated world; defaults in the models' own parameter classes."""
+
+    motors: PiezoMotorParams = field(default_factory=PiezoMotorParams)
+    servo: ServoParams = field(default_factory=ServoParams)
+    encoders: EncoderParams = field(default_factory=EncoderParams)
+    trocar: TrocarParams = field(default_factory=TrocarParams)
+    eye: EyeMotionParams = field(default_factory=EyeMotionParams)
+    manufacturing_sigma_m: float = MANUFACTURING_SIGMA_M
+    substep_hz: float = DEFAULT_SUBSTEP_HZ
+
+    def __post_init__(self) -> None:
+        require_non_negative("manufacturing_sigma_m", self.manufacturing_sigma_m)
+        require_in_range("substep_hz", self.substep_hz, 100.0, 100_000.0)
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class SimulationSpec:
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    plant: PlantParams = field(default_factory=PlantParams)
+    lambda_ratio: float = 1.0
+    """Insert the needle to this lambda (through the registered trocar) before the operator."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        require_in_range("lambda", self.lambda_ratio, 0.05, 1.0)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError("seed", f"must be a non-negative integer, got {self.seed!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class LoopTrace:
+    """Per-loop trace, one row per control loop, as arrays."""
+
+    time_s: np.ndarray
+    mode: list[str]
+    level: list[str]
+    measured_deviation_m: np.ndarray
+    true_deviation_m: np.ndarray
+    """Worst true deviation within the loop (all sub-steps)."""
+    vmax_scale: np.ndarray
+    commanded_motors_m: np.ndarray
+    measured_motors_m: np.ndarray
+    trocar_force_n: np.ndarray
+    operating: np.ndarray
+    """True for loops of the operator's phase (after registration and insertion)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SimulationSummary:
+    worst_true_deviation_m: float
+    worst_true_time_s: float
+    worst_measured_deviation_m: float
+    worst_measured_time_s: float
+    estop_time_s: float | None
+    final_mode: str
+    final_level: str
+    simulated_s: float
+    loops: int
+
+
+@dataclass(frozen=True, slots=True)
+class SimulationResult:
+    spec: SimulationSpec
+    trace: LoopTrace
+    summary: SimulationSummary
+
+
+class _Plant:
+    """The mutable world of one run."""
+
+    def __init__(
+        self, model: RobotModel, params: PlantParams, streams: dict[str, np.random.Generator]
+    ) -> None:
+        self.params = params
+        self.model = model
+        self.workspace = model.create_workspace()
+        self.rng = streams
+        self.bank = MotorBank.sample(model.description, params.motors, streams["motors"])
+        self.motors = model.transmission.motors_from_joints(model.home_q)
+        self.eye = EyeMotion.sample(params.eye, streams["eye"])
+        tip, _ = self.workspace.needle_points(model.home_q)
+        self.trocar_rest = tip.copy()
+        self.time_s = 0.0
+        self.spike_until = -math.inf
+        self.previous_along: float | None = None
+        self.sample_motors = self.motors.copy()
+        self.sample_time = 0.0
+
+    def trocar_point(self, time_s: float) -> np.ndarray:
+        return self.trocar_rest + self.eye.offset_m(time_s)
+
+    def readings(self) -> list[EncoderReading]:
+        values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
+        return [EncoderReading(float(v), self.sample_time) for v in values]
+
+    def run(self, targets: np.ndarray, speeds: np.ndarray, period_s: float) -> tuple[float, float]:
+        """Run one command for ``period_s``; returns (worst true deviation, last force |F|)."""
+        params = self.params
+        substeps = max(1, round(period_s * params.substep_hz))
+        dt = period_s / substeps
+        latency = params.encoders.latency_s
+        worst = 0.0
+        force_norm = 0.0
+        for _ in range(substeps):
+            q = self.model.transmission.joints_from_motors(self.motors)
+            tip, base = self.workspace.needle_points(q)
+            trocar = self.trocar_point(self.time_s)
+            unit = (base - tip) / np.linalg.norm(base - tip)
+            along = float((trocar - tip) @ unit)
+            axial = 0.0 if self.previous_along is None else (along - self.previous_along) / dt
+            self.previous_along = along
+            spike = self._spike(dt)
+            contact = trocar_contact(tip, base, trocar, axial, spike, params.trocar)
+            if contact.inside:
+                worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
+            loads = motor_loads_n(self.workspace, q, self.motors, contact)
+            force_norm = float(np.linalg.norm(contact.force_n))
+            drive = servo_drive(targets, self.motors, speeds, params.servo)
+            self.motors, _ = motor_step(
+                self.motors, drive, loads, dt, self.rng["motors"], self.bank
+            )
+            self.time_s += dt
+        # The next loop reads the sample taken at the end of this period, `latency` late: its
+        # stamp says so, and the supervisor judges its age.
+        self.sample_motors = self.motors.copy()
+        self.sample_time = self.time_s - latency
+        return worst, force_norm
+
+    def _spike(self, dt: float) -> float:
+        trocar = self.params.trocar
+        if self.time_s < self.spike_until:
+            return trocar.spike_force_n
+        if trocar.spike_rate_hz > 0.0 and self.rng["trocar"].random() < trocar.spike_rate_hz * dt:
+            self.spike_until = self.time_s + trocar.spike_duration_s
+            return trocar.spike_force_n
+        return 0.0
+
+
+def simulate(
+    spec: SimulationSpec, profile: MasterProfile, nominal: RobotModel | None = None
+) -> SimulationResult:
+    """Run the closed loop: enable, register at the trocar, insert to lambda, then the operator."""
+    nominal = nominal or RobotModel.nominal()
+    children = np.random.SeedSequence(spec.seed).spawn(len(STREAMS))
+    streams = {
+        name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)
+    }
+    plant = _Plant(
+        true_model(nominal.description, streams["geometry"], spec.plant.manufacturing_sigma_m),
+        spec.plant,
+        streams,
+    )
+    supervisor = SafetySupervisor(nominal, spec.supervisor)
+    period = spec.supervisor.loop_period_s
+    rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
+
+    def loop(master: tuple[float, ...], command: Command | None, operating: bool) -> None:
+        record = supervisor.step(
+            LoopInput(
+                time_s=plant.time_s,
+                encoders=plant.readings(),
+                master=master,
+                loop_time_s=period,
+                command=command,
+            )
+        )
+        worst, force = plant.run(record.command.targets_m, record.command.speeds_m_s, period)
+        rows["time_s"].append(record.time_s)
+        rows["mode"].append(record.mode.value)
+        rows["level"].append(record.level.value)
+        rows["measured_deviation_m"].append(record.d_rcm_m)
+        rows["true_deviation_m"].append(worst)
+        rows["vmax_scale"].append(record.vmax_scale)
+        rows["commanded_motors_m"].append(record.command.targets_m)
+        rows["measured_motors_m"].append([r.position_m for r in plant.readings()])
+        rows["trocar_force_n"].append(force)
+        rows["operating"].append(operating)
+        state["record"] = record
+
+    state: dict[str, object] = {}
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0)
+    loop(zero, Command.ENABLE, False)
+    loop(zero, Command.REGISTER, False)
+    depth_loops = (
+        int((1.0 - spec.lambda_ratio) * nominal.needle_length_m / (INSERTION_SPEED_M_S * period))
+        + 40
+    )
+    for _ in range(depth_loops):
+        record = state["record"]
+        if record.lambda_ratio <= spec.lambda_ratio + 1e-9:  # type: ignore[attr-defined]
+            break
+        loop((0.0, 0.0, -INSERTION_SPEED_M_S, 0.0, 0.0), None, False)
+    for _ in range(20):  # let the stick settle
+        loop(zero, None, False)
+    start = plant.time_s
+    operator = streams["operator"]
+    while plant.time_s - start < profile.duration_s:
+        loop(profile.master(plant.time_s - start, operator), None, True)
+
+    trace = LoopTrace(
+        time_s=np.array(rows["time_s"]),
+        mode=rows["mode"],
+        level=rows["level"],
+        measured_deviation_m=np.array(rows["measured_deviation_m"], dtype=float),
+        true_deviation_m=np.array(rows["true_deviation_m"]),
+        vmax_scale=np.array(rows["vmax_scale"]),
+        commanded_motors_m=np.array(rows["commanded_motors_m"]),
+        measured_motors_m=np.array(rows["measured_motors_m"]),
+        trocar_force_n=np.array(rows["trocar_force_n"]),
+        operating=np.array(rows["operating"]),
+    )
+    return SimulationResult(spec, trace, _summarise(trace))
+
+
+def _summarise(trace: LoopTrace) -> SimulationSummary:
+    operating = trace.operating
+    true = np.where(operating, trace.true_deviation_m, -np.inf)
+    measured = np.where(
+        operating & np.isfinite(trace.measured_deviation_m), trace.measured_deviation_m, -np.inf
+    )
+    worst_true = int(np.argmax(true))
+    worst_measured = int(np.argmax(measured))
+    estops = [i for i, level in enumerate(trace.level) if level == SafetyLevel.ESTOP.value]
+    return SimulationSummary(
+        worst_true_deviation_m=float(max(true[worst_true], 0.0)),
+        worst_true_time_s=float(trace.time_s[worst_true]),
+        worst_measured_deviation_m=float(max(measured[worst_measured], 0.0)),
+        worst_measured_time_s=float(trace.time_s[worst_measured]),
+        estop_time_s=float(trace.time_s[estops[0]]) if estops else None,
+        final_mode=trace.mode[-1] if trace.mode else Mode.IDLE.value,
+        final_level=trace.level[-1] if trace.level else SafetyLevel.NORMAL.value,
+        simulated_s=float(trace.time_s[-1] - trace.time_s[0]) if len(trace.time_s) else 0.0,
+        loops=len(trace.time_s),
+    )
+
+
+__all__ = [
+    "DEFAULT_SUBSTEP_HZ",
+    "REFERENCE_SUBSTEP_HZ",
+    "LoopTrace",
+    "MasterProfile",
+    "PlantParams",
+    "SimulationResult",
+    "SimulationSpec",
+    "SimulationSummary",
+    "simulate",
+]

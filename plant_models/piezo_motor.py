@@ -1,0 +1,151 @@
+"""Stick-slip piezo motors: speed under load, step noise, slip, asymmetry, guide friction.
+
+The five motors are simulated together as a bank (arrays of five). A motor advances by
+stick-slip steps; its speed falls linearly with the load opposing it and is zero at stall
+(SPEC §6), varies from step to step (``step_noise``), differs by direction (``asymmetry``) and
+from unit to unit (sampled once per run). Guide friction of Stribeck shape adds to the opposing
+load while moving. A load beyond the holding force (1.1 x stall [lit]) makes the motor slip
+backwards, driven or not.
+
+:func:`motor_step` is a pure step function ``(positions, drive, load, dt, rng, bank) ->
+(positions, velocities)``: the servo decides the wanted velocity ``drive``, the motor delivers
+what its load allows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety_core.robot_description import RobotDescription
+from safety_core.validation import require_in_range, require_non_negative, require_positive
+
+MOTORS = 5
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class PiezoMotorParams:
+    """Nominal motor behaviour and its spread [assumed/lit, SPEC §6]."""
+
+    step_noise: float = 0.07
+    """Relative step-to-step variation of the step size (5-10 % [lit])."""
+    step_rate_hz: float = 10_000.0
+    """Stick-slip steps per second at full speed (sets how step noise averages over a loop)."""
+    backward_ratio: float = 0.92
+    """Backward speed relative to forward: the direction asymmetry."""
+    unit_spread: float = 0.03
+    """Relative unit-to-unit spread (1 sigma) of speed, stall force and asymmetry."""
+    slip_speed_m_s_per_n: float = 5.0e-3
+    """Backward slip speed per newton of load beyond the holding force."""
+    coulomb_friction_n: float = 0.05
+    static_friction_n: float = 0.08
+    stribeck_speed_m_s: float = 0.5e-3
+    viscous_friction_n_s_m: float = 2.0
+
+    def __post_init__(self) -> None:
+        require_in_range("step_noise", self.step_noise, 0.0, 0.5)
+        require_positive("step_rate_hz", self.step_rate_hz)
+        require_in_range("backward_ratio", self.backward_ratio, 0.1, 1.0)
+        require_in_range("unit_spread", self.unit_spread, 0.0, 0.3)
+        require_non_negative("slip_speed_m_s_per_n", self.slip_speed_m_s_per_n)
+        require_non_negative("coulomb_friction_n", self.coulomb_friction_n)
+        require_non_negative("static_friction_n", self.static_friction_n)
+        require_positive("stribeck_speed_m_s", self.stribeck_speed_m_s)
+        require_non_negative("viscous_friction_n_s_m", self.viscous_friction_n_s_m)
+
+
+@dataclass(frozen=True, slots=True)
+class MotorBank:
+    """The five motors of one run: nominal data with this unit's variation applied."""
+
+    unloaded_speed_m_s: np.ndarray
+    stall_force_n: np.ndarray
+    holding_force_n: np.ndarray
+    backward_ratio: np.ndarray
+    params: PiezoMotorParams
+
+    @classmethod
+    def sample(
+        cls, description: RobotDescription, params: PiezoMotorParams, rng: np.random.Generator
+    ) -> MotorBank:
+        """This run's motors: the description's nominal values, each varied by unit_spread."""
+        spread = params.unit_spread
+
+        def varied(values: np.ndarray) -> np.ndarray:
+            return values * np.clip(1.0 + spread * rng.standard_normal(MOTORS), 0.5, 1.5)
+
+        speed = np.array([m.unloaded_speed_m_s for m in description.motors])
+        stall = np.array([m.stall_force_n for m in description.motors])
+        holding = np.array([m.holding_force_ratio for m in description.motors]) * stall
+        stall_varied = varied(stall)
+        return cls(
+            unloaded_speed_m_s=varied(speed),
+            stall_force_n=stall_varied,
+            holding_force_n=holding * stall_varied / stall,
+            backward_ratio=np.clip(varied(np.full(MOTORS, params.backward_ratio)), 0.1, 1.0),
+            params=params,
+        )
+
+    @classmethod
+    def nominal(cls, description: RobotDescription, params: PiezoMotorParams) -> MotorBank:
+        """The motors without unit-to-unit variation."""
+        stall = np.array([m.stall_force_n for m in description.motors])
+        return cls(
+            unloaded_speed_m_s=np.array([m.unloaded_speed_m_s for m in description.motors]),
+            stall_force_n=stall,
+            holding_force_n=np.array([m.holding_force_ratio for m in description.motors]) * stall,
+            backward_ratio=np.full(MOTORS, params.backward_ratio),
+            params=params,
+        )
+
+
+def friction_force_n(velocity_m_s: np.ndarray, params: PiezoMotorParams) -> np.ndarray:
+    """Stribeck guide friction opposing motion (magnitude; zero at rest)."""
+    speed = np.abs(velocity_m_s)
+    stribeck = params.coulomb_friction_n + (
+        params.static_friction_n - params.coulomb_friction_n
+    ) * np.exp(-((speed / params.stribeck_speed_m_s) ** 2))
+    return np.where(speed > 0.0, stribeck + params.viscous_friction_n_s_m * speed, 0.0)
+
+
+def available_speed_m_s(direction: np.ndarray, load_n: np.ndarray, bank: MotorBank) -> np.ndarray:
+    """Top speed in ``direction`` (+1/-1) against axial ``load_n`` (positive along +axis).
+
+    The load opposing the motion (plus guide friction at speed) slows the motor linearly to
+    zero at stall; a load helping the motion does not speed the steps up.
+    """
+    unloaded = bank.unloaded_speed_m_s * np.where(direction >= 0.0, 1.0, bank.backward_ratio)
+    opposing = np.maximum(0.0, -direction * load_n)
+    friction = friction_force_n(unloaded, bank.params)
+    return unloaded * np.clip(1.0 - (opposing + friction) / bank.stall_force_n, 0.0, 1.0)
+
+
+def motor_step(
+    positions_m: np.ndarray,
+    drive_m_s: np.ndarray,
+    load_n: np.ndarray,
+    dt_s: float,
+    rng: np.random.Generator,
+    bank: MotorBank,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance the motors by ``dt_s`` asked to move at ``drive_m_s`` against ``load_n``.
+
+    Returns the new positions and the velocities actually achieved.
+    """
+    direction = np.sign(drive_m_s)
+    speed = np.minimum(np.abs(drive_m_s), available_speed_m_s(direction, load_n, bank))
+    # Step-to-step noise averages over the steps taken in dt: relative sd / sqrt(steps).
+    steps = np.maximum(1.0, speed / bank.unloaded_speed_m_s * bank.params.step_rate_hz * dt_s)
+    noise = bank.params.step_noise / np.sqrt(steps)
+    velocity = direction * speed * np.maximum(0.0, 1.0 + noise * rng.standard_normal(MOTORS))
+    slipping = np.abs(load_n) > bank.holding_force_n
+    slip = np.where(
+        slipping,
+        np.sign(load_n)
+        * (np.abs(load_n) - bank.holding_force_n)
+        * bank.params.slip_speed_m_s_per_n,
+        0.0,
+    )
+    velocity = np.where(slipping, slip, velocity)
+    return positions_m + velocity * dt_s, velocity

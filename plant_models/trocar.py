@@ -1,0 +1,109 @@
+"""Trocar and sclera: the forces on the needle where it passes through the eye wall (SPEC §6).
+
+The trocar sits in the sclera. Where the needle passes it:
+
+* a **lateral spring**: the needle axis offset from the trocar point by ``d`` is pushed back
+  with ``k * d`` (sclera 50-200 mN/mm [assumed]);
+* **axial drag**: sliding through the trocar costs a Coulomb force (5-50 mN [assumed]), more
+  (static friction) near rest, with occasional stick spikes; the paper attributes its robot's
+  0.39 mm deviation to this drag (Fig. 11).
+
+The force acts on the needle at the point nearest the trocar and reaches the joints through the
+transposed Jacobian of that point and the motors through the transmission, where it slows or
+stalls them. No force acts while the tip is outside the eye.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety_core.kinematics import KinematicsWorkspace
+from safety_core.validation import ConfigError, require_non_negative
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class TrocarParams:
+    enabled: bool = True
+    lateral_stiffness_n_per_m: float = 100.0
+    """100 mN/mm, mid-range of 50-200 mN/mm."""
+    axial_coulomb_n: float = 0.02
+    axial_static_n: float = 0.035
+    stick_speed_m_s: float = 20.0e-6
+    """Below this sliding speed the drag is static friction (regularised)."""
+    spike_rate_hz: float = 1.0
+    spike_force_n: float = 0.03
+    spike_duration_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in (
+            "lateral_stiffness_n_per_m",
+            "axial_coulomb_n",
+            "axial_static_n",
+            "spike_rate_hz",
+            "spike_force_n",
+            "spike_duration_s",
+        ):
+            require_non_negative(name, getattr(self, name))
+        if self.stick_speed_m_s <= 0.0:
+            raise ConfigError("stick_speed_m_s", "must be > 0")
+
+
+@dataclass(frozen=True, slots=True)
+class TrocarContact:
+    """Where and how the trocar pushes the needle this instant."""
+
+    inside: bool
+    fraction_from_tip: float
+    """Contact point along the needle: 0 at the tip, 1 at the base."""
+    lateral_offset_m: np.ndarray
+    """Trocar point minus the nearest point of the needle axis (perpendicular to it)."""
+    force_n: np.ndarray
+    """Force on the needle at the contact point (world frame)."""
+
+
+def trocar_contact(
+    tip: np.ndarray,
+    base: np.ndarray,
+    trocar: np.ndarray,
+    axial_speed_m_s: float,
+    spike_n: float,
+    params: TrocarParams,
+) -> TrocarContact:
+    """The contact for a needle from ``tip`` to ``base`` sliding at ``axial_speed_m_s``
+    (positive = deeper) through a trocar at ``trocar``, with a stick spike of ``spike_n``."""
+    axis = base - tip
+    length = math.sqrt(float(axis @ axis))
+    unit = axis / length
+    along = float((trocar - tip) @ unit)
+    nearest = tip + along * unit
+    offset = trocar - nearest
+    fraction = along / length
+    inside = params.enabled and 0.0 < fraction <= 1.0
+    if not inside:
+        return TrocarContact(False, fraction, offset, np.zeros(3))
+    lateral = params.lateral_stiffness_n_per_m * offset
+    if abs(axial_speed_m_s) >= params.stick_speed_m_s:
+        magnitude = params.axial_coulomb_n
+    else:
+        magnitude = params.axial_static_n * abs(axial_speed_m_s) / params.stick_speed_m_s
+    drag = -math.copysign(magnitude + spike_n, axial_speed_m_s) if axial_speed_m_s else 0.0
+    # Deeper = towards the tip = -unit; the drag opposes the sliding.
+    force = lateral + drag * (-unit)
+    return TrocarContact(True, fraction, offset, force)
+
+
+def motor_loads_n(
+    workspace: KinematicsWorkspace, q: np.ndarray, motors_m: np.ndarray, contact: TrocarContact
+) -> np.ndarray:
+    """Axial load on each motor from the trocar force: J_c^T F through the transmission."""
+    if not contact.inside:
+        return np.zeros(5)
+    _, _, jac = workspace.needle_points_and_jacobian(q)
+    s = contact.fraction_from_tip
+    contact_jacobian = (1.0 - s) * jac[:3] + s * jac[3:]
+    joint_torques = contact_jacobian.T @ contact.force_n
+    transmission = workspace.model.transmission
+    return transmission.joint_jacobian(motors_m).T @ joint_torques
