@@ -25,7 +25,7 @@ import numpy as np
 
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
-from plant_models.piezo_motor import MotorBank, PiezoMotorParams, motor_step
+from plant_models.piezo_motor import MotorBank, PiezoMotorParams, motor_step, step_noise_factors
 from plant_models.servo import ServoParams, servo_drive
 from plant_models.trocar import TrocarParams, motor_loads_n, trocar_contact
 from plant_models.true_geometry import MANUFACTURING_SIGMA_M, true_model
@@ -35,7 +35,7 @@ from safety_core.safety_states import Command, Mode, SafetyLevel
 from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
 from safety_core.validation import ConfigError, require_in_range, require_non_negative
 
-DEFAULT_SUBSTEP_HZ = 1_000.0
+DEFAULT_SUBSTEP_HZ = 2_000.0
 REFERENCE_SUBSTEP_HZ = 10_000.0
 INSERTION_SPEED_M_S = 1.0e-3
 STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator")
@@ -135,7 +135,7 @@ class _Plant:
         tip, _ = self.workspace.needle_points(model.home_q)
         self.trocar_rest = tip.copy()
         self.time_s = 0.0
-        self.spike_until = -math.inf
+        self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
         self.sample_motors = self.motors.copy()
         self.sample_time = 0.0
@@ -155,6 +155,9 @@ class _Plant:
         latency = params.encoders.latency_s
         worst = 0.0
         force_norm = 0.0
+        # This loop's random draws, independent of the sub-step count (the fidelity).
+        factors = step_noise_factors(speeds, period_s, self.rng["motors"], self.bank)
+        self._draw_spike(period_s)
         for _ in range(substeps):
             q = self.model.transmission.joints_from_motors(self.motors)
             tip, base = self.workspace.needle_points(q)
@@ -163,16 +166,18 @@ class _Plant:
             along = float((trocar - tip) @ unit)
             axial = 0.0 if self.previous_along is None else (along - self.previous_along) / dt
             self.previous_along = along
-            spike = self._spike(dt)
+            spike = (
+                self.params.trocar.spike_force_n
+                if (self.spike_from <= self.time_s < self.spike_until)
+                else 0.0
+            )
             contact = trocar_contact(tip, base, trocar, axial, spike, params.trocar)
             if contact.inside:
                 worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
             loads = motor_loads_n(self.workspace, q, self.motors, contact)
             force_norm = float(np.linalg.norm(contact.force_n))
-            drive = servo_drive(targets, self.motors, speeds, params.servo)
-            self.motors, _ = motor_step(
-                self.motors, drive, loads, dt, self.rng["motors"], self.bank
-            )
+            drive = servo_drive(targets, self.motors, speeds, dt, params.servo)
+            self.motors, _ = motor_step(self.motors, drive, loads, dt, factors, self.bank)
             self.time_s += dt
         # The next loop reads the sample taken at the end of this period, `latency` late: its
         # stamp says so, and the supervisor judges its age.
@@ -180,14 +185,13 @@ class _Plant:
         self.sample_time = self.time_s - latency
         return worst, force_norm
 
-    def _spike(self, dt: float) -> float:
+    def _draw_spike(self, period_s: float) -> None:
+        """A stick spike starts within this loop with probability rate x period."""
         trocar = self.params.trocar
-        if self.time_s < self.spike_until:
-            return trocar.spike_force_n
-        if trocar.spike_rate_hz > 0.0 and self.rng["trocar"].random() < trocar.spike_rate_hz * dt:
-            self.spike_until = self.time_s + trocar.spike_duration_s
-            return trocar.spike_force_n
-        return 0.0
+        draw = self.rng["trocar"].random(2)
+        if self.time_s >= self.spike_until and draw[0] < trocar.spike_rate_hz * period_s:
+            self.spike_from = self.time_s + draw[1] * period_s
+            self.spike_until = self.spike_from + trocar.spike_duration_s
 
 
 def simulate(

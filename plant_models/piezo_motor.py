@@ -7,9 +7,9 @@ from unit to unit (sampled once per run). Guide friction of Stribeck shape adds 
 load while moving. A load beyond the holding force (1.1 x stall [lit]) makes the motor slip
 backwards, driven or not.
 
-:func:`motor_step` is a pure step function ``(positions, drive, load, dt, rng, bank) ->
+:func:`motor_step` is a pure step function ``(positions, drive, load, dt, factors, bank) ->
 (positions, velocities)``: the servo decides the wanted velocity ``drive``, the motor delivers
-what its load allows.
+what its load allows; ``factors`` are this loop's step-noise draws (:func:`step_noise_factors`).
 """
 
 from __future__ import annotations
@@ -121,24 +121,40 @@ def available_speed_m_s(direction: np.ndarray, load_n: np.ndarray, bank: MotorBa
     return unloaded * np.clip(1.0 - (opposing + friction) / bank.stall_force_n, 0.0, 1.0)
 
 
+def step_noise_factors(
+    speeds_m_s: np.ndarray, duration_s: float, rng: np.random.Generator, bank: MotorBank
+) -> np.ndarray:
+    """Speed factors for the steps each motor takes over ``duration_s`` at ``speeds_m_s``.
+
+    The step-to-step variation averages over the steps taken, so its relative spread is
+    ``step_noise / sqrt(steps)``. Drawn once per control loop, so that the sample path does not
+    depend on how finely the servo sub-steps are integrated.
+    """
+    steps = np.maximum(
+        1.0, np.abs(speeds_m_s) / bank.unloaded_speed_m_s * bank.params.step_rate_hz * duration_s
+    )
+    spread = bank.params.step_noise / np.sqrt(steps)
+    return np.maximum(0.0, 1.0 + spread * rng.standard_normal(MOTORS))
+
+
 def motor_step(
     positions_m: np.ndarray,
     drive_m_s: np.ndarray,
     load_n: np.ndarray,
     dt_s: float,
-    rng: np.random.Generator,
+    speed_factors: np.ndarray,
     bank: MotorBank,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Advance the motors by ``dt_s`` asked to move at ``drive_m_s`` against ``load_n``.
+    """Advance the motors by ``dt_s`` asked to move at ``drive_m_s`` against ``load_n``, their
+    steps ``speed_factors`` of nominal (:func:`step_noise_factors`).
 
     Returns the new positions and the velocities actually achieved.
     """
     direction = np.sign(drive_m_s)
-    speed = np.minimum(np.abs(drive_m_s), available_speed_m_s(direction, load_n, bank))
-    # Step-to-step noise averages over the steps taken in dt: relative sd / sqrt(steps).
-    steps = np.maximum(1.0, speed / bank.unloaded_speed_m_s * bank.params.step_rate_hz * dt_s)
-    noise = bank.params.step_noise / np.sqrt(steps)
-    velocity = direction * speed * np.maximum(0.0, 1.0 + noise * rng.standard_normal(MOTORS))
+    speed = np.minimum(
+        np.abs(drive_m_s), available_speed_m_s(direction, load_n, bank) * speed_factors
+    )
+    velocity = direction * speed
     slipping = np.abs(load_n) > bank.holding_force_n
     slip = np.where(
         slipping,

@@ -10,6 +10,7 @@ distance, motors that are not slowed by load stay synchronised along the motor-s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,8 +33,17 @@ class ServoParams:
 
 
 def servo_drive(
-    targets_m: np.ndarray, positions_m: np.ndarray, speeds_m_s: np.ndarray, params: ServoParams
+    targets_m: np.ndarray,
+    positions_m: np.ndarray,
+    speeds_m_s: np.ndarray,
+    dt_s: float,
+    params: ServoParams,
 ) -> np.ndarray:
-    """The velocity the servo asks of each motor this servo tick."""
-    wanted = params.position_gain_per_s * (targets_m - positions_m)
-    return np.clip(wanted, -speeds_m_s, speeds_m_s)
+    """The velocity the servo asks of each motor for the next ``dt_s``.
+
+    Below saturation the continuous loop closes the error as ``exp(-gain t)``; the drive is the
+    constant velocity that does exactly that over ``dt_s``, so a coarser integration step gives
+    the same unloaded motion as the FPGA's own 10 kHz (only the load updates get coarser).
+    """
+    closing = (1.0 - math.exp(-params.position_gain_per_s * dt_s)) / dt_s
+    return np.clip(closing * (targets_m - positions_m), -speeds_m_s, speeds_m_s)
