@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
@@ -27,6 +26,7 @@ from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
 from plant_models.piezo_motor import MotorBank, PiezoMotorParams, motor_step, step_noise_factors
 from plant_models.servo import ServoParams, servo_drive
+from plant_models.surgeon import MasterProfile
 from plant_models.trocar import TrocarParams, motor_loads_n, trocar_contact
 from plant_models.true_geometry import MANUFACTURING_SIGMA_M, true_model
 from safety_core.encoder_monitor import EncoderReading
@@ -39,15 +39,6 @@ DEFAULT_SUBSTEP_HZ = 2_000.0
 REFERENCE_SUBSTEP_HZ = 10_000.0
 INSERTION_SPEED_M_S = 1.0e-3
 STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator")
-
-
-class MasterProfile(Protocol):
-    """What the operator does with the joystick (plant_models.surgeon provides them)."""
-
-    @property
-    def duration_s(self) -> float: ...
-
-    def master(self, time_s: float, rng: np.random.Generator) -> tuple[float, ...]: ...
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
