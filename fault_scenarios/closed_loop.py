@@ -109,6 +109,10 @@ class SimulationResult:
     trace: LoopTrace
     summary: SimulationSummary
 
+    @property
+    def worst_true_deviation_m(self) -> float:
+        return self.summary.worst_true_deviation_m
+
 
 class _Plant:
     """The mutable world of one run."""

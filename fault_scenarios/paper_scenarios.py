@@ -1,0 +1,219 @@
+"""The paper's experiments as built-in scenarios (issue 4; the command line comes with issue 5).
+
+* ``paper-pivot-v1``: the 30-degree pivot of Figs. 9-10 (``lambda``, ``speed_deg_s``,
+  ``method`` = proposed | reference, ``trocar_drag`` = true | false).
+* ``paper-vessel-tracking-v1``: 90 s of vessel tracking on the eye (Fig. 11), ``operator`` =
+  robot (the closed loop, pivots below 6 deg/s, trocar drag) | human (the free-hand surgeon).
+* ``paper-loop-time-v1``: the loop-time test of Fig. 8 (``load`` = idle | busy): 50,000 modelled
+  loop times, and the real compute time of our safety core over ``measured_loops`` loops.
+
+The paper's pivot and vessel-tracking tests were ex vivo, so the eye does not breathe here; the
+fault scenarios of issue 5 switch eye motion on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fault_scenarios.closed_loop import PlantParams, SimulationResult, SimulationSpec, simulate
+from fault_scenarios.registry import Parameter, ScenarioSpec, register
+from plant_models.eye_motion import EyeMotionParams
+from plant_models.loop_timing import LoopTimingParams, sample_compute_times, sample_loop_periods
+from plant_models.surgeon import (
+    FreeHandParams,
+    FreeHandSurgeon,
+    PivotProfile,
+    PivotProfileParams,
+    VesselTrackingParams,
+    VesselTrackingProfile,
+)
+from plant_models.trocar import TrocarParams
+from safety_core.encoder_monitor import EncoderReading
+from safety_core.kinematics import RobotModel
+from safety_core.safety_states import Command
+from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
+
+EX_VIVO_EYE = EyeMotionParams(scale=0.0)
+NO_DRAG = TrocarParams(
+    lateral_stiffness_n_per_m=0.0, axial_coulomb_n=0.0, axial_static_n=0.0, spike_force_n=0.0
+)
+VESSEL_TRACKING_LAMBDA = 0.7
+
+
+def _supervisor(method: str) -> SupervisorParams:
+    return (
+        SupervisorParams() if method == "proposed" else SupervisorParams.reference_configuration()
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PaperPivot:
+    lambda_ratio: float
+    speed_deg_s: float
+    method: str
+    trocar_drag: bool
+
+    def run(self, seed: int) -> SimulationResult:
+        plant = PlantParams(eye=EX_VIVO_EYE, trocar=TrocarParams() if self.trocar_drag else NO_DRAG)
+        spec = SimulationSpec(
+            supervisor=_supervisor(self.method),
+            plant=plant,
+            lambda_ratio=self.lambda_ratio,
+            seed=seed,
+        )
+        return simulate(spec, PivotProfile(PivotProfileParams(rate_deg_s=self.speed_deg_s)))
+
+
+@dataclass(frozen=True, slots=True)
+class FreeHandResult:
+    """The human baseline: the needle's lateral offset at the trocar, held by hand."""
+
+    worst_true_deviation_m: float
+    worst_time_s: float
+    simulated_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class PaperVesselTracking:
+    operator: str
+    duration_s: float = 90.0
+
+    def run(self, seed: int) -> SimulationResult | FreeHandResult:
+        if self.operator == "human":
+            rng = np.random.default_rng(np.random.SeedSequence(seed))
+            surgeon = FreeHandSurgeon(FreeHandParams(), rng)
+            times = np.arange(0.0, self.duration_s, 0.002)
+            offsets = np.linalg.norm(surgeon.offsets_m(times), axis=1)
+            worst = int(np.argmax(offsets))
+            return FreeHandResult(float(offsets[worst]), float(times[worst]), self.duration_s)
+        plant = PlantParams(eye=EX_VIVO_EYE)
+        spec = SimulationSpec(plant=plant, lambda_ratio=VESSEL_TRACKING_LAMBDA, seed=seed)
+        profile_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+        profile = VesselTrackingProfile(
+            VesselTrackingParams(duration_s=self.duration_s), profile_rng
+        )
+        return simulate(spec, profile)
+
+
+@dataclass(frozen=True, slots=True)
+class LoopTimeResult:
+    load: str
+    modelled_compute_s: np.ndarray
+    modelled_periods_s: np.ndarray
+    measured_compute_s: np.ndarray = field(compare=False)
+    """Real wall-clock compute time of our safety core (machine-dependent, not replayable)."""
+    worst_true_deviation_m: float = 0.0
+
+    def figures_ms(self) -> dict[str, float]:
+        def stats(values: np.ndarray) -> tuple[float, float, float]:
+            return (
+                float(np.percentile(values, 50)) * 1e3,
+                float(np.percentile(values, 99)) * 1e3,
+                float(values.max()) * 1e3,
+            )
+
+        model = stats(self.modelled_compute_s)
+        real = stats(self.measured_compute_s)
+        return {
+            "modelled_p50_ms": model[0],
+            "modelled_p99_ms": model[1],
+            "modelled_max_ms": model[2],
+            "measured_p50_ms": real[0],
+            "measured_p99_ms": real[1],
+            "measured_max_ms": real[2],
+            "period_min_ms": float(self.modelled_periods_s.min()) * 1e3,
+            "period_max_ms": float(self.modelled_periods_s.max()) * 1e3,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class PaperLoopTime:
+    load: str
+    loops: int = 50_000
+    measured_loops: int = 2_000
+
+    def run(self, seed: int) -> LoopTimeResult:
+        rng = np.random.default_rng(np.random.SeedSequence(seed))
+        params = LoopTimingParams()
+        compute = sample_compute_times(self.load, self.loops, rng, params)
+        periods = sample_loop_periods(self.loops, rng, params)
+        return LoopTimeResult(self.load, compute, periods, self._measure())
+
+    def _measure(self) -> np.ndarray:
+        """Time our supervisor's loop on this machine: still stick (idle) or a pivot (busy)."""
+        model = RobotModel.nominal()
+        supervisor = SafetySupervisor(model)
+        motors = model.transmission.motors_from_joints(model.home_q)
+        period = LoopTimingParams().period_s
+        master = (0.0, 0.0, 0.0, 0.0, 0.2 if self.load == "busy" else 0.0)
+        durations = np.empty(self.measured_loops)
+        now = 0.0
+        for index in range(-2, self.measured_loops):
+            command = {-2: Command.ENABLE, -1: Command.REGISTER}.get(index)
+            readings = [EncoderReading(float(p), now) for p in motors]
+            loop = LoopInput(
+                time_s=now,
+                encoders=readings,
+                master=master if index >= 0 else (0.0,) * 5,
+                loop_time_s=period,
+                command=command,
+            )
+            start = time.perf_counter()
+            record = supervisor.step(loop)
+            elapsed = time.perf_counter() - start
+            motors = record.command.targets_m
+            now += period
+            if index >= 0:
+                durations[index] = elapsed
+            if index == self.measured_loops // 2:
+                master = tuple(-v for v in master)
+        return durations
+
+
+register(
+    ScenarioSpec(
+        id="paper-pivot-v1",
+        entry_point=lambda **p: PaperPivot(
+            p["lambda"], p["speed_deg_s"], p["method"], p["trocar_drag"]
+        ),
+        parameters={
+            "lambda": Parameter(1.0, (0.05, 1.0), "RCM ratio (1 = RCM at the tip)", is_range=True),
+            "speed_deg_s": Parameter(12.0, (0.5, 30.0), "pivot rate", is_range=True),
+            "method": Parameter(
+                "proposed",
+                ("proposed", "reference"),
+                "reference: no step-size decrease, no Vmax reset, no d_rcm e-stop",
+            ),
+            "trocar_drag": Parameter(True, (True, False), "trocar spring and drag on the needle"),
+        },
+        doc="The paper's 30-degree pivot (Figs. 9-10) through the closed loop.",
+        tags=("paper",),
+    )
+)
+
+register(
+    ScenarioSpec(
+        id="paper-vessel-tracking-v1",
+        entry_point=lambda **p: PaperVesselTracking(p["operator"]),
+        parameters={
+            "operator": Parameter(
+                "robot", ("robot", "human"), "robot: the closed loop; human: the free-hand surgeon"
+            ),
+        },
+        doc="90 s of vessel tracking on the eye, robot against free hand (Fig. 11).",
+        tags=("paper",),
+    )
+)
+
+register(
+    ScenarioSpec(
+        id="paper-loop-time-v1",
+        entry_point=lambda **p: PaperLoopTime(p["load"]),
+        parameters={"load": Parameter("busy", ("idle", "busy"), "joystick still or moving")},
+        doc="The 50,000-loop loop-time test (Fig. 8): modelled loop times and our real compute.",
+        tags=("paper",),
+    )
+)
