@@ -50,7 +50,8 @@ def _build_parser() -> argparse.ArgumentParser:
         help="the paper's 30-degree pivot on an ideal plant; prints the worst RCM deviation",
         description="Pivot the needle about the registered RCM on an ideal plant (motors reach "
         "their targets exactly) and print the worst RCM error of Algorithm 1 for each lambda "
-        "and method. Exit 0 when every pivot completes with worst e_rcm within eps2, else 1.",
+        "and method. Exit 0 when every pivot completes and the proposed method's worst e_rcm is "
+        "within eps2, else 1.",
     )
     pivot.add_argument(
         "--lambda",
@@ -120,11 +121,12 @@ def _run_pivot(args: argparse.Namespace) -> int:
             )
             results.append(run_ideal_pivot(spec, model))
     tolerance = results[0].spec.controller_params.rcm_tolerance_m
-    ok = all(
-        r.completed
-        and r.worst_rcm_error_mid_m <= tolerance
-        and r.worst_rcm_error_end_m <= tolerance
+    # The reference method is reported, not judged: without the bench's correction it keeps
+    # every loop's Newton residual, which adds up over a pivot (SPEC §3 as printed).
+    ok = all(r.completed for r in results) and all(
+        r.worst_rcm_error_mid_m <= tolerance and r.worst_rcm_error_end_m <= tolerance
         for r in results
+        if r.spec.method == "proposed"
     )
     if args.json:
         payload = {

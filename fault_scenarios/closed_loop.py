@@ -17,6 +17,7 @@ for the geometry, the motors, the encoders, the trocar, the eye and the operator
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -33,11 +34,17 @@ from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import Command, Mode, SafetyLevel
 from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
-from safety_core.validation import ConfigError, require_in_range, require_non_negative
+from safety_core.validation import (
+    ConfigError,
+    require_choice,
+    require_in_range,
+    require_non_negative,
+)
 
 DEFAULT_SUBSTEP_HZ = 2_000.0
 REFERENCE_SUBSTEP_HZ = 10_000.0
 INSERTION_SPEED_M_S = 1.0e-3
+SETUPS = ("insert", "register")
 STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator")
 
 
@@ -63,11 +70,17 @@ class SimulationSpec:
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
     plant: PlantParams = field(default_factory=PlantParams)
     lambda_ratio: float = 1.0
-    """Insert the needle to this lambda (through the registered trocar) before the operator."""
+    """Where the RCM lies on the needle when the operator starts (see ``setup``)."""
+    setup: str = "insert"
+    """``insert``: register the tip at the trocar entrance (lambda 1) and insert the needle
+    through it to ``lambda_ratio``, as in surgery. ``register``: the trocar sits at the
+    ``lambda_ratio`` point of the needle and that point is registered, as in the paper's bench
+    pivots (Figs. 9-10), where lambda sets how far the RCM is from the robot."""
     seed: int = 0
 
     def __post_init__(self) -> None:
         require_in_range("lambda", self.lambda_ratio, 0.05, 1.0)
+        require_choice("setup", self.setup, SETUPS)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("seed", f"must be a non-negative integer, got {self.seed!r}")
 
@@ -118,7 +131,11 @@ class _Plant:
     """The mutable world of one run."""
 
     def __init__(
-        self, model: RobotModel, params: PlantParams, streams: dict[str, np.random.Generator]
+        self,
+        model: RobotModel,
+        params: PlantParams,
+        streams: dict[str, np.random.Generator],
+        trocar_lambda: float = 1.0,
     ) -> None:
         self.params = params
         self.model = model
@@ -127,8 +144,8 @@ class _Plant:
         self.bank = MotorBank.sample(model.description, params.motors, streams["motors"])
         self.motors = model.transmission.motors_from_joints(model.home_q)
         self.eye = EyeMotion.sample(params.eye, streams["eye"])
-        tip, _ = self.workspace.needle_points(model.home_q)
-        self.trocar_rest = tip.copy()
+        tip, base = self.workspace.needle_points(model.home_q)
+        self.trocar_rest = base - trocar_lambda * (base - tip)
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
@@ -198,12 +215,19 @@ def simulate(
     streams = {
         name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)
     }
+    bench = spec.setup == "register"
     plant = _Plant(
         true_model(nominal.description, streams["geometry"], spec.plant.manufacturing_sigma_m),
         spec.plant,
         streams,
+        trocar_lambda=spec.lambda_ratio if bench else 1.0,
     )
-    supervisor = SafetySupervisor(nominal, spec.supervisor)
+    supervisor_params = spec.supervisor
+    if bench:
+        supervisor_params = dataclasses.replace(
+            supervisor_params, registration_lambda=spec.lambda_ratio
+        )
+    supervisor = SafetySupervisor(nominal, supervisor_params)
     period = spec.supervisor.loop_period_s
     rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
 
@@ -238,7 +262,7 @@ def simulate(
         int((1.0 - spec.lambda_ratio) * nominal.needle_length_m / (INSERTION_SPEED_M_S * period))
         + 40
     )
-    for _ in range(depth_loops):
+    for _ in range(0 if bench else depth_loops):
         record = state["record"]
         if record.lambda_ratio <= spec.lambda_ratio + 1e-9:  # type: ignore[attr-defined]
             break

@@ -62,6 +62,7 @@ class PaperPivot:
             supervisor=_supervisor(self.method),
             plant=plant,
             lambda_ratio=self.lambda_ratio,
+            setup="register",
             seed=seed,
         )
         return simulate(spec, PivotProfile(PivotProfileParams(rate_deg_s=self.speed_deg_s)))

@@ -112,8 +112,13 @@ class RcmControllerParams:
 
     @classmethod
     def reference_method(cls, **overrides: object) -> RcmControllerParams:
-        """The paper's reference method: no step-size decrease."""
-        return cls(step_size_decrease=False, **overrides)  # type: ignore[arg-type]
+        """The paper's reference method: Algorithm 1 as SPEC §3 reads it, without the step-size
+        decrease, and without this bench's additions (the bounded deviation correction and the
+        motor-speed feasibility): each step moves the measured needle about its own RCM point,
+        so what a loop leaves behind stays."""
+        settings: dict[str, object] = {"step_size_decrease": False, "max_correction_m": 0.0}
+        settings.update(overrides)
+        return cls(**settings)  # type: ignore[arg-type]
 
 
 def _real(value: object) -> float | None:

@@ -50,10 +50,10 @@ from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsi
 from safety_core.needle_motion import NeedleMotion, StepOutcome
 from safety_core.oct_monitor import DepthTracker, OctMonitorParams, OctReading
 from safety_core.rcm_controller import RcmController, RcmControllerParams
-from safety_core.rcm_geometry import rcm_deviation, rcm_line_error
+from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
 from safety_core.safety_machine import CommandResult, SafetyStateMachine
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
-from safety_core.validation import require_int_in_range, require_positive
+from safety_core.validation import require_in_range, require_int_in_range, require_positive
 
 LOGGER = logging.getLogger(__name__)
 
@@ -78,11 +78,15 @@ class SupervisorParams:
     """Consecutive loops in which Algorithm 1 could not find a step that trip the e-stop."""
     out_of_eye_depth_m: float = 50.0e-6
     """A tip at most this far inside the trocar counts as out of the eye."""
+    registration_lambda: float = 1.0
+    """The needle point ``register`` takes as x_rcm: 1 is the tip, as in surgery (SPEC §2).
+    The paper's bench pivots (Figs. 9-10) registered points further up the needle."""
 
     def __post_init__(self) -> None:
         require_positive("loop_period_s", self.loop_period_s)
         require_int_in_range("ik_failure_streak", self.ik_failure_streak, 1, 10_000)
         require_positive("out_of_eye_depth_m", self.out_of_eye_depth_m)
+        require_in_range("registration_lambda", self.registration_lambda, 0.05, 1.0)
 
     @classmethod
     def reference_configuration(cls) -> SupervisorParams:
@@ -439,8 +443,9 @@ class SafetySupervisor:
         if command is Command.ENABLE and motors is not None:
             self._targets = motors.copy()
         elif command is Command.REGISTER and tip is not None:
-            self._x_rcm = tip.copy()
-            self._lambda = 1.0
+            lam = p.registration_lambda
+            self._x_rcm = np.array(rcm_point(lam, tip, seen.base))
+            self._lambda = lam
         elif command in (Command.TO_UNCONSTRAINED, Command.DISABLE):
             self._x_rcm = None
             self._lambda = 1.0
