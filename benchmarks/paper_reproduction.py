@@ -1,0 +1,85 @@
+"""The paper's RCM results beside the bench's: pivot sweeps, vessel tracking, loop time.
+
+Runs the built-in paper scenarios (``paper-pivot-v1`` over lambda x speed x method x trocar drag,
+``paper-vessel-tracking-v1`` robot and human, ``paper-loop-time-v1`` idle and busy) on a few
+seeds and prints each worst true RCM deviation next to the paper's figure (SPEC §8).
+
+    python benchmarks/paper_reproduction.py [--seeds 0,1,2] [--quick]
+
+``--quick`` runs one seed and only the 12 and 6 deg/s pivots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from fault_scenarios.registry import make
+
+PAPER = {
+    ("reference", 12.0): "5.5 mm (worst, Fig. 9)",
+    ("proposed", 12.0): "<= 1.0 mm every lambda",
+    ("proposed", 6.0): "< 0.1 mm expected below 6 deg/s",
+}
+
+
+def worst_mm(scenario: str, seeds: list[int], **parameters: object) -> float:
+    return (
+        max(make(scenario, **parameters).run(seed).worst_true_deviation_m for seed in seeds) * 1e3
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    seeds = [0] if args.quick else [int(s) for s in args.seeds.split(",")]
+    speeds = (6.0, 12.0) if args.quick else (3.0, 6.0, 9.0, 12.0)
+    start = time.perf_counter()
+    print(f"30-degree pivot, worst true deviation in mm over seeds {seeds}")
+    print(
+        f"{'method':<10} {'drag':<5} {'lambda':>6} "
+        + " ".join(f"{s:>6.0f}°/s" for s in speeds)
+        + "   paper"
+    )
+    for method in ("reference", "proposed"):
+        for drag in (True, False):
+            for lam in (1.0, 0.8, 0.6):
+                row = [
+                    worst_mm(
+                        "paper-pivot-v1",
+                        seeds,
+                        method=method,
+                        trocar_drag=drag,
+                        speed_deg_s=speed,
+                        **{"lambda": lam},
+                    )
+                    for speed in speeds
+                ]
+                paper = PAPER.get((method, 12.0), "") if drag else ""
+                print(
+                    f"{method:<10} {'yes' if drag else 'no':<5} {lam:>6.1f} "
+                    + " ".join(f"{v:>9.3f}" for v in row)
+                    + f"   {paper}"
+                )
+    robot = worst_mm("paper-vessel-tracking-v1", seeds[:1], operator="robot")
+    human = worst_mm("paper-vessel-tracking-v1", seeds, operator="human")
+    print(
+        f"vessel tracking, worst deviation: robot {robot:.3f} mm (paper 0.39), "
+        f"human {human:.3f} mm (paper 2.11)"
+    )
+    for load in ("idle", "busy"):
+        figures = make("paper-loop-time-v1", load=load).run(seeds[0]).figures_ms()
+        print(
+            f"loop time {load}: modelled p99 {figures['modelled_p99_ms']:.2f} ms, max "
+            f"{figures['modelled_max_ms']:.2f} ms (paper < 14 ms); our compute p50 "
+            f"{figures['measured_p50_ms']:.3f} ms, p99 {figures['measured_p99_ms']:.3f} ms"
+        )
+    print(f"({time.perf_counter() - start:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
