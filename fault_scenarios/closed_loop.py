@@ -164,15 +164,17 @@ class _Plant:
         params = self.params
         substeps = max(1, round(period_s * params.substep_hz))
         dt = period_s / substeps
-        latency = params.encoders.latency_s
+        latency = min(params.encoders.latency_s, period_s)
         worst = 0.0
         force_norm = 0.0
         # This loop's random draws, independent of the sub-step count (the fidelity).
         factors = step_noise_factors(speeds, period_s, self.rng["motors"], self.bank)
         self._draw_spike(period_s)
+        transmission = self.model.transmission
+        sample_at = self.time_s + period_s - latency
         for _ in range(substeps):
-            q = self.model.transmission.joints_from_motors(self.motors)
-            tip, base = self.workspace.needle_points(q)
+            q = transmission.joints_from_motors(self.motors)
+            tip, base, jacobian = self.workspace.needle_points_and_jacobian(q)
             trocar = self.trocar_point(self.time_s)
             unit = (base - tip) / np.linalg.norm(base - tip)
             along = float((trocar - tip) @ unit)
@@ -186,15 +188,15 @@ class _Plant:
             contact = trocar_contact(tip, base, trocar, axial, spike, params.trocar)
             if contact.inside:
                 worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
-            loads = motor_loads_n(self.workspace, q, self.motors, contact)
+            loads = motor_loads_n(jacobian, self.motors, contact, transmission)
             force_norm = float(np.linalg.norm(contact.force_n))
             drive = servo_drive(targets, self.motors, speeds, dt, params.servo)
             self.motors, _ = motor_step(self.motors, drive, loads, dt, factors, self.bank)
             self.time_s += dt
-        # The next loop reads the sample taken at the end of this period, `latency` late: its
-        # stamp says so, and the supervisor judges its age.
-        self.sample_motors = self.motors.copy()
-        self.sample_time = self.time_s - latency
+            if self.time_s <= sample_at + 1e-12:
+                # The encoder sample the next loop reads: the last one `latency` before it.
+                self.sample_motors = self.motors.copy()
+                self.sample_time = self.time_s
         return worst, force_norm
 
     def _draw_spike(self, period_s: float) -> None:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safety_core.kinematics import KinematicsWorkspace
+from safety_core.transmission import Transmission
 from safety_core.validation import ConfigError, require_non_negative
 
 
@@ -96,14 +96,19 @@ def trocar_contact(
 
 
 def motor_loads_n(
-    workspace: KinematicsWorkspace, q: np.ndarray, motors_m: np.ndarray, contact: TrocarContact
+    stacked_jacobian: np.ndarray,
+    motors_m: np.ndarray,
+    contact: TrocarContact,
+    transmission: Transmission,
 ) -> np.ndarray:
-    """Axial load on each motor from the trocar force: J_c^T F through the transmission."""
+    """Axial load on each motor from the trocar force: J_c^T F through the transmission.
+
+    ``stacked_jacobian`` is the 6x5 [J_tip; J_base] at the current joints; the contact point's
+    Jacobian interpolates them (points of one rigid body).
+    """
     if not contact.inside:
         return np.zeros(5)
-    _, _, jac = workspace.needle_points_and_jacobian(q)
     s = contact.fraction_from_tip
-    contact_jacobian = (1.0 - s) * jac[:3] + s * jac[3:]
+    contact_jacobian = (1.0 - s) * stacked_jacobian[:3] + s * stacked_jacobian[3:]
     joint_torques = contact_jacobian.T @ contact.force_n
-    transmission = workspace.model.transmission
     return transmission.joint_jacobian(motors_m).T @ joint_torques
