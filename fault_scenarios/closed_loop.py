@@ -146,6 +146,7 @@ class _Plant:
         self.eye = EyeMotion.sample(params.eye, streams["eye"])
         tip, base = self.workspace.needle_points(model.home_q)
         self.trocar_rest = base - trocar_lambda * (base - tip)
+        self.cannula_axis = (base - tip) / np.linalg.norm(base - tip)
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
@@ -185,7 +186,9 @@ class _Plant:
                 if (self.spike_from <= self.time_s < self.spike_until)
                 else 0.0
             )
-            contact = trocar_contact(tip, base, trocar, axial, spike, params.trocar)
+            contact = trocar_contact(
+                tip, base, trocar, axial, spike, params.trocar, self.cannula_axis
+            )
             if contact.inside:
                 worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
             loads = motor_loads_n(jacobian, self.motors, contact, transmission)

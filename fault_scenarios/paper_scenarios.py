@@ -38,7 +38,11 @@ from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
 
 EX_VIVO_EYE = EyeMotionParams(scale=0.0)
 NO_DRAG = TrocarParams(
-    lateral_stiffness_n_per_m=0.0, axial_coulomb_n=0.0, axial_static_n=0.0, spike_force_n=0.0
+    lateral_stiffness_n_per_m=0.0,
+    axial_coulomb_n=0.0,
+    axial_static_n=0.0,
+    spike_force_n=0.0,
+    tilt_stiffness_n_m_per_rad=0.0,
 )
 VESSEL_TRACKING_LAMBDA = 0.7
 

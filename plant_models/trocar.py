@@ -6,7 +6,9 @@ The trocar sits in the sclera. Where the needle passes it:
   with ``k * d`` (sclera 50-200 mN/mm [assumed]);
 * **axial drag**: sliding through the trocar costs a Coulomb force (5-50 mN [assumed]), more
   (static friction) near rest, with occasional stick spikes; the paper attributes its robot's
-  0.39 mm deviation to this drag (Fig. 11).
+  0.39 mm deviation to this drag (Fig. 11);
+* **tilt resistance**: the trocar is a cannula, not a point; pivoting the needle tilts it in the
+  sclera, which pushes back with a couple proportional to the tilt.
 
 The force acts on the needle at the point nearest the trocar and reaches the joints through the
 transposed Jacobian of that point and the motors through the transmission, where it slows or
@@ -16,7 +18,7 @@ stalls them. No force acts while the tip is outside the eye.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,9 +38,15 @@ class TrocarParams:
     spike_rate_hz: float = 1.0
     spike_force_n: float = 0.03
     spike_duration_s: float = 0.05
+    tilt_stiffness_n_m_per_rad: float = 1.5e-3
+    """The sclera resists tilting the cannula: 0.1 N at each end of a 4 mm cannula for a 15-degree
+    pivot, inside the 10-150 mN tool-sclera forces of the literature [assumed]."""
+    cannula_length_m: float = 4.0e-3
 
     def __post_init__(self) -> None:
         for name in (
+            "tilt_stiffness_n_m_per_rad",
+            "cannula_length_m",
             "lateral_stiffness_n_per_m",
             "axial_coulomb_n",
             "axial_static_n",
@@ -62,6 +70,11 @@ class TrocarContact:
     """Trocar point minus the nearest point of the needle axis (perpendicular to it)."""
     force_n: np.ndarray
     """Force on the needle at the contact point (world frame)."""
+    couple_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """The cannula's restoring couple: +this force half a cannula towards the base, minus it
+    half a cannula towards the tip."""
+    couple_half_fraction: float = 0.0
+    """Half the cannula length as a fraction of the needle's operative length."""
 
 
 def trocar_contact(
@@ -71,9 +84,12 @@ def trocar_contact(
     axial_speed_m_s: float,
     spike_n: float,
     params: TrocarParams,
+    cannula_axis: np.ndarray | None = None,
 ) -> TrocarContact:
     """The contact for a needle from ``tip`` to ``base`` sliding at ``axial_speed_m_s``
-    (positive = deeper) through a trocar at ``trocar``, with a stick spike of ``spike_n``."""
+    (positive = deeper) through a trocar at ``trocar``, with a stick spike of ``spike_n``;
+    ``cannula_axis`` (unit, tip to base) is the cannula's rest direction, None for no tilt
+    resistance."""
     axis = base - tip
     length = math.sqrt(float(axis @ axis))
     unit = axis / length
@@ -92,7 +108,17 @@ def trocar_contact(
     drag = -math.copysign(magnitude + spike_n, axial_speed_m_s) if axial_speed_m_s else 0.0
     # Deeper = towards the tip = -unit; the drag opposes the sliding.
     force = lateral + drag * (-unit)
-    return TrocarContact(True, fraction, offset, force)
+    couple = np.zeros(3)
+    if cannula_axis is not None and params.tilt_stiffness_n_m_per_rad > 0.0:
+        # Restoring moment k * phi about c x u; a couple of +-F half a cannula either side.
+        normal = np.cross(cannula_axis, unit)
+        sine = math.sqrt(float(normal @ normal))
+        if sine > 1e-12:
+            tilt = math.atan2(sine, float(cannula_axis @ unit))
+            moment = -params.tilt_stiffness_n_m_per_rad * tilt * normal / sine
+            couple = np.cross(moment, unit) / params.cannula_length_m
+    half = 0.5 * params.cannula_length_m / length
+    return TrocarContact(True, fraction, offset, force, couple, half)
 
 
 def motor_loads_n(
@@ -108,7 +134,16 @@ def motor_loads_n(
     """
     if not contact.inside:
         return np.zeros(5)
+
+    def point_jacobian(fraction: float) -> np.ndarray:
+        s = min(1.0, max(0.0, fraction))
+        return (1.0 - s) * stacked_jacobian[:3] + s * stacked_jacobian[3:]
+
     s = contact.fraction_from_tip
-    contact_jacobian = (1.0 - s) * stacked_jacobian[:3] + s * stacked_jacobian[3:]
-    joint_torques = contact_jacobian.T @ contact.force_n
+    joint_torques = point_jacobian(s).T @ contact.force_n
+    if contact.couple_half_fraction:
+        half = contact.couple_half_fraction
+        joint_torques += (point_jacobian(s + half) - point_jacobian(s - half)).T @ (
+            contact.couple_force_n
+        )
     return transmission.joint_jacobian(motors_m).T @ joint_torques

@@ -174,3 +174,37 @@ def test_eye_motion_stays_within_the_literature_amplitudes() -> None:
     assert np.all(still.offset_m(1.234) == 0.0)
     jerked = eye.with_jerk(5.0, np.array([0.0, 0.0, 1e-3]))
     assert jerked.offset_m(5.5)[2] - eye.offset_m(5.5)[2] == pytest.approx(1e-3)
+
+
+@given(q=reachable_joint_vectors(margin=0.1))
+def test_cannula_couple_resists_tilt_and_does_its_virtual_work(q: np.ndarray) -> None:
+    workspace = NOMINAL.create_workspace()
+    tip, base = workspace.needle_points(q)
+    trocar = tip + 0.4 * (base - tip)
+    upright = np.array([0.0, 0.0, 1.0])
+    params = TrocarParams(lateral_stiffness_n_per_m=0.0, axial_coulomb_n=0.0)
+    contact = trocar_contact(tip, base, trocar, 0.0, 0.0, params, cannula_axis=upright)
+    unit = (base - tip) / np.linalg.norm(base - tip)
+    half = contact.couple_half_fraction * NOMINAL.needle_length_m
+    torque = np.cross(half * unit, contact.couple_force_n) * 2.0
+    tilt_axis = np.cross(upright, unit)
+    if np.linalg.norm(tilt_axis) > 1e-9:
+        assert float(torque @ tilt_axis) < 0.0, "the couple turns the needle back upright"
+    motors = NOMINAL.transmission.motors_from_joints(q)
+    loads = motor_loads_n(workspace.stacked_jacobian(q), motors, contact, NOMINAL.transmission)
+    step = np.array([1e-7, -2e-7, 1.5e-7, 0.5e-7, -1e-7])
+    tip2, base2 = workspace.needle_points(NOMINAL.transmission.joints_from_motors(motors + step))
+    s, h = contact.fraction_from_tip, contact.couple_half_fraction
+
+    def point(t: np.ndarray, b: np.ndarray, f: float) -> np.ndarray:
+        return (1 - f) * t + f * b
+
+    work = float(
+        contact.couple_force_n
+        @ (
+            (point(tip2, base2, s + h) - point(tip, base, s + h))
+            - (point(tip2, base2, s - h) - point(tip, base, s - h))
+        )
+    )
+    # The couple itself changes with the pose: agreement to first order in the step.
+    assert float(loads @ step) == pytest.approx(work, rel=2e-3, abs=1e-14)
