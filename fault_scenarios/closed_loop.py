@@ -25,6 +25,7 @@ import numpy as np
 
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
+from plant_models.loop_timing import LoopTimingParams, sample_loop_periods
 from plant_models.piezo_motor import MotorBank, PiezoMotorParams, motor_step, step_noise_factors
 from plant_models.servo import ServoParams, servo_drive
 from plant_models.surgeon import MasterProfile
@@ -45,7 +46,9 @@ DEFAULT_SUBSTEP_HZ = 2_000.0
 REFERENCE_SUBSTEP_HZ = 10_000.0
 INSERTION_SPEED_M_S = 1.0e-3
 SETUPS = ("insert", "register")
-STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator")
+# Appending a stream keeps the earlier ones: SeedSequence children are numbered.
+STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator", "timing")
+PERIOD_CHUNK = 4096
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -57,6 +60,8 @@ class PlantParams:
     encoders: EncoderParams = field(default_factory=EncoderParams)
     trocar: TrocarParams = field(default_factory=TrocarParams)
     eye: EyeMotionParams = field(default_factory=EyeMotionParams)
+    timing: LoopTimingParams = field(default_factory=LoopTimingParams)
+    """The host loop's period jitter (Fig. 8): each command runs for a jittered period."""
     manufacturing_sigma_m: float = MANUFACTURING_SIGMA_M
     substep_hz: float = DEFAULT_SUBSTEP_HZ
 
@@ -211,6 +216,25 @@ class _Plant:
             self.spike_until = self.spike_from + trocar.spike_duration_s
 
 
+class _Periods:
+    """The jittered host loop periods, drawn in chunks from the run's timing stream."""
+
+    def __init__(self, params: LoopTimingParams, rng: np.random.Generator) -> None:
+        self._params, self._rng = params, rng
+        self._buffer = np.empty(0)
+        self._index = 0
+        self.last = params.period_s
+        """The period that ended at this loop's start (what the host measures)."""
+
+    def next(self) -> float:
+        if self._index == len(self._buffer):
+            self._buffer = sample_loop_periods(PERIOD_CHUNK, self._rng, self._params)
+            self._index = 0
+        self.last = float(self._buffer[self._index])
+        self._index += 1
+        return self.last
+
+
 def simulate(
     spec: SimulationSpec, profile: MasterProfile, nominal: RobotModel | None = None
 ) -> SimulationResult:
@@ -233,19 +257,21 @@ def simulate(
             supervisor_params, registration_lambda=spec.lambda_ratio
         )
     supervisor = SafetySupervisor(nominal, supervisor_params)
-    period = spec.supervisor.loop_period_s
     rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
+    periods = _Periods(spec.plant.timing, streams["timing"])
 
     def loop(master: tuple[float, ...], command: Command | None, operating: bool) -> None:
+        readings = plant.readings()
         record = supervisor.step(
             LoopInput(
                 time_s=plant.time_s,
-                encoders=plant.readings(),
+                encoders=readings,
                 master=master,
-                loop_time_s=period,
+                loop_time_s=periods.last,
                 command=command,
             )
         )
+        period = periods.next()
         worst, force = plant.run(record.command.targets_m, record.command.speeds_m_s, period)
         rows["time_s"].append(record.time_s)
         rows["mode"].append(record.mode.value)
@@ -254,7 +280,7 @@ def simulate(
         rows["true_deviation_m"].append(worst)
         rows["vmax_scale"].append(record.vmax_scale)
         rows["commanded_motors_m"].append(record.command.targets_m)
-        rows["measured_motors_m"].append([r.position_m for r in plant.readings()])
+        rows["measured_motors_m"].append([r.position_m for r in readings])
         rows["trocar_force_n"].append(force)
         rows["operating"].append(operating)
         state["record"] = record
@@ -264,7 +290,11 @@ def simulate(
     loop(zero, Command.ENABLE, False)
     loop(zero, Command.REGISTER, False)
     depth_loops = (
-        int((1.0 - spec.lambda_ratio) * nominal.needle_length_m / (INSERTION_SPEED_M_S * period))
+        int(
+            (1.0 - spec.lambda_ratio)
+            * nominal.needle_length_m
+            / (INSERTION_SPEED_M_S * spec.supervisor.loop_period_s)
+        )
         + 40
     )
     for _ in range(0 if bench else depth_loops):
