@@ -25,9 +25,17 @@ PAPER = {
 
 
 def worst_mm(scenario: str, seeds: list[int], **parameters: object) -> float:
-    return (
-        max(make(scenario, **parameters).run(seed).worst_true_deviation_m for seed in seeds) * 1e3
+    return worst_pair_mm(scenario, seeds, **parameters)[0]
+
+
+def worst_pair_mm(scenario: str, seeds: list[int], **parameters: object) -> tuple[float, float]:
+    """Worst true and worst measured (encoder-based d_rcm, the paper's metric) deviation, mm."""
+    results = [make(scenario, **parameters).run(seed) for seed in seeds]
+    true = max(r.worst_true_deviation_m for r in results)
+    measured = max(
+        getattr(getattr(r, "summary", None), "worst_measured_deviation_m", 0.0) for r in results
     )
+    return true * 1e3, measured * 1e3
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,17 +46,20 @@ def main(argv: list[str] | None = None) -> int:
     seeds = [0] if args.quick else [int(s) for s in args.seeds.split(",")]
     speeds = (6.0, 12.0) if args.quick else (3.0, 6.0, 9.0, 12.0)
     start = time.perf_counter()
-    print(f"30-degree pivot, worst true deviation in mm over seeds {seeds}")
+    print(
+        f"30-degree pivot, worst deviation in mm over seeds {seeds}: true / measured "
+        "(the paper's figure is the encoder-based one)"
+    )
     print(
         f"{'method':<10} {'drag':<5} {'lambda':>6} "
-        + " ".join(f"{s:>6.0f}°/s" for s in speeds)
+        + " ".join(f"{s:>11.0f}°/s" for s in speeds)
         + "   paper"
     )
     for method in ("reference", "proposed"):
         for drag in (True, False):
             for lam in (1.0, 0.8, 0.6):
                 row = [
-                    worst_mm(
+                    worst_pair_mm(
                         "paper-pivot-v1",
                         seeds,
                         method=method,
@@ -59,11 +70,8 @@ def main(argv: list[str] | None = None) -> int:
                     for speed in speeds
                 ]
                 paper = PAPER.get((method, 12.0), "") if drag else ""
-                print(
-                    f"{method:<10} {'yes' if drag else 'no':<5} {lam:>6.1f} "
-                    + " ".join(f"{v:>9.3f}" for v in row)
-                    + f"   {paper}"
-                )
+                cells = " ".join(f"{t:>7.3f}/{m:<7.3f}" for t, m in row)
+                print(f"{method:<10} {'yes' if drag else 'no':<5} {lam:>6.1f} {cells}   {paper}")
     robot = worst_mm("paper-vessel-tracking-v1", seeds[:1], operator="robot")
     human = worst_mm("paper-vessel-tracking-v1", seeds, operator="human")
     print(

@@ -194,8 +194,9 @@ class _Plant:
             contact = trocar_contact(
                 tip, base, trocar, axial, spike, params.trocar, self.cannula_axis
             )
-            if contact.inside:
-                worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
+            # The true deviation: the physical trocar point's distance from the true needle
+            # axis, on every sub-step, in contact or not.
+            worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
             loads = motor_loads_n(jacobian, self.motors, contact, transmission)
             force_norm = float(np.linalg.norm(contact.force_n))
             drive = servo_drive(targets, self.motors, speeds, dt, params.servo)

@@ -163,5 +163,8 @@ def motor_step(
         * bank.params.slip_speed_m_s_per_n,
         0.0,
     )
-    velocity = np.where(slipping, slip, velocity)
+    # A slipping motor goes with the load; driven the same way it may still step faster.
+    same_way = np.sign(slip) == np.sign(velocity)
+    faster = np.where(np.abs(velocity) > np.abs(slip), velocity, slip)
+    velocity = np.where(slipping, np.where(same_way, faster, slip), velocity)
     return positions_m + velocity * dt_s, velocity

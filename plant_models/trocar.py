@@ -97,15 +97,21 @@ def trocar_contact(
     nearest = tip + along * unit
     offset = trocar - nearest
     fraction = along / length
-    inside = params.enabled and 0.0 < fraction <= 1.0
+    # The cannula holds the needle over its length: contact while any of it is in the cannula
+    # (at lambda = 1 the tip sits at the trocar and must not flicker in and out).
+    reach = 0.5 * params.cannula_length_m / length
+    inside = params.enabled and -reach < fraction <= 1.0
     if not inside:
         return TrocarContact(False, fraction, offset, np.zeros(3))
     lateral = params.lateral_stiffness_n_per_m * offset
-    if abs(axial_speed_m_s) >= params.stick_speed_m_s:
-        magnitude = params.axial_coulomb_n
+    # Regularised below the stick speed, spikes included, so that a numerically noisy axial
+    # speed near rest cannot chatter the full force back and forth.
+    ramp = min(1.0, abs(axial_speed_m_s) / params.stick_speed_m_s)
+    if ramp >= 1.0:
+        magnitude = params.axial_coulomb_n + spike_n
     else:
-        magnitude = params.axial_static_n * abs(axial_speed_m_s) / params.stick_speed_m_s
-    drag = -math.copysign(magnitude + spike_n, axial_speed_m_s) if axial_speed_m_s else 0.0
+        magnitude = (params.axial_static_n + spike_n) * ramp
+    drag = -math.copysign(magnitude, axial_speed_m_s) if axial_speed_m_s else 0.0
     # Deeper = towards the tip = -unit; the drag opposes the sliding.
     force = lateral + drag * (-unit)
     couple = np.zeros(3)
