@@ -200,12 +200,16 @@ class _Plant:
             loads = motor_loads_n(jacobian, self.motors, contact, transmission)
             force_norm = float(np.linalg.norm(contact.force_n))
             drive = servo_drive(targets, self.motors, speeds, dt, params.servo)
+            before, started = self.motors, self.time_s
             self.motors, _ = motor_step(self.motors, drive, loads, dt, factors, self.bank)
             self.time_s += dt
-            if self.time_s <= sample_at + 1e-12:
-                # The encoder sample the next loop reads: the last one `latency` before it.
-                self.sample_motors = self.motors.copy()
-                self.sample_time = self.time_s
+            if started <= sample_at <= self.time_s:
+                # The encoder sample the next loop reads, taken exactly `latency` before it
+                # (interpolated within the sub-step, so the latency does not depend on the
+                # sub-step rate).
+                share = (sample_at - started) / dt
+                self.sample_motors = before + share * (self.motors - before)
+                self.sample_time = sample_at
         return worst, force_norm
 
     def _draw_spike(self, period_s: float) -> None:
