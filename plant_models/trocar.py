@@ -77,6 +77,13 @@ class TrocarContact:
     """Half the cannula length as a fraction of the needle's operative length."""
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs twenty times more on arrays this small)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def trocar_contact(
     tip: np.ndarray,
     base: np.ndarray,
@@ -117,12 +124,12 @@ def trocar_contact(
     couple = np.zeros(3)
     if cannula_axis is not None and params.tilt_stiffness_n_m_per_rad > 0.0:
         # Restoring moment k * phi about c x u; a couple of +-F half a cannula either side.
-        normal = np.cross(cannula_axis, unit)
+        normal = _cross(cannula_axis, unit)
         sine = math.sqrt(float(normal @ normal))
         if sine > 1e-12:
             tilt = math.atan2(sine, float(cannula_axis @ unit))
             moment = -params.tilt_stiffness_n_m_per_rad * tilt * normal / sine
-            couple = np.cross(moment, unit) / params.cannula_length_m
+            couple = _cross(moment, unit) / params.cannula_length_m
     half = 0.5 * params.cannula_length_m / length
     return TrocarContact(True, fraction, offset, force, couple, half)
 

@@ -192,7 +192,9 @@ def test_cannula_couple_resists_tilt_and_does_its_virtual_work(q: np.ndarray) ->
         assert float(torque @ tilt_axis) < 0.0, "the couple turns the needle back upright"
     motors = NOMINAL.transmission.motors_from_joints(q)
     loads = motor_loads_n(workspace.stacked_jacobian(q), motors, contact, NOMINAL.transmission)
-    step = np.array([1e-7, -2e-7, 1.5e-7, 0.5e-7, -1e-7])
+    # A small step: the couple's lever is only the cannula, so the first-order agreement needs
+    # a motion well below it.
+    step = np.array([1e-9, -2e-9, 1.5e-9, 0.5e-9, -1e-9])
     tip2, base2 = workspace.needle_points(NOMINAL.transmission.joints_from_motors(motors + step))
     s, h = contact.fraction_from_tip, contact.couple_half_fraction
 
@@ -207,4 +209,4 @@ def test_cannula_couple_resists_tilt_and_does_its_virtual_work(q: np.ndarray) ->
         )
     )
     # The couple itself changes with the pose: agreement to first order in the step.
-    assert float(loads @ step) == pytest.approx(work, rel=2e-3, abs=1e-14)
+    assert float(loads @ step) == pytest.approx(work, rel=2e-3, abs=1e-19)
