@@ -223,9 +223,11 @@ class SafetySupervisor:
         if seen.present:
             self._trip(seen.present)
 
+        mode_before = self.machine.mode
         command_result = self._command(loop, now, seen)
-        if self.machine.mode is Mode.INSERTION:
-            # Also in the loop that enters insertion: the slider must not move on a bad depth.
+        if self.machine.mode is Mode.INSERTION and mode_before is not Mode.INSERTION:
+            # The loop that enters insertion: the slider must not move on a bad depth (loops
+            # already in insertion were checked with the other monitors).
             depth_causes = self._depth.insertion_causes(loop.oct, now)
             if depth_causes:
                 seen.present |= depth_causes
