@@ -26,10 +26,11 @@ import numpy as np
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
 from plant_models.loop_timing import LoopTimingParams, sample_loop_periods
-from plant_models.piezo_motor import MotorBank, PiezoMotorParams, motor_step, step_noise_factors
-from plant_models.servo import ServoParams, servo_drive
+from plant_models.piezo_motor import MotorBank, PiezoMotorParams, step_noise_factors
+from plant_models.plant_loop import STATE_SIZE, plant_loop_kernel
+from plant_models.servo import ServoParams
 from plant_models.surgeon import MasterProfile
-from plant_models.trocar import TrocarParams, motor_loads_n, trocar_contact
+from plant_models.trocar import TrocarParams
 from plant_models.true_geometry import MANUFACTURING_SIGMA_M, true_model
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
@@ -157,6 +158,18 @@ class _Plant:
         self.previous_along: float | None = None
         self.sample_motors = self.motors.copy()
         self.sample_time = 0.0
+        self._constants = (
+            model.chain.joints,
+            model.chain.needle_m,
+            model.transmission.unit_spacing_m,
+            self.bank.table,
+            params.motors.constants(),
+            params.trocar.constants(),
+            np.array([self.trocar_rest, self.cannula_axis]),
+            self.eye.table,
+            self.eye.jerk,
+            params.servo.position_gain_per_s,
+        )
 
     def trocar_point(self, time_s: float) -> np.ndarray:
         return self.trocar_rest + self.eye.offset_m(time_s)
@@ -169,47 +182,37 @@ class _Plant:
         """Run one command for ``period_s``; returns (worst true deviation, last force |F|)."""
         params = self.params
         substeps = max(1, round(period_s * params.substep_hz))
-        dt = period_s / substeps
         latency = min(params.encoders.latency_s, period_s)
-        worst = 0.0
-        force_norm = 0.0
         # This loop's random draws, independent of the sub-step count (the fidelity).
         factors = step_noise_factors(speeds, period_s, self.rng["motors"], self.bank)
         self._draw_spike(period_s)
-        transmission = self.model.transmission
-        sample_at = self.time_s + period_s - latency
-        for _ in range(substeps):
-            q = transmission.joints_from_motors(self.motors)
-            tip, base, jacobian = self.workspace.needle_points_and_jacobian(q)
-            trocar = self.trocar_point(self.time_s)
-            unit = (base - tip) / np.linalg.norm(base - tip)
-            along = float((trocar - tip) @ unit)
-            axial = 0.0 if self.previous_along is None else (along - self.previous_along) / dt
-            self.previous_along = along
-            spike = (
-                self.params.trocar.spike_force_n
-                if (self.spike_from <= self.time_s < self.spike_until)
-                else 0.0
-            )
-            contact = trocar_contact(
-                tip, base, trocar, axial, spike, params.trocar, self.cannula_axis
-            )
-            # The true deviation: the physical trocar point's distance from the true needle
-            # axis, on every sub-step, in contact or not.
-            worst = max(worst, float(np.linalg.norm(contact.lateral_offset_m)))
-            loads = motor_loads_n(jacobian, self.motors, contact, transmission)
-            force_norm = float(np.linalg.norm(contact.force_n))
-            drive = servo_drive(targets, self.motors, speeds, dt, params.servo)
-            before, started = self.motors, self.time_s
-            self.motors, _ = motor_step(self.motors, drive, loads, dt, factors, self.bank)
-            self.time_s += dt
-            if started <= sample_at <= self.time_s:
-                # The encoder sample the next loop reads, taken exactly `latency` before it
-                # (interpolated within the sub-step, so the latency does not depend on the
-                # sub-step rate).
-                share = (sample_at - started) / dt
-                self.sample_motors = before + share * (self.motors - before)
-                self.sample_time = sample_at
+        timing = np.array(
+            [
+                period_s,
+                substeps,
+                self.time_s + period_s - latency,
+                self.spike_from,
+                self.spike_until,
+            ]
+        )
+        state = np.empty(STATE_SIZE)
+        state[0:5] = self.motors
+        state[5] = self.time_s
+        state[6] = math.nan if self.previous_along is None else self.previous_along
+        state, worst, force_norm, sample = plant_loop_kernel(
+            state,
+            np.asarray(targets, dtype=float),
+            np.asarray(speeds, dtype=float),
+            factors,
+            timing,
+            *self._constants,
+        )
+        self.motors = state[0:5]
+        self.time_s = float(state[5])
+        self.previous_along = float(state[6])
+        if not math.isnan(sample[5]):
+            self.sample_motors = sample[0:5]
+            self.sample_time = float(sample[5])
         return worst, force_norm
 
     def _draw_spike(self, period_s: float) -> None:

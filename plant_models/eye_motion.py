@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.validation import ConfigError, require_non_negative
 
@@ -72,11 +73,33 @@ class EyeMotion:
     def with_jerk(self, time_s: float, displacement_m: np.ndarray) -> EyeMotion:
         return EyeMotion(self.components, time_s, np.asarray(displacement_m, dtype=float))
 
+    @property
+    def table(self) -> np.ndarray:
+        """(components, 6) rows of frequency, amplitude, phase, direction; for the kernel."""
+        return np.array([[f, a, p, *d] for f, a, p, d in self.components], dtype=float)
+
+    @property
+    def jerk(self) -> np.ndarray:
+        """(4,) the jerk's time and displacement (never, zero without one); for the kernel."""
+        displacement = np.zeros(3) if self.jerk_m is None else self.jerk_m
+        return np.array([self.jerk_time_s, *displacement], dtype=float)
+
     def offset_m(self, time_s: float) -> np.ndarray:
         """Displacement of the trocar point from its rest position at ``time_s``."""
-        offset = np.zeros(3)
-        for frequency, amplitude, phase, direction in self.components:
-            offset += amplitude * math.sin(2.0 * math.pi * frequency * time_s + phase) * direction
-        if self.jerk_m is not None and time_s >= self.jerk_time_s:
-            offset += self.jerk_m
+        offset = np.empty(3)
+        eye_offset_into(float(time_s), self.table, self.jerk, offset)
         return offset
+
+
+@njit(cache=True)
+def eye_offset_into(time_s: float, table: np.ndarray, jerk: np.ndarray, offset: np.ndarray) -> None:
+    """:meth:`EyeMotion.offset_m` compiled, from :attr:`EyeMotion.table` and ``jerk``."""
+    offset[:] = 0.0
+    for k in range(table.shape[0]):
+        frequency, amplitude, phase = table[k, 0], table[k, 1], table[k, 2]
+        wave = amplitude * math.sin(2.0 * math.pi * frequency * time_s + phase)
+        for r in range(3):
+            offset[r] += wave * table[k, 3 + r]
+    if time_s >= jerk[0]:
+        for r in range(3):
+            offset[r] += jerk[1 + r]

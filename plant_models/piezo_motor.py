@@ -7,16 +7,20 @@ from unit to unit (sampled once per run). Guide friction of Stribeck shape adds 
 load while moving. A load beyond the holding force (1.1 x stall [lit]) makes the motor slip
 backwards, driven or not.
 
-:func:`motor_step` is a pure step function ``(positions, drive, load, dt, factors, bank) ->
-(positions, velocities)``: the servo decides the wanted velocity ``drive``, the motor delivers
-what its load allows; ``factors`` are this loop's step-noise draws (:func:`step_noise_factors`).
+The physics is in numba-compiled kernels (``*_kernel``), which the closed-loop plant runs at
+servo rate; the array functions here wrap them. :func:`motor_step` is a pure step function
+``(positions, drive, load, dt, factors, bank) -> (positions, velocities)``: the servo decides
+the wanted velocity ``drive``, the motor delivers what its load allows; ``factors`` are this
+loop's step-noise draws (:func:`step_noise_factors`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.robot_description import RobotDescription
 from safety_core.validation import require_in_range, require_non_negative, require_positive
@@ -54,6 +58,18 @@ class PiezoMotorParams:
         require_positive("stribeck_speed_m_s", self.stribeck_speed_m_s)
         require_non_negative("viscous_friction_n_s_m", self.viscous_friction_n_s_m)
 
+    def constants(self) -> np.ndarray:
+        """The friction and slip constants as the kernels take them (COULOMB, ... SLIP_RATE)."""
+        return np.array(
+            [
+                self.coulomb_friction_n,
+                self.static_friction_n,
+                self.stribeck_speed_m_s,
+                self.viscous_friction_n_s_m,
+                self.slip_speed_m_s_per_n,
+            ]
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class MotorBank:
@@ -64,6 +80,13 @@ class MotorBank:
     holding_force_n: np.ndarray
     backward_ratio: np.ndarray
     params: PiezoMotorParams
+
+    @property
+    def table(self) -> np.ndarray:
+        """(5, 4) per motor: UNLOADED, BACKWARD, STALL, HOLDING, as the kernels take it."""
+        return np.column_stack(
+            [self.unloaded_speed_m_s, self.backward_ratio, self.stall_force_n, self.holding_force_n]
+        )
 
     @classmethod
     def sample(
@@ -100,13 +123,58 @@ class MotorBank:
         )
 
 
+# Column layout of :attr:`MotorBank.table` and :meth:`PiezoMotorParams.constants`, what the
+# compiled kernels take (numba cannot take the dataclasses).
+UNLOADED, BACKWARD, STALL, HOLDING = range(4)
+COULOMB, STATIC, STRIBECK, VISCOUS, SLIP_RATE = range(5)
+
+
+@njit(cache=True)
+def friction_kernel(speed_m_s: float, constants: np.ndarray) -> float:
+    """Stribeck guide friction at ``speed_m_s`` (magnitude; zero at rest)."""
+    if speed_m_s <= 0.0:
+        return 0.0
+    ratio = speed_m_s / constants[STRIBECK]
+    return (
+        constants[COULOMB]
+        + (constants[STATIC] - constants[COULOMB]) * math.exp(-ratio * ratio)
+        + constants[VISCOUS] * speed_m_s
+    )
+
+
+@njit(cache=True)
+def available_speed_kernel(
+    direction: float, load_n: float, motor: np.ndarray, constants: np.ndarray
+) -> float:
+    """Top speed of one motor (its ``table`` row) in ``direction`` against ``load_n``."""
+    unloaded = motor[UNLOADED] * (1.0 if direction >= 0.0 else motor[BACKWARD])
+    opposing = max(0.0, -direction * load_n)
+    friction = friction_kernel(unloaded, constants)
+    return unloaded * min(1.0, max(0.0, 1.0 - (opposing + friction) / motor[STALL]))
+
+
+@njit(cache=True)
+def motor_velocity_kernel(
+    drive_m_s: float, load_n: float, speed_factor: float, motor: np.ndarray, constants: np.ndarray
+) -> float:
+    """The velocity one motor (its ``table`` row) achieves asked for ``drive_m_s``."""
+    direction = 1.0 if drive_m_s > 0.0 else (-1.0 if drive_m_s < 0.0 else 0.0)
+    top = available_speed_kernel(direction, load_n, motor, constants)
+    velocity = direction * min(abs(drive_m_s), top * speed_factor)
+    excess = abs(load_n) - motor[HOLDING]
+    if excess > 0.0:
+        # A slipping motor goes with the load; driven the same way it may still step faster.
+        slip = math.copysign(excess * constants[SLIP_RATE], load_n)
+        same_way = velocity != 0.0 and (slip > 0.0) == (velocity > 0.0)
+        if not (same_way and abs(velocity) > abs(slip)):
+            velocity = slip
+    return velocity
+
+
 def friction_force_n(velocity_m_s: np.ndarray, params: PiezoMotorParams) -> np.ndarray:
     """Stribeck guide friction opposing motion (magnitude; zero at rest)."""
-    speed = np.abs(velocity_m_s)
-    stribeck = params.coulomb_friction_n + (
-        params.static_friction_n - params.coulomb_friction_n
-    ) * np.exp(-((speed / params.stribeck_speed_m_s) ** 2))
-    return np.where(speed > 0.0, stribeck + params.viscous_friction_n_s_m * speed, 0.0)
+    constants = params.constants()
+    return np.array([friction_kernel(abs(float(v)), constants) for v in velocity_m_s])
 
 
 def available_speed_m_s(direction: np.ndarray, load_n: np.ndarray, bank: MotorBank) -> np.ndarray:
@@ -115,10 +183,13 @@ def available_speed_m_s(direction: np.ndarray, load_n: np.ndarray, bank: MotorBa
     The load opposing the motion (plus guide friction at speed) slows the motor linearly to
     zero at stall; a load helping the motion does not speed the steps up.
     """
-    unloaded = bank.unloaded_speed_m_s * np.where(direction >= 0.0, 1.0, bank.backward_ratio)
-    opposing = np.maximum(0.0, -direction * load_n)
-    friction = friction_force_n(unloaded, bank.params)
-    return unloaded * np.clip(1.0 - (opposing + friction) / bank.stall_force_n, 0.0, 1.0)
+    constants = bank.params.constants()
+    return np.array(
+        [
+            available_speed_kernel(float(d), float(f), bank.table[i], constants)
+            for i, (d, f) in enumerate(zip(direction, load_n, strict=True))
+        ]
+    )
 
 
 def step_noise_factors(
@@ -150,21 +221,13 @@ def motor_step(
 
     Returns the new positions and the velocities actually achieved.
     """
-    direction = np.sign(drive_m_s)
-    speed = np.minimum(
-        np.abs(drive_m_s), available_speed_m_s(direction, load_n, bank) * speed_factors
+    table, constants = bank.table, bank.params.constants()
+    velocity = np.array(
+        [
+            motor_velocity_kernel(
+                float(drive_m_s[i]), float(load_n[i]), float(speed_factors[i]), table[i], constants
+            )
+            for i in range(MOTORS)
+        ]
     )
-    velocity = direction * speed
-    slipping = np.abs(load_n) > bank.holding_force_n
-    slip = np.where(
-        slipping,
-        np.sign(load_n)
-        * (np.abs(load_n) - bank.holding_force_n)
-        * bank.params.slip_speed_m_s_per_n,
-        0.0,
-    )
-    # A slipping motor goes with the load; driven the same way it may still step faster.
-    same_way = np.sign(slip) == np.sign(velocity)
-    faster = np.where(np.abs(velocity) > np.abs(slip), velocity, slip)
-    velocity = np.where(slipping, np.where(same_way, faster, slip), velocity)
     return positions_m + velocity * dt_s, velocity

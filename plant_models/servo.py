@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.validation import ConfigError, require_positive
 
@@ -45,5 +46,23 @@ def servo_drive(
     constant velocity that does exactly that over ``dt_s``, so a coarser integration step gives
     the same unloaded motion as the FPGA's own 10 kHz (only the load updates get coarser).
     """
-    closing = (1.0 - math.exp(-params.position_gain_per_s * dt_s)) / dt_s
-    return np.clip(closing * (targets_m - positions_m), -speeds_m_s, speeds_m_s)
+    closing = closing_rate(params, dt_s)
+    return np.array(
+        [
+            servo_drive_kernel(float(t), float(p), float(v), closing)
+            for t, p, v in zip(targets_m, positions_m, speeds_m_s, strict=True)
+        ]
+    )
+
+
+def closing_rate(params: ServoParams, dt_s: float) -> float:
+    """The drive per metre of error that closes ``exp(-gain dt)`` of it over ``dt_s``."""
+    return (1.0 - math.exp(-params.position_gain_per_s * dt_s)) / dt_s
+
+
+@njit(cache=True)
+def servo_drive_kernel(
+    target_m: float, position_m: float, speed_m_s: float, closing: float
+) -> float:
+    """One motor's drive: the closing velocity, saturated at the commanded speed."""
+    return min(speed_m_s, max(-speed_m_s, closing * (target_m - position_m)))

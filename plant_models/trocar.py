@@ -21,8 +21,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from safety_core.transmission import Transmission
+from safety_core.transmission import Transmission, motor_forces_into
 from safety_core.validation import ConfigError, require_non_negative
 
 
@@ -58,6 +59,21 @@ class TrocarParams:
         if self.stick_speed_m_s <= 0.0:
             raise ConfigError("stick_speed_m_s", "must be > 0")
 
+    def constants(self) -> np.ndarray:
+        """The contact constants as the kernels take them (ENABLED, ... CANNULA)."""
+        return np.array(
+            [
+                1.0 if self.enabled else 0.0,
+                self.lateral_stiffness_n_per_m,
+                self.axial_coulomb_n,
+                self.axial_static_n,
+                self.stick_speed_m_s,
+                self.spike_force_n,
+                self.tilt_stiffness_n_m_per_rad,
+                self.cannula_length_m,
+            ]
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class TrocarContact:
@@ -77,11 +93,108 @@ class TrocarContact:
     """Half the cannula length as a fraction of the needle's operative length."""
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for 3-vectors (np.cross costs twenty times more on arrays this small)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+# Layout of :meth:`TrocarParams.constants`, what the compiled kernels take.
+ENABLED, LATERAL, COULOMB, STATIC, STICK_SPEED, SPIKE_FORCE, TILT, CANNULA = range(8)
+
+
+# Rows of the contact's vector buffer.
+OFFSET, FORCE, COUPLE = range(3)
+
+
+@njit(cache=True)
+def contact_into(
+    points: np.ndarray,
+    trocar: np.ndarray,
+    axial_speed_m_s: float,
+    spike_n: float,
+    constants: np.ndarray,
+    cannula_axis: np.ndarray,
+    resist_tilt: bool,
+    vectors: np.ndarray,
+) -> tuple[bool, float, float]:
+    """:func:`trocar_contact` compiled: fills ``vectors`` (3, 3) with the lateral offset, the
+    force and the couple force, and returns (inside, fraction from tip, half cannula fraction).
+    ``points`` is (2, 3): the needle tip and base."""
+    tx, ty, tz = points[0, 0], points[0, 1], points[0, 2]
+    ax, ay, az = points[1, 0] - tx, points[1, 1] - ty, points[1, 2] - tz
+    length = math.sqrt(ax * ax + ay * ay + az * az)
+    ux, uy, uz = ax / length, ay / length, az / length
+    along = (trocar[0] - tx) * ux + (trocar[1] - ty) * uy + (trocar[2] - tz) * uz
+    ox = trocar[0] - (tx + along * ux)
+    oy = trocar[1] - (ty + along * uy)
+    oz = trocar[2] - (tz + along * uz)
+    vectors[:] = 0.0
+    vectors[OFFSET, 0], vectors[OFFSET, 1], vectors[OFFSET, 2] = ox, oy, oz
+    fraction = along / length
+    # The cannula holds the needle over its length: contact while any of it is in the cannula
+    # (at lambda = 1 the tip sits at the trocar and must not flicker in and out).
+    reach = 0.5 * constants[CANNULA] / length
+    if constants[ENABLED] == 0.0 or not (-reach < fraction <= 1.0):
+        return False, fraction, 0.0
+    # Regularised below the stick speed, spikes included, so that a numerically noisy axial
+    # speed near rest cannot chatter the full force back and forth.
+    ramp = min(1.0, abs(axial_speed_m_s) / constants[STICK_SPEED])
+    if ramp >= 1.0:
+        magnitude = constants[COULOMB] + spike_n
+    else:
+        magnitude = (constants[STATIC] + spike_n) * ramp
+    drag = -math.copysign(magnitude, axial_speed_m_s) if axial_speed_m_s != 0.0 else 0.0
+    # Deeper = towards the tip = -unit; the drag opposes the sliding.
+    k = constants[LATERAL]
+    vectors[FORCE, 0] = k * ox - drag * ux
+    vectors[FORCE, 1] = k * oy - drag * uy
+    vectors[FORCE, 2] = k * oz - drag * uz
+    if resist_tilt and constants[TILT] > 0.0:
+        # Restoring moment k * phi about c x u; a couple of +-F half a cannula either side.
+        cx, cy, cz = cannula_axis[0], cannula_axis[1], cannula_axis[2]
+        nx, ny, nz = cy * uz - cz * uy, cz * ux - cx * uz, cx * uy - cy * ux
+        sine = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if sine > 1e-12:
+            tilt = math.atan2(sine, cx * ux + cy * uy + cz * uz)
+            scale = -constants[TILT] * tilt / sine / constants[CANNULA]
+            mx, my, mz = scale * nx, scale * ny, scale * nz
+            vectors[COUPLE, 0] = my * uz - mz * uy
+            vectors[COUPLE, 1] = mz * ux - mx * uz
+            vectors[COUPLE, 2] = mx * uy - my * ux
+    return True, fraction, 0.5 * constants[CANNULA] / length
+
+
+@njit(cache=True)
+def _add_point_torques(
+    torques: np.ndarray,
+    stacked_jacobian: np.ndarray,
+    fraction: float,
+    vectors: np.ndarray,
+    row: int,
+    sign: float,
+) -> None:
+    """torques += sign J_p^T F, F = vectors[row], for the needle point ``fraction`` from the tip
+    (0) to the base (1): the point's Jacobian interpolates the tip's and the base's."""
+    s = min(1.0, max(0.0, fraction))
+    for j in range(stacked_jacobian.shape[1]):
+        for r in range(3):
+            column = (1.0 - s) * stacked_jacobian[r, j] + s * stacked_jacobian[3 + r, j]
+            torques[j] += sign * column * vectors[row, r]
+
+
+@njit(cache=True)
+def motor_loads_into(
+    stacked_jacobian: np.ndarray,
+    motors_m: np.ndarray,
+    unit_spacing_m: float,
+    fraction: float,
+    half: float,
+    vectors: np.ndarray,
+    torques: np.ndarray,
+    loads: np.ndarray,
+) -> None:
+    """:func:`motor_loads_n` compiled, for a contact that is inside; ``torques`` is scratch."""
+    torques[:] = 0.0
+    _add_point_torques(torques, stacked_jacobian, fraction, vectors, FORCE, 1.0)
+    if half != 0.0:
+        _add_point_torques(torques, stacked_jacobian, fraction + half, vectors, COUPLE, 1.0)
+        _add_point_torques(torques, stacked_jacobian, fraction - half, vectors, COUPLE, -1.0)
+    motor_forces_into(motors_m, unit_spacing_m, torques, loads)
 
 
 def trocar_contact(
@@ -97,41 +210,18 @@ def trocar_contact(
     (positive = deeper) through a trocar at ``trocar``, with a stick spike of ``spike_n``;
     ``cannula_axis`` (unit, tip to base) is the cannula's rest direction, None for no tilt
     resistance."""
-    axis = base - tip
-    length = math.sqrt(float(axis @ axis))
-    unit = axis / length
-    along = float((trocar - tip) @ unit)
-    nearest = tip + along * unit
-    offset = trocar - nearest
-    fraction = along / length
-    # The cannula holds the needle over its length: contact while any of it is in the cannula
-    # (at lambda = 1 the tip sits at the trocar and must not flicker in and out).
-    reach = 0.5 * params.cannula_length_m / length
-    inside = params.enabled and -reach < fraction <= 1.0
-    if not inside:
-        return TrocarContact(False, fraction, offset, np.zeros(3))
-    lateral = params.lateral_stiffness_n_per_m * offset
-    # Regularised below the stick speed, spikes included, so that a numerically noisy axial
-    # speed near rest cannot chatter the full force back and forth.
-    ramp = min(1.0, abs(axial_speed_m_s) / params.stick_speed_m_s)
-    if ramp >= 1.0:
-        magnitude = params.axial_coulomb_n + spike_n
-    else:
-        magnitude = (params.axial_static_n + spike_n) * ramp
-    drag = -math.copysign(magnitude, axial_speed_m_s) if axial_speed_m_s else 0.0
-    # Deeper = towards the tip = -unit; the drag opposes the sliding.
-    force = lateral + drag * (-unit)
-    couple = np.zeros(3)
-    if cannula_axis is not None and params.tilt_stiffness_n_m_per_rad > 0.0:
-        # Restoring moment k * phi about c x u; a couple of +-F half a cannula either side.
-        normal = _cross(cannula_axis, unit)
-        sine = math.sqrt(float(normal @ normal))
-        if sine > 1e-12:
-            tilt = math.atan2(sine, float(cannula_axis @ unit))
-            moment = -params.tilt_stiffness_n_m_per_rad * tilt * normal / sine
-            couple = _cross(moment, unit) / params.cannula_length_m
-    half = 0.5 * params.cannula_length_m / length
-    return TrocarContact(True, fraction, offset, force, couple, half)
+    vectors = np.empty((3, 3))
+    inside, fraction, half = contact_into(
+        np.array([tip, base], dtype=float),
+        np.asarray(trocar, dtype=float),
+        float(axial_speed_m_s),
+        float(spike_n),
+        params.constants(),
+        np.zeros(3) if cannula_axis is None else np.asarray(cannula_axis, dtype=float),
+        cannula_axis is not None,
+        vectors,
+    )
+    return TrocarContact(inside, fraction, vectors[OFFSET], vectors[FORCE], vectors[COUPLE], half)
 
 
 def motor_loads_n(
@@ -147,16 +237,15 @@ def motor_loads_n(
     """
     if not contact.inside:
         return np.zeros(5)
-
-    def point_jacobian(fraction: float) -> np.ndarray:
-        s = min(1.0, max(0.0, fraction))
-        return (1.0 - s) * stacked_jacobian[:3] + s * stacked_jacobian[3:]
-
-    s = contact.fraction_from_tip
-    joint_torques = point_jacobian(s).T @ contact.force_n
-    if contact.couple_half_fraction:
-        half = contact.couple_half_fraction
-        joint_torques += (point_jacobian(s + half) - point_jacobian(s - half)).T @ (
-            contact.couple_force_n
-        )
-    return transmission.joint_jacobian(motors_m).T @ joint_torques
+    loads = np.empty(5)
+    motor_loads_into(
+        np.ascontiguousarray(stacked_jacobian, dtype=float),
+        np.asarray(motors_m, dtype=float),
+        transmission.unit_spacing_m,
+        contact.fraction_from_tip,
+        contact.couple_half_fraction,
+        np.array([contact.lateral_offset_m, contact.force_n, contact.couple_force_n]),
+        np.empty(5),
+        loads,
+    )
+    return loads

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from safety_core.chain_kinematics import PRISMATIC, REVOLUTE, ChainArrays
 from safety_core.robot_description import JointSpec, RobotDescription, nominal_robot_description
 from safety_core.transmission import Transmission
 from safety_core.validation import ConfigError
@@ -46,6 +47,7 @@ class RobotModel:
 
     __slots__ = (
         "base_frame_id",
+        "chain",
         "description",
         "joint_lower",
         "joint_upper",
@@ -86,6 +88,17 @@ class RobotModel:
             )
         )
         self.pin_model = model
+        self.chain = ChainArrays.build(
+            origins_m=np.array([j.origin_m for j in description.joints], dtype=float),
+            axes=np.array([j.axis for j in description.joints], dtype=float),
+            kinds=np.array(
+                [PRISMATIC if j.kind == "prismatic" else REVOLUTE for j in description.joints],
+                dtype=np.int64,
+            ),
+            tip_m=np.array(needle.tip_m, dtype=float),
+            base_m=np.array(needle.base_m, dtype=float),
+        )
+        """The same chain as flat arrays, for the compiled kernels (:mod:`chain_kinematics`)."""
         self.description = description
         self.transmission: Transmission = description.transmission
         self.needle_length_m = needle.operative_length_m

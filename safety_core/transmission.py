@@ -9,7 +9,8 @@ is a virtual prismatic joint and their difference a virtual rotation:
 Motor vector ``L = [L1..L5]`` (unit A = motors 1-2, unit B = motors 3-4, slider = motor 5) maps
 to joints ``q = [q1..q5]`` (unit A -> q1, q2; unit B -> q3, q4; slider -> q5). The functions work
 on plain 5-vectors with scalar math: they sit in the control loop, where numpy's per-call
-overhead on 5 elements would dominate.
+overhead on 5 elements would dominate. The ``*_kernel`` functions are the same maps compiled
+for the plant's and the solver's inner loops.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.validation import require_positive
 
@@ -64,3 +66,26 @@ class Transmission:
             jac[row, row - 1] = 1.0
             jac[row, row] = d / math.cos(angle) ** 2
         return jac
+
+
+@njit(cache=True)
+def joints_from_motors_into(motors: np.ndarray, unit_spacing_m: float, q: np.ndarray) -> None:
+    """:meth:`Transmission.joints_from_motors` compiled, into ``q``."""
+    d = unit_spacing_m
+    q[0], q[2], q[4] = motors[0], motors[2], motors[4]
+    q[1] = math.atan((motors[1] - motors[0]) / d)
+    q[3] = math.atan((motors[3] - motors[2]) / d)
+
+
+@njit(cache=True)
+def motor_forces_into(
+    motors: np.ndarray, unit_spacing_m: float, joint_torques: np.ndarray, forces: np.ndarray
+) -> None:
+    """The motor forces equivalent to ``joint_torques`` (virtual work): (dq/dL)^T tau."""
+    d = unit_spacing_m
+    forces[4] = joint_torques[4]
+    for rot in (1, 3):
+        ratio = (motors[rot] - motors[rot - 1]) / d
+        slope = 1.0 / (d * (1.0 + ratio * ratio))
+        forces[rot - 1] = joint_torques[rot - 1] - slope * joint_torques[rot]
+        forces[rot] = slope * joint_torques[rot]

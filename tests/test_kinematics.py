@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
 import numpy as np
 import pytest
 from hypothesis import given
+from hypothesis import strategies as st
 
+from plant_models.true_geometry import perturbed_description
+from safety_core.chain_kinematics import needle_points_and_jacobian
 from safety_core.kinematics import RobotModel
 from safety_core.robot_description import RobotDescription
+from safety_core.validation import ConfigError
 from tests.strategies import NOMINAL, joint_vectors, reachable_joint_vectors
 
 # The bound on cond(J) we promise over the whole joint box of the nominal robot; the measured
@@ -132,3 +137,44 @@ def test_workspaces_are_independent() -> None:
 def test_model_limits_are_read_only() -> None:
     with pytest.raises(ValueError):
         NOMINAL.joint_lower[0] = 1.0
+
+
+def _unit_axes() -> st.SearchStrategy[tuple[float, float, float]]:
+    return (
+        st.tuples(*(st.floats(-1.0, 1.0) for _ in range(3)))
+        .filter(lambda v: math.dist(v, (0.0, 0.0, 0.0)) > 0.2)
+        .map(lambda v: tuple(float(c) / math.dist(v, (0.0, 0.0, 0.0)) for c in v))
+    )
+
+
+@given(
+    q=joint_vectors(),
+    seed=st.integers(0, 2**32 - 1),
+    axes=st.lists(_unit_axes(), min_size=5, max_size=5),
+)
+def test_compiled_chain_kernel_matches_pinocchio(
+    q: np.ndarray, seed: int, axes: list[tuple[float, float, float]]
+) -> None:
+    """The compiled chain kernel the plant and the solver use is the Pinocchio model: on the
+    nominal chain, on perturbed geometries and on chains with arbitrary (unaligned) axes."""
+    description = perturbed_description(NOMINAL.description, np.random.default_rng(seed), 1e-3)
+    for candidate in (
+        NOMINAL.description,
+        description,
+        dataclasses.replace(
+            description,
+            joints=tuple(
+                dataclasses.replace(j, axis=a)
+                for j, a in zip(description.joints, axes, strict=True)
+            ),
+        ),
+    ):
+        try:
+            model = RobotModel(candidate)
+        except ConfigError:
+            continue  # an arbitrary axis set may be singular at home; the model refuses it
+        tip, base, jacobian = model.create_workspace().needle_points_and_jacobian(q)
+        fast_tip, fast_base, fast_jacobian = needle_points_and_jacobian(q, model.chain)
+        np.testing.assert_allclose(fast_tip, tip, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(fast_base, base, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(fast_jacobian, jacobian, rtol=0, atol=1e-14)

@@ -1,0 +1,139 @@
+"""One control loop of the plant, integrated in servo sub-steps by compiled code.
+
+Each sub-step: the true geometry's needle points and Jacobian at the motors' joints, the trocar
+point moved by the eye, the trocar contact and its loads through Jᵀ and the transmission, the
+servo's drive, the motors' response. The true RCM deviation (trocar point to true needle axis) is
+taken at every sub-step. The encoder sample the next loop reads is interpolated at exactly its
+latency before the loop's end, so that neither depends on the sub-step rate.
+
+The kernel composes the models' own compiled kernels (:mod:`piezo_motor`, :mod:`servo`,
+:mod:`trocar`, :mod:`eye_motion`, and safety_core's chain and transmission); it is a pure step
+function ``(state, loop input, constants) -> (state, outputs)``. The loop's random draws (step
+noise, stick spikes) come in as inputs, drawn by the caller from the run's generators.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from plant_models.eye_motion import eye_offset_into
+from plant_models.piezo_motor import motor_velocity_kernel
+from plant_models.servo import servo_drive_kernel
+from plant_models.trocar import FORCE, OFFSET, SPIKE_FORCE, contact_into, motor_loads_into
+from safety_core.chain_kinematics import needle_points_and_jacobian_into
+from safety_core.transmission import joints_from_motors_into
+
+# Layout of the state vector: five motor positions, the time, the last axial position of the
+# trocar along the needle (NaN before the first sub-step).
+MOTORS, TIME, ALONG = slice(0, 5), 5, 6
+STATE_SIZE = 7
+# Layout of the loop's timing input.
+PERIOD, SUBSTEPS, SAMPLE_AT, SPIKE_FROM, SPIKE_UNTIL = range(5)
+
+
+@njit(cache=True)
+def plant_loop_kernel(
+    state: np.ndarray,
+    targets_m: np.ndarray,
+    speeds_m_s: np.ndarray,
+    speed_factors: np.ndarray,
+    timing: np.ndarray,
+    chain_joints: np.ndarray,
+    chain_needle: np.ndarray,
+    unit_spacing_m: float,
+    motor_table: np.ndarray,
+    motor_constants: np.ndarray,
+    trocar_constants: np.ndarray,
+    trocar_geometry: np.ndarray,
+    eye_table: np.ndarray,
+    eye_jerk: np.ndarray,
+    servo_gain_per_s: float,
+) -> tuple[np.ndarray, float, float, np.ndarray]:
+    """Run one loop's command; returns (state, worst true deviation, last |F|, sample).
+
+    ``trocar_geometry`` is (2, 3): the trocar's rest point and the cannula's rest axis.
+    ``sample`` is the five motor positions at the sample time and that time (NaN if the sample
+    time did not fall in this loop).
+    """
+    period = timing[PERIOD]
+    substeps = int(timing[SUBSTEPS])
+    sample_at = timing[SAMPLE_AT]
+    dt = period / substeps
+    closing = (1.0 - math.exp(-servo_gain_per_s * dt)) / dt
+    motors = state[MOTORS].copy()
+    time_s = state[TIME]
+    previous_along = state[ALONG]
+    sample = np.full(6, np.nan)
+    worst = 0.0
+    force_norm = 0.0
+    rest, cannula_axis = trocar_geometry[0], trocar_geometry[1]
+    # Scratch, allocated once per loop: the sub-steps themselves allocate nothing.
+    n = chain_joints.shape[0]
+    q = np.empty(n)
+    frames = np.empty((n, 6))
+    points = np.empty((2, 3))
+    jacobian = np.empty((6, n))
+    trocar = np.empty(3)
+    vectors = np.empty((3, 3))
+    torques = np.empty(n)
+    loads = np.empty(n)
+    for _ in range(substeps):
+        joints_from_motors_into(motors, unit_spacing_m, q)
+        needle_points_and_jacobian_into(q, chain_joints, chain_needle, frames, points, jacobian)
+        eye_offset_into(time_s, eye_table, eye_jerk, trocar)
+        for r in range(3):
+            trocar[r] += rest[r]
+        ax = points[1, 0] - points[0, 0]
+        ay = points[1, 1] - points[0, 1]
+        az = points[1, 2] - points[0, 2]
+        length = math.sqrt(ax * ax + ay * ay + az * az)
+        along = (
+            (trocar[0] - points[0, 0]) * ax
+            + (trocar[1] - points[0, 1]) * ay
+            + (trocar[2] - points[0, 2]) * az
+        ) / length
+        axial = 0.0 if math.isnan(previous_along) else (along - previous_along) / dt
+        previous_along = along
+        spiking = timing[SPIKE_FROM] <= time_s < timing[SPIKE_UNTIL]
+        spike = trocar_constants[SPIKE_FORCE] if spiking else 0.0
+        inside, fraction, half = contact_into(
+            points, trocar, axial, spike, trocar_constants, cannula_axis, True, vectors
+        )
+        # The true deviation: the physical trocar point's distance from the true needle axis,
+        # on every sub-step, in contact or not.
+        worst = max(
+            worst,
+            math.sqrt(vectors[OFFSET, 0] ** 2 + vectors[OFFSET, 1] ** 2 + vectors[OFFSET, 2] ** 2),
+        )
+        if inside:
+            motor_loads_into(
+                jacobian, motors, unit_spacing_m, fraction, half, vectors, torques, loads
+            )
+        else:
+            loads[:] = 0.0
+        force_norm = math.sqrt(
+            vectors[FORCE, 0] ** 2 + vectors[FORCE, 1] ** 2 + vectors[FORCE, 2] ** 2
+        )
+        started = time_s
+        time_s += dt
+        sampling = started <= sample_at <= time_s
+        share = (sample_at - started) / dt
+        for i in range(n):
+            drive = servo_drive_kernel(targets_m[i], motors[i], speeds_m_s[i], closing)
+            velocity = motor_velocity_kernel(
+                drive, loads[i], speed_factors[i], motor_table[i], motor_constants
+            )
+            if sampling:
+                # Taken exactly `latency` before the next loop, interpolated in the sub-step.
+                sample[i] = motors[i] + share * velocity * dt
+            motors[i] += velocity * dt
+        if sampling:
+            sample[5] = sample_at
+    out = np.empty(STATE_SIZE)
+    out[MOTORS] = motors
+    out[TIME] = time_s
+    out[ALONG] = previous_along
+    return out, worst, force_norm, sample
