@@ -156,6 +156,8 @@ class _Plant:
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
+        self.eye_rotation = np.zeros(3)
+        """The eye's small rotation vector about its centre (rad), under the trocar's load."""
         self.sample_motors = self.motors.copy()
         self.sample_time = 0.0
         self._constants = (
@@ -168,6 +170,7 @@ class _Plant:
             np.array([self.trocar_rest, self.cannula_axis]),
             self.eye.table,
             self.eye.jerk,
+            params.eye.rotation_constants(),
             params.servo.position_gain_per_s,
         )
 
@@ -199,6 +202,7 @@ class _Plant:
         state[0:5] = self.motors
         state[5] = self.time_s
         state[6] = math.nan if self.previous_along is None else self.previous_along
+        state[7:10] = self.eye_rotation
         state, worst, force_norm, sample = plant_loop_kernel(
             state,
             np.asarray(targets, dtype=float),
@@ -210,6 +214,7 @@ class _Plant:
         self.motors = state[0:5]
         self.time_s = float(state[5])
         self.previous_along = float(state[6])
+        self.eye_rotation = state[7:10]
         if not math.isnan(sample[5]):
             self.sample_motors = sample[0:5]
             self.sample_time = float(sample[5])

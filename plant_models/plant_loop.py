@@ -19,17 +19,24 @@ import math
 import numpy as np
 from numba import njit
 
-from plant_models.eye_motion import eye_offset_into
+from plant_models.eye_motion import eye_offset_into, eye_rotation_step
 from plant_models.piezo_motor import motor_velocity_kernel
 from plant_models.servo import servo_drive_kernel
-from plant_models.trocar import FORCE, OFFSET, SPIKE_FORCE, contact_into, motor_loads_into
+from plant_models.trocar import (
+    FORCE,
+    MOMENT,
+    OFFSET,
+    SPIKE_FORCE,
+    contact_into,
+    motor_loads_into,
+)
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
 from safety_core.transmission import joints_from_motors_into
 
 # Layout of the state vector: five motor positions, the time, the last axial position of the
-# trocar along the needle (NaN before the first sub-step).
-MOTORS, TIME, ALONG = slice(0, 5), 5, 6
-STATE_SIZE = 7
+# trocar along the needle (NaN before the first sub-step), the eye's rotation vector.
+MOTORS, TIME, ALONG, EYE_ROTATION = slice(0, 5), 5, 6, slice(7, 10)
+STATE_SIZE = 10
 # Layout of the loop's timing input.
 PERIOD, SUBSTEPS, SAMPLE_AT, SPIKE_FROM, SPIKE_UNTIL = range(5)
 
@@ -50,11 +57,13 @@ def plant_loop_kernel(
     trocar_geometry: np.ndarray,
     eye_table: np.ndarray,
     eye_jerk: np.ndarray,
+    eye_rotation_constants: np.ndarray,
     servo_gain_per_s: float,
 ) -> tuple[np.ndarray, float, float, np.ndarray]:
     """Run one loop's command; returns (state, worst true deviation, last |F|, sample).
 
-    ``trocar_geometry`` is (2, 3): the trocar's rest point and the cannula's rest axis.
+    ``trocar_geometry`` is (2, 3): the trocar's rest point and the cannula's rest axis (unit,
+    out of the eye); the eye's centre lies its radius inside along that axis.
     ``sample`` is the five motor positions at the sample time and that time (NaN if the sample
     time did not fall in this loop).
     """
@@ -69,7 +78,9 @@ def plant_loop_kernel(
     sample = np.full(6, np.nan)
     worst = 0.0
     force_norm = 0.0
-    rest, cannula_axis = trocar_geometry[0], trocar_geometry[1]
+    rest, rest_axis = trocar_geometry[0], trocar_geometry[1]
+    radius = eye_rotation_constants[0]
+    rotation = state[EYE_ROTATION].copy()
     # Scratch, allocated once per loop: the sub-steps themselves allocate nothing.
     n = chain_joints.shape[0]
     q = np.empty(n)
@@ -77,15 +88,30 @@ def plant_loop_kernel(
     points = np.empty((2, 3))
     jacobian = np.empty((6, n))
     trocar = np.empty(3)
-    vectors = np.empty((3, 3))
+    cannula_axis = np.empty(3)
+    eye_torque = np.empty(3)
+    vectors = np.empty((4, 3))
     torques = np.empty(n)
     loads = np.empty(n)
     for _ in range(substeps):
         joints_from_motors_into(motors, unit_spacing_m, q)
         needle_points_and_jacobian_into(q, chain_joints, chain_needle, frames, points, jacobian)
+        # The trocar and the cannula turn with the eye (small rotation vector about its centre,
+        # which lies `radius` inside along the cannula's rest axis), and breathe with it.
         eye_offset_into(time_s, eye_table, eye_jerk, trocar)
-        for r in range(3):
-            trocar[r] += rest[r]
+        wx, wy, wz = rotation[0], rotation[1], rotation[2]
+        cx, cy, cz = rest_axis[0], rest_axis[1], rest_axis[2]
+        turned_x, turned_y, turned_z = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+        trocar[0] += rest[0] + radius * turned_x
+        trocar[1] += rest[1] + radius * turned_y
+        trocar[2] += rest[2] + radius * turned_z
+        cannula_x, cannula_y, cannula_z = cx + turned_x, cy + turned_y, cz + turned_z
+        norm = math.sqrt(cannula_x**2 + cannula_y**2 + cannula_z**2)
+        cannula_axis[0], cannula_axis[1], cannula_axis[2] = (
+            cannula_x / norm,
+            cannula_y / norm,
+            cannula_z / norm,
+        )
         ax = points[1, 0] - points[0, 0]
         ay = points[1, 1] - points[0, 1]
         az = points[1, 2] - points[0, 2]
@@ -112,8 +138,20 @@ def plant_loop_kernel(
             motor_loads_into(
                 jacobian, motors, unit_spacing_m, fraction, half, vectors, torques, loads
             )
+            # The eye takes the opposite of the trocar force (at the trocar, `radius` out from
+            # its centre) and of the cannula's moment.
+            arm_x, arm_y, arm_z = trocar[0] - rest[0], trocar[1] - rest[1], trocar[2] - rest[2]
+            arm_x += radius * cx
+            arm_y += radius * cy
+            arm_z += radius * cz
+            fx, fy, fz = -vectors[FORCE, 0], -vectors[FORCE, 1], -vectors[FORCE, 2]
+            eye_torque[0] = arm_y * fz - arm_z * fy - vectors[MOMENT, 0]
+            eye_torque[1] = arm_z * fx - arm_x * fz - vectors[MOMENT, 1]
+            eye_torque[2] = arm_x * fy - arm_y * fx - vectors[MOMENT, 2]
         else:
             loads[:] = 0.0
+            eye_torque[:] = 0.0
+        eye_rotation_step(rotation, eye_torque, dt, eye_rotation_constants)
         force_norm = math.sqrt(
             vectors[FORCE, 0] ** 2 + vectors[FORCE, 1] ** 2 + vectors[FORCE, 2] ** 2
         )
@@ -136,4 +174,5 @@ def plant_loop_kernel(
     out[MOTORS] = motors
     out[TIME] = time_s
     out[ALONG] = previous_along
+    out[EYE_ROTATION] = rotation
     return out, worst, force_norm, sample

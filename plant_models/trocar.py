@@ -30,8 +30,9 @@ from safety_core.validation import ConfigError, require_non_negative
 @dataclass(frozen=True, kw_only=True, slots=True)
 class TrocarParams:
     enabled: bool = True
-    lateral_stiffness_n_per_m: float = 100.0
-    """100 mN/mm, mid-range of 50-200 mN/mm."""
+    lateral_stiffness_n_per_m: float = 50.0
+    """50 mN/mm, the soft end of 50-200 mN/mm (an ex vivo sclera) [assumed]; calibrated with the
+    tilt stiffness and the eye's rotation to the paper's 0.39 mm vessel tracking (issue 4)."""
     axial_coulomb_n: float = 0.02
     axial_static_n: float = 0.035
     stick_speed_m_s: float = 20.0e-6
@@ -39,8 +40,8 @@ class TrocarParams:
     spike_rate_hz: float = 1.0
     spike_force_n: float = 0.03
     spike_duration_s: float = 0.05
-    tilt_stiffness_n_m_per_rad: float = 1.5e-3
-    """The sclera resists tilting the cannula: 0.1 N at each end of a 4 mm cannula for a 15-degree
+    tilt_stiffness_n_m_per_rad: float = 3.0e-3
+    """The sclera resists tilting the cannula: 0.13 N at each end of a 4 mm cannula for a 10-degree
     pivot, inside the 10-150 mN tool-sclera forces of the literature [assumed]."""
     cannula_length_m: float = 4.0e-3
 
@@ -91,6 +92,9 @@ class TrocarContact:
     half a cannula towards the tip."""
     couple_half_fraction: float = 0.0
     """Half the cannula length as a fraction of the needle's operative length."""
+    moment_n_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """The cannula's restoring moment on the needle (the couple's moment); the eye takes the
+    opposite."""
 
 
 # Layout of :meth:`TrocarParams.constants`, what the compiled kernels take.
@@ -98,7 +102,7 @@ ENABLED, LATERAL, COULOMB, STATIC, STICK_SPEED, SPIKE_FORCE, TILT, CANNULA = ran
 
 
 # Rows of the contact's vector buffer.
-OFFSET, FORCE, COUPLE = range(3)
+OFFSET, FORCE, COUPLE, MOMENT = range(4)
 
 
 @njit(cache=True)
@@ -112,9 +116,9 @@ def contact_into(
     resist_tilt: bool,
     vectors: np.ndarray,
 ) -> tuple[bool, float, float]:
-    """:func:`trocar_contact` compiled: fills ``vectors`` (3, 3) with the lateral offset, the
-    force and the couple force, and returns (inside, fraction from tip, half cannula fraction).
-    ``points`` is (2, 3): the needle tip and base."""
+    """:func:`trocar_contact` compiled: fills ``vectors`` (4, 3) with the lateral offset, the
+    force, the couple force and the cannula's restoring moment on the needle (N m), and returns
+    (inside, fraction from tip, half cannula fraction). ``points`` is (2, 3): tip and base."""
     tx, ty, tz = points[0, 0], points[0, 1], points[0, 2]
     ax, ay, az = points[1, 0] - tx, points[1, 1] - ty, points[1, 2] - tz
     length = math.sqrt(ax * ax + ay * ay + az * az)
@@ -156,6 +160,12 @@ def contact_into(
             vectors[COUPLE, 0] = my * uz - mz * uy
             vectors[COUPLE, 1] = mz * ux - mx * uz
             vectors[COUPLE, 2] = mx * uy - my * ux
+            length_c = constants[CANNULA]
+            vectors[MOMENT, 0], vectors[MOMENT, 1], vectors[MOMENT, 2] = (
+                mx * length_c,
+                my * length_c,
+                mz * length_c,
+            )
     return True, fraction, 0.5 * constants[CANNULA] / length
 
 
@@ -210,7 +220,7 @@ def trocar_contact(
     (positive = deeper) through a trocar at ``trocar``, with a stick spike of ``spike_n``;
     ``cannula_axis`` (unit, tip to base) is the cannula's rest direction, None for no tilt
     resistance."""
-    vectors = np.empty((3, 3))
+    vectors = np.empty((4, 3))
     inside, fraction, half = contact_into(
         np.array([tip, base], dtype=float),
         np.asarray(trocar, dtype=float),
@@ -221,7 +231,9 @@ def trocar_contact(
         cannula_axis is not None,
         vectors,
     )
-    return TrocarContact(inside, fraction, vectors[OFFSET], vectors[FORCE], vectors[COUPLE], half)
+    return TrocarContact(
+        inside, fraction, vectors[OFFSET], vectors[FORCE], vectors[COUPLE], half, vectors[MOMENT]
+    )
 
 
 def motor_loads_n(

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from plant_models.encoder import EncoderParams, encoder_readings
-from plant_models.eye_motion import EyeMotion, EyeMotionParams
+from plant_models.eye_motion import EyeMotion, EyeMotionParams, eye_rotation_step
 from plant_models.piezo_motor import (
     MotorBank,
     PiezoMotorParams,
@@ -140,7 +140,8 @@ def test_trocar_spring_pushes_the_needle_back_and_no_force_outside() -> None:
     contact = trocar_contact(tip, base, trocar, 0.0, 0.0, params)
     assert contact.inside
     assert contact.fraction_from_tip == pytest.approx(1.0 / 3.0)
-    np.testing.assert_allclose(contact.force_n, [0.02, 0.0, 0.0], atol=1e-12)  # 100 N/m x 0.2 mm
+    spring = params.lateral_stiffness_n_per_m * 0.2e-3
+    np.testing.assert_allclose(contact.force_n, [spring, 0.0, 0.0], atol=1e-12)
     outside = trocar_contact(tip, base, np.array([0.0, 0.0, -0.11]), 0.0, 0.0, params)
     assert not outside.inside
     np.testing.assert_array_equal(outside.force_n, np.zeros(3))
@@ -210,3 +211,23 @@ def test_cannula_couple_resists_tilt_and_does_its_virtual_work(q: np.ndarray) ->
     )
     # The couple itself changes with the pose: agreement to first order in the step.
     assert float(loads @ step) == pytest.approx(work, rel=2e-3, abs=1e-19)
+
+
+@given(
+    torque=st.tuples(*(st.floats(-1e-3, 1e-3) for _ in range(3))).map(np.array),
+    dt=st.sampled_from([1e-4, 5e-4, 2e-3]),
+)
+def test_eye_rotation_settles_where_the_orbit_balances_the_load(
+    torque: np.ndarray, dt: float
+) -> None:
+    constants = EyeMotionParams().rotation_constants()
+    rotation = np.zeros(3)
+    previous = np.zeros(3)
+    for _ in range(round(1.0 / dt)):  # many time constants
+        eye_rotation_step(rotation, torque, dt, constants)
+        assert np.all(np.abs(rotation) <= np.abs(torque / constants[1]) * (1 + 1e-9) + 1e-15)
+        previous = rotation.copy()
+    np.testing.assert_allclose(rotation, torque / constants[1], rtol=1e-6, atol=1e-15)
+    for _ in range(round(1.0 / dt)):
+        eye_rotation_step(rotation, np.zeros(3), dt, constants)
+    assert np.all(np.abs(rotation) <= np.abs(previous) * 1e-6 + 1e-15), "unloaded, it returns"
