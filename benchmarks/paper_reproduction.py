@@ -18,9 +18,8 @@ import time
 from fault_scenarios.registry import make
 
 PAPER = {
-    ("reference", 12.0): "5.5 mm (worst, Fig. 9)",
-    ("proposed", 12.0): "<= 1.0 mm every lambda",
-    ("proposed", 6.0): "< 0.1 mm expected below 6 deg/s",
+    ("reference", 12.0): "5.5 mm worst at 12°/s; rises with speed and lambda (Fig. 9)",
+    ("proposed", 12.0): "<= 1.0 mm every lambda; < 0.1 mm below 6°/s (Fig. 10)",
 }
 
 
@@ -51,12 +50,20 @@ def main(argv: list[str] | None = None) -> int:
         "(the paper's figure is the encoder-based one)"
     )
     print(
-        f"{'method':<10} {'drag':<5} {'lambda':>6} "
+        "  reference = the paper's reference configuration: no step-size decrease, no Vmax "
+        "reset, no d_rcm >= eps e-stop (SPEC §3)"
+    )
+    print(
+        "  setting: free air = the paper's Figs. 9-10 (trocar_drag=false); eye = through a "
+        "trocar in the ex vivo eye (trocar_drag=true)"
+    )
+    print(
+        f"{'method':<10} {'setting':<8} {'lambda':>6} "
         + " ".join(f"{s:>11.0f}°/s" for s in speeds)
         + "   paper"
     )
     for method in ("reference", "proposed"):
-        for drag in (True, False):
+        for drag in (False, True):
             for lam in (1.0, 0.8, 0.6):
                 row = [
                     worst_pair_mm(
@@ -69,14 +76,16 @@ def main(argv: list[str] | None = None) -> int:
                     )
                     for speed in speeds
                 ]
-                paper = PAPER.get((method, 12.0), "") if drag else ""
+                paper = "" if drag else PAPER.get((method, 12.0), "")
                 cells = " ".join(f"{t:>7.3f}/{m:<7.3f}" for t, m in row)
-                print(f"{method:<10} {'yes' if drag else 'no':<5} {lam:>6.1f} {cells}   {paper}")
-    robot = worst_mm("paper-vessel-tracking-v1", seeds[:1], operator="robot")
-    human = worst_mm("paper-vessel-tracking-v1", seeds, operator="human")
+                setting = "eye" if drag else "free air"
+                print(f"{method:<10} {setting:<8} {lam:>6.1f} {cells}   {paper}")
+    robot = [worst_mm("paper-vessel-tracking-v1", [seed], operator="robot") for seed in seeds]
+    human = [worst_mm("paper-vessel-tracking-v1", [seed], operator="human") for seed in seeds]
     print(
-        f"vessel tracking, worst deviation: robot {robot:.3f} mm (paper 0.39), "
-        f"human {human:.3f} mm (paper 2.11)"
+        f"vessel tracking (90 s, ex vivo eye, trocar drag), worst true deviation per seed: robot "
+        f"{', '.join(f'{v:.3f}' for v in robot)} mm (paper 0.39), human "
+        f"{', '.join(f'{v:.3f}' for v in human)} mm (paper 2.11)"
     )
     for load in ("idle", "busy"):
         figures = make("paper-loop-time-v1", load=load).run(seeds[0]).figures_ms()

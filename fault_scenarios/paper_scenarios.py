@@ -7,8 +7,10 @@
 * ``paper-loop-time-v1``: the loop-time test of Fig. 8 (``load`` = idle | busy): 50,000 modelled
   loop times, and the real compute time of our safety core over ``measured_loops`` loops.
 
-The paper's pivot and vessel-tracking tests were ex vivo, so the eye does not breathe here; the
-fault scenarios of issue 5 switch eye motion on.
+The paper's pivots (Figs. 9-10) were filmed in free air, a needle pivoting about a point in
+space, so ``trocar_drag`` defaults to false; true adds the trocar and sclera of the eye. The
+vessel tracking was ex vivo: trocar and drag, but the eye does not breathe; the fault scenarios
+of issue 5 switch eye motion on.
 """
 
 from __future__ import annotations
@@ -60,16 +62,22 @@ class PaperPivot:
     method: str
     trocar_drag: bool
 
-    def run(self, seed: int) -> SimulationResult:
+    def simulation_spec(self, seed: int) -> SimulationSpec:
         plant = PlantParams(eye=EX_VIVO_EYE, trocar=TrocarParams() if self.trocar_drag else NO_DRAG)
-        spec = SimulationSpec(
+        return SimulationSpec(
             supervisor=_supervisor(self.method),
             plant=plant,
             lambda_ratio=self.lambda_ratio,
             setup="register",
             seed=seed,
         )
-        return simulate(spec, PivotProfile(PivotProfileParams(rate_deg_s=self.speed_deg_s)))
+
+    @property
+    def profile(self) -> PivotProfile:
+        return PivotProfile(PivotProfileParams(rate_deg_s=self.speed_deg_s))
+
+    def run(self, seed: int) -> SimulationResult:
+        return simulate(self.simulation_spec(seed), self.profile)
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,7 +200,11 @@ register(
                 ("proposed", "reference"),
                 "reference: no step-size decrease, no Vmax reset, no d_rcm e-stop",
             ),
-            "trocar_drag": Parameter(True, (True, False), "trocar spring and drag on the needle"),
+            "trocar_drag": Parameter(
+                False,
+                (True, False),
+                "trocar spring and drag on the needle (the paper's pivots were in free air)",
+            ),
         },
         doc="The paper's 30-degree pivot (Figs. 9-10) through the closed loop.",
         tags=("paper",),

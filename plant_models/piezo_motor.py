@@ -36,14 +36,20 @@ class PiezoMotorParams:
     """Relative step-to-step variation of the step size (5-10 % [lit])."""
     step_rate_hz: float = 10_000.0
     """Stick-slip steps per second at full speed (sets how step noise averages over a loop)."""
-    backward_ratio: float = 0.92
-    """Backward speed relative to forward: the direction asymmetry."""
+    backward_ratio: float = 0.85
+    """Backward speed relative to forward: the direction asymmetry (10-20 % in stick-slip
+    drives, whose stick and slip phases are not symmetric [lit/assumed])."""
     unit_spread: float = 0.03
     """Relative unit-to-unit spread (1 sigma) of speed, stall force and asymmetry."""
     slip_speed_m_s_per_n: float = 5.0e-3
     """Backward slip speed per newton of load beyond the holding force."""
-    coulomb_friction_n: float = 0.05
-    static_friction_n: float = 0.08
+    coulomb_friction_n: float = 0.30
+    """Guide friction while sliding: 20 % of the 1.5 N stall force, the preloaded crossed-roller
+    guides and the carried stages together [assumed]. Calibrated (issue 4): with it and the
+    asymmetry, a motor delivers 80 % of its unloaded speed forward and 68 % backward, so the
+    paper's reference method leaves the RCM by several mm at 12 deg/s (5.5 mm in the paper)
+    and not at all at 6 deg/s; see benchmarks/paper_reproduction.py."""
+    static_friction_n: float = 0.35
     stribeck_speed_m_s: float = 0.5e-3
     viscous_friction_n_s_m: float = 2.0
 

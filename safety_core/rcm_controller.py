@@ -93,8 +93,11 @@ class RcmControllerParams:
     decreased by the proposed method and refused when decreasing cannot bring it within bounds."""
     max_correction_m: float = 10.0e-6
     """Largest share of the measured RCM deviation one loop corrects (0.67 mm/s at 15 ms)."""
-    motor_speed_fraction: float = 1.0
-    """Fraction of each motor's unloaded speed a step may ask for (proposed method)."""
+    motor_speed_fraction: float = 0.65
+    """Fraction of each motor's unloaded speed a step may ask for (proposed method): what a
+    motor still delivers in its slower direction against its guide friction (0.85 x 0.8 = 68 %
+    on the nominal robot), so that no motor is asked for more than it can do and falls behind
+    the others. The reference method asks for the full unloaded speed."""
     min_loop_period_s: float = 1.0e-4
 
     def __post_init__(self) -> None:
@@ -116,7 +119,11 @@ class RcmControllerParams:
         decrease, and without this bench's additions (the bounded deviation correction and the
         motor-speed feasibility): each step moves the measured needle about its own RCM point,
         so what a loop leaves behind stays."""
-        settings: dict[str, object] = {"step_size_decrease": False, "max_correction_m": 0.0}
+        settings: dict[str, object] = {
+            "step_size_decrease": False,
+            "max_correction_m": 0.0,
+            "motor_speed_fraction": 1.0,
+        }
         settings.update(overrides)
         return cls(**settings)  # type: ignore[arg-type]
 

@@ -3,6 +3,8 @@ reference, and the paper's pivot shape."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,7 @@ from fault_scenarios.closed_loop import (
     SimulationSpec,
     simulate,
 )
+from fault_scenarios.registry import make
 from plant_models.surgeon import PivotProfile, PivotProfileParams
 from safety_core.supervisor import SupervisorParams
 
@@ -47,10 +50,31 @@ def test_same_seed_gives_a_bit_identical_trace() -> None:
 
 @pytest.mark.parametrize("method", ["proposed", "reference"])
 @pytest.mark.parametrize("lam", [1.0, 0.8, 0.6])
-def test_default_fidelity_agrees_with_the_10_khz_reference(method: str, lam: float) -> None:
-    """Worst true deviation within 10 % of the FPGA-rate integration, same seed (issue 4)."""
-    default = _run(method, lam, seed=1).summary.worst_true_deviation_m
-    reference = _run(method, lam, seed=1, substep_hz=REFERENCE_SUBSTEP_HZ)
+@pytest.mark.parametrize("trocar_drag", [False, True], ids=["free-air", "eye"])
+def test_default_fidelity_agrees_with_the_10_khz_reference(
+    method: str, lam: float, trocar_drag: bool
+) -> None:
+    """The paper's pivot cases (12 deg/s): worst true deviation within 10 % of the FPGA-rate
+    integration, same seed (issue 4)."""
+    pivot = make("paper-pivot-v1", method=method, trocar_drag=trocar_drag, **{"lambda": lam})
+    spec = pivot.simulation_spec(seed=1)
+    default = simulate(spec, pivot.profile).summary
+    fine = dataclasses.replace(
+        spec, plant=dataclasses.replace(spec.plant, substep_hz=REFERENCE_SUBSTEP_HZ)
+    )
+    reference = simulate(fine, pivot.profile).summary
+    assert default.worst_true_deviation_m == pytest.approx(
+        reference.worst_true_deviation_m, rel=0.10
+    )
+
+
+@pytest.mark.parametrize("method", ["proposed", "reference"])
+def test_default_fidelity_agrees_with_the_10_khz_reference_on_a_breathing_eye(
+    method: str,
+) -> None:
+    """Inserted through the trocar of a breathing eye (the fault scenarios' setting)."""
+    default = _run(method, 0.8, seed=1).summary.worst_true_deviation_m
+    reference = _run(method, 0.8, seed=1, substep_hz=REFERENCE_SUBSTEP_HZ)
     assert default == pytest.approx(reference.summary.worst_true_deviation_m, rel=0.10)
 
 

@@ -222,13 +222,15 @@ def test_step_faster_than_the_motors_is_scaled_down_by_the_proposed_method() -> 
     q = NOMINAL.home_q
     x_rcm = _registered(q, 1.0)
     motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(0.5), 0.0))  # 33 deg/s
-    max_speeds = np.array([m.unloaded_speed_m_s for m in NOMINAL.description.motors])
+    unloaded = np.array([m.unloaded_speed_m_s for m in NOMINAL.description.motors])
+    max_speeds = unloaded * RcmControllerParams().motor_speed_fraction
     proposed = RcmController(NOMINAL).step(q, motion, x_rcm, 1.0, DT)
     assert proposed.outcome is StepOutcome.MOVED_REDUCED
     assert 0.0 < proposed.applied_fraction < 1.0
-    assert np.all(proposed.motor_speeds_m_s <= max_speeds)
+    assert np.all(proposed.motor_speeds_m_s <= max_speeds * (1 + 1e-12))
     assert np.max(proposed.motor_speeds_m_s / max_speeds) > 0.95, "scaled to the limit, not below"
     assert not proposed.motor_speed_saturated
+    max_speeds = unloaded  # the reference asks for up to the full unloaded speed
     reference = REFERENCE.step(q, motion, x_rcm, 1.0, DT)
     assert reference.outcome is StepOutcome.MOVED
     assert reference.motor_speed_saturated
@@ -400,7 +402,8 @@ def test_measured_deviation_is_corrected_gradually_and_never_freezes() -> None:
     x_rcm = _registered(NOMINAL.home_q, lam)
     q = _offset_pose(NOMINAL.home_q, 50e-6)
     limit = PROPOSED.params.max_correction_m
-    pivot = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(0.18), 0.0))
+    # 6 deg/s: within every motor's speed, so no step is scaled down and each corrects fully.
+    pivot = NeedleMotion((0.0, 0.0, 0.0), (0.0, math.radians(0.09), 0.0))
     deviation = rcm_deviation(x_rcm, lam, *WORKSPACE.needle_points(q))
     assert deviation == pytest.approx(50e-6, rel=1e-6)
     for _ in range(8):
