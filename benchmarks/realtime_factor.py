@@ -19,6 +19,8 @@ import json
 import sys
 import time
 
+import numpy as np
+
 from fault_scenarios import closed_loop
 from fault_scenarios.closed_loop import (
     DEFAULT_SUBSTEP_HZ,
@@ -28,6 +30,8 @@ from fault_scenarios.closed_loop import (
     simulate,
 )
 from plant_models.surgeon import PivotProfile
+from plant_models.true_geometry import true_model
+from safety_core.kinematics import RobotModel
 from safety_core.supervisor import SafetySupervisor, SupervisorParams
 
 
@@ -55,16 +59,36 @@ class _Timed:
         setattr(self.owner, self.name, self.original)
 
 
+REPEATS = 3
+
+
 def measure(substep_hz: float, seed: int) -> dict[str, float]:
     spec = SimulationSpec(plant=PlantParams(substep_hz=substep_hz), lambda_ratio=0.8, seed=seed)
-    start = time.perf_counter()
-    result = simulate(spec, PivotProfile())
-    wall = time.perf_counter() - start
+    walls = []
+    for _ in range(REPEATS):  # the best of a few: the least disturbed by the rest of the machine
+        start = time.perf_counter()
+        result = simulate(spec, PivotProfile())
+        walls.append(time.perf_counter() - start)
+    wall = min(walls)
     loops = result.summary.loops
     simulated = loops * spec.supervisor.loop_period_s
-    # A second, instrumented run for the breakdown (the timers add a little overhead).
-    with _Timed(SafetySupervisor, "step") as core, _Timed(closed_loop._Plant, "run") as plant:
-        simulate(spec, PivotProfile())
+    # A second, instrumented run for the breakdown (the timers add a little overhead), which
+    # also records the commands the plant ran.
+    commands: list[tuple[np.ndarray, np.ndarray, float, float]] = []
+    original_run = closed_loop._Plant.run
+
+    def recording(plant: closed_loop._Plant, targets, speeds, period):  # type: ignore[no-untyped-def]
+        worst, force = original_run(plant, targets, speeds, period)
+        commands.append((targets, speeds, period, worst))
+        return worst, force
+
+    closed_loop._Plant.run = recording  # type: ignore[method-assign]
+    try:
+        with _Timed(SafetySupervisor, "step") as core:
+            simulate(spec, PivotProfile())
+    finally:
+        closed_loop._Plant.run = original_run  # type: ignore[method-assign]
+    plant_wall = _replay_plant(spec, commands)
     return {
         "substep_hz": substep_hz,
         "simulated_s": simulated,
@@ -72,9 +96,33 @@ def measure(substep_hz: float, seed: int) -> dict[str, float]:
         "realtime_factor": simulated / wall,
         "loops": loops,
         "safety_core_us_per_loop": core.seconds / loops * 1e6,
-        "plant_us_per_loop": plant.seconds / loops * 1e6,
+        "plant_us_per_loop": plant_wall / loops * 1e6,
+        "plant_realtime_factor": simulated / plant_wall,
         "total_us_per_loop": wall / loops * 1e6,
     }
+
+
+def _replay_plant(
+    spec: SimulationSpec, commands: list[tuple[np.ndarray, np.ndarray, float, float]]
+) -> float:
+    """Wall time of the plant alone running the recorded commands, built as ``simulate`` builds
+    it (same seed, same streams); checks it reproduces the recorded true deviations."""
+    nominal = RobotModel.nominal()
+    children = np.random.SeedSequence(spec.seed).spawn(len(closed_loop.STREAMS))
+    streams = {
+        name: np.random.default_rng(child)
+        for name, child in zip(closed_loop.STREAMS, children, strict=True)
+    }
+    geometry = true_model(
+        nominal.description, streams["geometry"], spec.plant.manufacturing_sigma_m
+    )
+    plant = closed_loop._Plant(geometry, spec.plant, streams, trocar_lambda=1.0)
+    start = time.perf_counter()
+    replayed = [plant.run(targets, speeds, period)[0] for targets, speeds, period, _ in commands]
+    wall = time.perf_counter() - start
+    if replayed != [worst for *_, worst in commands]:
+        raise RuntimeError("the plant alone did not reproduce the closed loop's plant")
+    return wall
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"          per loop: safety core {f['safety_core_us_per_loop']:.0f} us, plant "
                 f"{f['plant_us_per_loop']:.0f} us, all {f['total_us_per_loop']:.0f} us "
-                f"(300x needs {spec_period_us / 300:.0f} us)"
+                f"(300x needs {spec_period_us / 300:.0f} us); the plant alone: "
+                f"{f['plant_realtime_factor']:.0f}x real time"
             )
         print(f"warm-up run (loads or compiles the kernels): {figures['warmup_s']:.1f} s")
         print("bar: default >= 300x")
