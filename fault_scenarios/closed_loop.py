@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from plant_models import trocar as trocar_model
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
 from plant_models.loop_timing import LoopTimingParams, sample_loop_periods
@@ -133,6 +134,35 @@ class SimulationResult:
         return self.summary.worst_true_deviation_m
 
 
+_NO_FORCE = np.full(5, np.nan)
+_NO_FORCE.setflags(write=False)
+
+
+@dataclass(frozen=True, slots=True)
+class PlantOverrides:
+    """What the active faults do to the plant for one loop."""
+
+    speed_factor: np.ndarray = field(default_factory=lambda: np.ones(5))
+    """Multiplies each motor's step speed (0: stalled)."""
+    forced_velocity_m_s: np.ndarray = field(default_factory=lambda: _NO_FORCE.copy())
+    """A motor moving whatever it is told (NaN: none)."""
+    trocar_drag_factor: float = 1.0
+    trocar_stiffness_factor: float = 1.0
+    eye_amplitude_factor: float = 1.0
+    late_by_s: float = 0.0
+    """The command reaches the servo this late; until then the previous one runs."""
+
+    def trocar(self, constants: np.ndarray) -> np.ndarray:
+        if self.trocar_drag_factor == 1.0 and self.trocar_stiffness_factor == 1.0:
+            return constants
+        changed = constants.copy()
+        for index in (trocar_model.COULOMB, trocar_model.STATIC, trocar_model.SPIKE_FORCE):
+            changed[index] *= self.trocar_drag_factor
+        for index in (trocar_model.LATERAL, trocar_model.TILT):
+            changed[index] *= self.trocar_stiffness_factor
+        return changed
+
+
 class _Plant:
     """The mutable world of one run."""
 
@@ -156,68 +186,107 @@ class _Plant:
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
+        self.last_command: tuple[np.ndarray, np.ndarray] | None = None
         self.eye_rotation = np.zeros(3)
         """The eye's small rotation vector about its centre (rad), under the trocar's load."""
         self.sample_motors = self.motors.copy()
         self.sample_time = 0.0
-        self._constants = (
-            model.chain.joints,
-            model.chain.needle_m,
-            model.transmission.unit_spacing_m,
-            self.bank.table,
-            params.motors.constants(),
-            params.trocar.constants(),
-            np.array([self.trocar_rest, self.cannula_axis]),
-            self.eye.table,
-            self.eye.jerk,
-            params.eye.rotation_constants(),
-            params.servo.position_gain_per_s,
-        )
+        self._motor_constants = params.motors.constants()
+        self._trocar_constants = params.trocar.constants()
+        self._eye_rotation_constants = params.eye.rotation_constants()
 
     def trocar_point(self, time_s: float) -> np.ndarray:
         return self.trocar_rest + self.eye.offset_m(time_s)
+
+    def move_trocar(self, offset_m: np.ndarray) -> None:
+        """Put the trocar off its registered place (a registration-offset fault)."""
+        self.trocar_rest = self.trocar_rest + np.asarray(offset_m, dtype=float)
+
+    def jerk_eye(self, time_s: float, displacement_m: np.ndarray) -> None:
+        """A sudden step of the eye from ``time_s`` on (an eye-jerk fault)."""
+        self.eye = self.eye.with_jerk(time_s, displacement_m)
 
     def readings(self) -> list[EncoderReading]:
         values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
         return [EncoderReading(float(v), self.sample_time) for v in values]
 
-    def run(self, targets: np.ndarray, speeds: np.ndarray, period_s: float) -> tuple[float, float]:
-        """Run one command for ``period_s``; returns (worst true deviation, last force |F|)."""
+    def run(
+        self,
+        targets: np.ndarray,
+        speeds: np.ndarray,
+        period_s: float,
+        overrides: PlantOverrides | None = None,
+    ) -> tuple[float, float]:
+        """Run one command for ``period_s``; returns (worst true deviation, last force |F|).
+
+        ``overrides`` are the faults acting on the plant this loop; a late command runs the
+        previous one first (``overrides.late_by_s``)."""
         params = self.params
-        substeps = max(1, round(period_s * params.substep_hz))
         latency = min(params.encoders.latency_s, period_s)
         # This loop's random draws, independent of the sub-step count (the fidelity).
         factors = step_noise_factors(speeds, period_s, self.rng["motors"], self.bank)
         self._draw_spike(period_s)
-        timing = np.array(
-            [
-                period_s,
-                substeps,
-                self.time_s + period_s - latency,
-                self.spike_from,
-                self.spike_until,
-            ]
-        )
-        state = np.empty(STATE_SIZE)
-        state[0:5] = self.motors
-        state[5] = self.time_s
-        state[6] = math.nan if self.previous_along is None else self.previous_along
-        state[7:10] = self.eye_rotation
-        state, worst, force_norm, sample = plant_loop_kernel(
-            state,
-            np.asarray(targets, dtype=float),
-            np.asarray(speeds, dtype=float),
-            factors,
-            timing,
-            *self._constants,
-        )
-        self.motors = state[0:5]
-        self.time_s = float(state[5])
-        self.previous_along = float(state[6])
-        self.eye_rotation = state[7:10]
-        if not math.isnan(sample[5]):
-            self.sample_motors = sample[0:5]
-            self.sample_time = float(sample[5])
+        targets = np.asarray(targets, dtype=float)
+        speeds = np.asarray(speeds, dtype=float)
+        forced = _NO_FORCE
+        trocar_constants, eye_table = self._trocar_constants, self.eye.table
+        segments = [(targets, speeds, period_s)]
+        if overrides is not None:
+            factors = factors * overrides.speed_factor
+            forced = overrides.forced_velocity_m_s
+            trocar_constants = overrides.trocar(trocar_constants)
+            eye_table = eye_table.copy()
+            eye_table[:, 1] *= overrides.eye_amplitude_factor
+            if overrides.late_by_s > 0.0 and self.last_command is not None:
+                late = min(overrides.late_by_s, period_s)
+                segments = [(*self.last_command, late), (targets, speeds, period_s - late)]
+        self.last_command = (targets, speeds)
+        sample_at = self.time_s + period_s - latency
+        worst = force_norm = 0.0
+        for segment_targets, segment_speeds, duration in segments:
+            if duration <= 0.0:
+                continue
+            timing = np.array(
+                [
+                    duration,
+                    max(1, round(duration * params.substep_hz)),
+                    sample_at,
+                    self.spike_from,
+                    self.spike_until,
+                ]
+            )
+            state = np.empty(STATE_SIZE)
+            state[0:5] = self.motors
+            state[5] = self.time_s
+            state[6] = math.nan if self.previous_along is None else self.previous_along
+            state[7:10] = self.eye_rotation
+            state, segment_worst, force_norm, sample = plant_loop_kernel(
+                state,
+                segment_targets,
+                segment_speeds,
+                factors,
+                forced,
+                timing,
+                self.model.chain.joints,
+                self.model.chain.needle_m,
+                self.model.transmission.unit_spacing_m,
+                self.bank.table,
+                self._motor_constants,
+                trocar_constants,
+                np.array([self.trocar_rest, self.cannula_axis]),
+                eye_table,
+                self.eye.jerk,
+                self._eye_rotation_constants,
+                params.servo.position_gain_per_s,
+            )
+            worst = max(worst, segment_worst)
+            self.motors = state[0:5]
+            self.time_s = float(state[5])
+            self.previous_along = float(state[6])
+            self.eye_rotation = state[7:10]
+            if not math.isnan(sample[5]):
+                self.sample_motors = sample[0:5]
+                self.sample_time = float(sample[5])
         return worst, force_norm
 
     def _draw_spike(self, period_s: float) -> None:

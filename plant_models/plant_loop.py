@@ -47,6 +47,7 @@ def plant_loop_kernel(
     targets_m: np.ndarray,
     speeds_m_s: np.ndarray,
     speed_factors: np.ndarray,
+    forced_velocity_m_s: np.ndarray,
     timing: np.ndarray,
     chain_joints: np.ndarray,
     chain_needle: np.ndarray,
@@ -65,7 +66,8 @@ def plant_loop_kernel(
     ``trocar_geometry`` is (2, 3): the trocar's rest point and the cannula's rest axis (unit,
     out of the eye); the eye's centre lies its radius inside along that axis.
     ``sample`` is the five motor positions at the sample time and that time (NaN if the sample
-    time did not fall in this loop).
+    time did not fall in this loop). ``forced_velocity_m_s`` overrides a motor's velocity
+    whatever it is driven and loaded with (a fault: a runaway or slipping motor), NaN for none.
     """
     period = timing[PERIOD]
     substeps = int(timing[SUBSTEPS])
@@ -164,6 +166,8 @@ def plant_loop_kernel(
             velocity = motor_velocity_kernel(
                 drive, loads[i], speed_factors[i], motor_table[i], motor_constants
             )
+            if not math.isnan(forced_velocity_m_s[i]):
+                velocity = forced_velocity_m_s[i]
             if sampling:
                 # Taken exactly `latency` before the next loop, interpolated in the sub-step.
                 sample[i] = motors[i] + share * velocity * dt
