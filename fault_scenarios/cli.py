@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from typing import NoReturn
 
+from fault_scenarios import campaign_commands
 from fault_scenarios.ideal_pivot import METHODS, PIVOT_AXES, PivotResult, PivotSpec, run_ideal_pivot
 from safety_core.kinematics import RobotModel
 from safety_core.robot_description import load_robot_description
@@ -40,9 +41,10 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--log-level",
-        default="WARNING",
+        default=None,
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-        help="library log level",
+        help="library log level (default WARNING; ERROR for campaigns, whose faults are meant "
+        "to trip e-stops)",
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
     pivot = commands.add_parser(
@@ -77,6 +79,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     pivot.add_argument("--robot", metavar="FILE", help="robot description TOML (default nominal)")
     pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
+    campaign_commands.add_commands(commands)
     return parser
 
 
@@ -147,13 +150,18 @@ def _run_pivot(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    quiet = args.command in campaign_commands.COMMANDS
+    level = args.log_level or ("ERROR" if quiet else "WARNING")
+    args.log_level = level
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if args.command is None:
         parser.print_help()
         return EXIT_OK
     try:
         if args.command == "pivot":
             return _run_pivot(args)
+        if args.command in campaign_commands.COMMANDS:
+            return campaign_commands.COMMANDS[args.command](args)
     except ConfigError as error:
         print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

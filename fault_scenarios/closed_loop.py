@@ -20,9 +20,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fault_scenarios.faults import AppliedFault
 from plant_models import trocar as trocar_model
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
@@ -43,6 +45,9 @@ from safety_core.validation import (
     require_in_range,
     require_non_negative,
 )
+
+if TYPE_CHECKING:
+    from fault_scenarios.fault_injection import FaultInjector
 
 DEFAULT_SUBSTEP_HZ = 2_000.0
 REFERENCE_SUBSTEP_HZ = 10_000.0
@@ -105,6 +110,9 @@ class LoopTrace:
     vmax_scale: np.ndarray
     commanded_motors_m: np.ndarray
     measured_motors_m: np.ndarray
+    """What the encoders told the safety core (NaN for a missing reading)."""
+    true_motors_m: np.ndarray
+    """Where the motors really were at the loop's start."""
     trocar_force_n: np.ndarray
     operating: np.ndarray
     """True for loops of the operator's phase (after registration and insertion)."""
@@ -128,6 +136,8 @@ class SimulationResult:
     spec: SimulationSpec
     trace: LoopTrace
     summary: SimulationSummary
+    applied_faults: tuple[AppliedFault, ...] = ()
+    """The run's faults and when each was actually active."""
 
     @property
     def worst_true_deviation_m(self) -> float:
@@ -308,6 +318,11 @@ class _Periods:
         self.last = params.period_s
         """The period that ended at this loop's start (what the host measures)."""
 
+    def replace_last(self, period_s: float) -> float:
+        """The period actually taken was ``period_s`` (a timing fault)."""
+        self.last = period_s
+        return period_s
+
     def next(self) -> float:
         if self._index == len(self._buffer):
             self._buffer = sample_loop_periods(PERIOD_CHUNK, self._rng, self._params)
@@ -318,9 +333,14 @@ class _Periods:
 
 
 def simulate(
-    spec: SimulationSpec, profile: MasterProfile, nominal: RobotModel | None = None
+    spec: SimulationSpec,
+    profile: MasterProfile,
+    nominal: RobotModel | None = None,
+    injector: FaultInjector | None = None,
 ) -> SimulationResult:
-    """Run the closed loop: enable, register at the trocar, insert to lambda, then the operator."""
+    """Run the closed loop: enable, register at the trocar, insert to lambda, then the operator.
+
+    ``injector`` applies a run's faults (:mod:`fault_scenarios.fault_injection`)."""
     nominal = nominal or RobotModel.nominal()
     children = np.random.SeedSequence(spec.seed).spawn(len(STREAMS))
     streams = {
@@ -341,12 +361,36 @@ def simulate(
     supervisor = SafetySupervisor(nominal, supervisor_params)
     rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
     periods = _Periods(spec.plant.timing, streams["timing"])
+    state: dict[str, object] = {"operator_start": None, "mode": Mode.IDLE.value, "estop": False}
+    if injector is not None:
+        for fault in injector.faults:
+            if fault.key == "registration.offset":
+                # The trocar is not where the robot will register it: present from the start.
+                direction = injector.random_direction(fault, plant.cannula_axis)
+                plant.move_trocar(fault.values["magnitude_m"] * direction)
+                injector.start_now(fault, 0.0)
 
     def loop(master: tuple[float, ...], command: Command | None, operating: bool) -> None:
-        readings = plant.readings()
+        now = plant.time_s
+        true_motors = plant.motors.copy()
+        readings: list[EncoderReading | None] = list(plant.readings())
+        overrides = None
+        if injector is not None:
+            started = injector.update(
+                now,
+                state["operator_start"],  # type: ignore[arg-type]
+                state["mode"],  # type: ignore[arg-type]
+                bool(state["estop"]),
+            )
+            for fault in started:
+                if fault.key == "eye.jerk":
+                    direction = injector.random_direction(fault)
+                    plant.jerk_eye(now, fault.values["magnitude_m"] * direction)
+            readings = injector.readings(readings, now)  # type: ignore[arg-type]
+            master = injector.master(master, now)
         record = supervisor.step(
             LoopInput(
-                time_s=plant.time_s,
+                time_s=now,
                 encoders=readings,
                 master=master,
                 loop_time_s=periods.last,
@@ -354,7 +398,13 @@ def simulate(
             )
         )
         period = periods.next()
-        worst, force = plant.run(record.command.targets_m, record.command.speeds_m_s, period)
+        targets, speeds = record.command.targets_m, record.command.speeds_m_s
+        if injector is not None:
+            period = periods.replace_last(injector.period(period, now))
+            if injector.command_lost(now) and plant.last_command is not None:
+                targets, speeds = plant.last_command
+            overrides = injector.plant(now)
+        worst, force = plant.run(targets, speeds, period, overrides)
         rows["time_s"].append(record.time_s)
         rows["mode"].append(record.mode.value)
         rows["level"].append(record.level.value)
@@ -362,12 +412,16 @@ def simulate(
         rows["true_deviation_m"].append(worst)
         rows["vmax_scale"].append(record.vmax_scale)
         rows["commanded_motors_m"].append(record.command.targets_m)
-        rows["measured_motors_m"].append([r.position_m for r in readings])
+        rows["measured_motors_m"].append(
+            [math.nan if r is None else r.position_m for r in readings]
+        )
+        rows["true_motors_m"].append(true_motors)
         rows["trocar_force_n"].append(force)
         rows["operating"].append(operating)
         state["record"] = record
+        state["mode"] = record.mode.value
+        state["estop"] = record.level is SafetyLevel.ESTOP
 
-    state: dict[str, object] = {}
     zero = (0.0, 0.0, 0.0, 0.0, 0.0)
     loop(zero, Command.ENABLE, False)
     loop(zero, Command.REGISTER, False)
@@ -387,10 +441,12 @@ def simulate(
     for _ in range(20):  # let the stick settle
         loop(zero, None, False)
     start = plant.time_s
+    state["operator_start"] = start
     operator = streams["operator"]
     while plant.time_s - start < profile.duration_s:
         loop(profile.master(plant.time_s - start, operator), None, True)
 
+    applied = () if injector is None else injector.applied(plant.time_s)
     trace = LoopTrace(
         time_s=np.array(rows["time_s"]),
         mode=rows["mode"],
@@ -400,10 +456,11 @@ def simulate(
         vmax_scale=np.array(rows["vmax_scale"]),
         commanded_motors_m=np.array(rows["commanded_motors_m"]),
         measured_motors_m=np.array(rows["measured_motors_m"]),
+        true_motors_m=np.array(rows["true_motors_m"]),
         trocar_force_n=np.array(rows["trocar_force_n"]),
         operating=np.array(rows["operating"]),
     )
-    return SimulationResult(spec, trace, _summarise(trace))
+    return SimulationResult(spec, trace, _summarise(trace), applied)
 
 
 def _summarise(trace: LoopTrace) -> SimulationSummary:

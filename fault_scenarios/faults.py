@@ -402,11 +402,11 @@ def parse_fault(table: object, field: str, source: str | None = None) -> FaultSp
             distribution = parse_distribution(table[name], f"{field}.{name}", source)
             _check_support(distribution, f"{field}.{name}", doc.low, doc.high, source)
             parameters[name] = distribution
-    duration = parse_distribution(table.get("duration_s", math.inf), f"{field}.duration_s", source)
-    if isinstance(duration, Fixed) and duration.value == math.inf:
-        pass
+    if "duration_s" in table:
+        duration = parse_distribution(table["duration_s"], f"{field}.duration_s", source)
+        _check_support(duration, f"{field}.duration_s", 0.0, 1e6, source)
     else:
-        _check_support(duration, f"{field}.duration_s", 0.0, math.inf, source)
+        duration = Fixed(math.inf)  # until the end of the run
     return FaultSpec(
         channel,
         kind,

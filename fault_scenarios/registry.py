@@ -109,5 +109,5 @@ def scenario_ids() -> list[str]:
 
 
 def _load_builtins() -> None:
-    # Registration happens on import of the module that defines them.
-    from fault_scenarios import paper_scenarios  # noqa: F401
+    # Registration happens on import of the modules that define them.
+    from fault_scenarios import builtin_scenarios, paper_scenarios  # noqa: F401

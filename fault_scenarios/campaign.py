@@ -1,0 +1,205 @@
+"""Fault-injection campaigns: a plan of runs, executed anywhere, judged run by run.
+
+A campaign is scenarios x runs under one seed. Every run's seed derives from the campaign seed,
+the scenario and the run's index through ``np.random.SeedSequence``, so a run's result does not
+depend on which worker ran it, in which order, or how many workers there were. :func:`execute_run`
+is the unit of work (a pure function of a :class:`RunSpec`, picklable for process pools and Dask
+workers): it builds the scenario, runs it, judges its requirements and returns a
+:class:`RunRecord`. Storage, progress and summaries are elsewhere (:mod:`campaign_store`,
+:mod:`campaign_runner`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fault_scenarios.closed_loop import SimulationResult
+from fault_scenarios.fault_scenario import FaultScenario
+from fault_scenarios.registry import make
+from fault_scenarios.requirements import evaluate
+from fault_scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
+
+PAPER_REQUIREMENTS = ("RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS")
+DEFAULT_SUITE = (
+    "paper-pivot-v1",
+    "encoder-off-v1",
+    "encoder-stuck-v1",
+    "encoder-bias-v1",
+    "motor-stall-v1",
+    "motor-runaway-v1",
+    "loop-overrun-v1",
+)
+"""What ``rcm-bench run`` runs when no scenario is named: the paper's pivot and one fault per
+kind of monitor, a few minutes on one core."""
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioRef:
+    """A scenario as a campaign names it: a registered id, or a file's content (so that a
+    stored campaign replays even after the file changed)."""
+
+    key: str
+    """The scenario id (a file's own id)."""
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    file_content: Mapping[str, Any] | None = None
+    file_path: str | None = None
+
+    def build(self) -> Any:
+        if self.file_content is not None:
+            file = parse_scenario(self.file_content, self.file_path)
+            return FaultScenario(file.with_overrides(self.overrides))
+        return make(self.key, **self.overrides)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "key": self.key,
+            "overrides": dict(self.overrides),
+            "file_content": self.file_content,
+            "file_path": self.file_path,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ScenarioRef:
+        return cls(data["key"], data["overrides"], data["file_content"], data["file_path"])
+
+
+def resolve_scenario(name: str, overrides: Mapping[str, Any]) -> ScenarioRef:
+    """``name`` is a registered id or a path to a ``.toml`` file; checks it builds."""
+    if name.endswith(".toml") or Path(name).exists():
+        file: ScenarioFile = load_scenario_file(name)
+        ref = ScenarioRef(file.id, dict(overrides), dict(file.raw), name)
+    else:
+        ref = ScenarioRef(name, dict(overrides))
+    ref.build()  # any bad id, file or override fails here, before anything runs
+    return ref
+
+
+@dataclass(frozen=True, slots=True)
+class RunSpec:
+    run_id: int
+    """The run's index in the whole campaign (scenario-major)."""
+    scenario: ScenarioRef
+    index: int
+    """The run's index within its scenario."""
+    seed: int
+
+
+def run_seed(campaign_seed: int, scenario_key: str, index: int) -> int:
+    """The seed of run ``index`` of ``scenario_key``: independent of workers and order."""
+    sequence = np.random.SeedSequence([campaign_seed, zlib.crc32(scenario_key.encode()), index])
+    return int(sequence.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
+
+
+def plan(scenarios: Sequence[ScenarioRef], runs: int, seed: int) -> list[RunSpec]:
+    specs, run_id = [], 0
+    for scenario in scenarios:
+        for index in range(runs):
+            specs.append(RunSpec(run_id, scenario, index, run_seed(seed, scenario.key, index)))
+            run_id += 1
+    return specs
+
+
+def config_hash(scenarios: Sequence[ScenarioRef], runs: int, seed: int) -> str:
+    """What makes two campaigns the same campaign (a resume must match it)."""
+    canonical = json.dumps(
+        {"scenarios": [s.as_dict() for s in scenarios], "runs": runs, "seed": seed},
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True, slots=True)
+class RunRecord:
+    """One finished run, as stored (one row per run)."""
+
+    run_id: int
+    scenario: str
+    index: int
+    seed: int
+    parameters: Mapping[str, Any]
+    faults: Sequence[Mapping[str, Any]]
+    verdicts: Sequence[Mapping[str, Any]]
+    worst_true_deviation_m: float
+    worst_measured_deviation_m: float | None
+    estop_time_s: float | None
+    final_mode: str | None
+    final_level: str | None
+    simulated_s: float
+    wall_s: float
+
+    @property
+    def passed(self) -> bool:
+        return all(v["passed"] for v in self.verdicts)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+def execute_run(run: RunSpec, keep_result: bool = False) -> RunRecord | tuple[RunRecord, Any]:
+    """Run one campaign run and judge it (``keep_result``: also return the raw result)."""
+    start = time.perf_counter()
+    scenario = run.scenario.build()
+    result = scenario.run(run.seed)
+    wall = time.perf_counter() - start
+    record = _record(run, scenario, result, wall)
+    return (record, result) if keep_result else record
+
+
+def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
+    parameters: dict[str, Any] = dict(getattr(scenario, "settings", {}) or {})
+    if not parameters and hasattr(scenario, "__dataclass_fields__"):
+        parameters = {
+            k: getattr(scenario, k)
+            for k in scenario.__dataclass_fields__
+            if isinstance(getattr(scenario, k), int | float | str | bool)
+        }
+    if isinstance(result, SimulationResult):
+        summary = result.summary
+        requirements = getattr(scenario, "requirements", PAPER_REQUIREMENTS)
+        supervisor = result.spec.supervisor
+        verdicts = [v.as_dict() for v in evaluate(requirements, result, supervisor)]
+        faults = [f.as_dict() for f in result.applied_faults]
+        return RunRecord(
+            run.run_id,
+            run.scenario.key,
+            run.index,
+            run.seed,
+            parameters,
+            faults,
+            verdicts,
+            summary.worst_true_deviation_m,
+            summary.worst_measured_deviation_m,
+            summary.estop_time_s,
+            summary.final_mode,
+            summary.final_level,
+            summary.simulated_s,
+            wall,
+        )
+    # Not a closed-loop run (the free-hand surgeon, the loop-time test): no verdicts.
+    return RunRecord(
+        run.run_id,
+        run.scenario.key,
+        run.index,
+        run.seed,
+        parameters,
+        [],
+        [],
+        float(getattr(result, "worst_true_deviation_m", math.nan)),
+        None,
+        None,
+        None,
+        None,
+        float(getattr(result, "simulated_s", 0.0)),
+        wall,
+    )

@@ -1,0 +1,300 @@
+"""The campaign commands of ``rcm-bench``: ``scenarios``, ``run`` and ``replay``.
+
+Argument parsing and rendering only: the work is in :mod:`campaign`, :mod:`campaign_runner` and
+:mod:`campaign_store`. Exit codes: 0 every requirement holds (replay: identical), 1 some
+requirement fails (replay: the run did not reproduce), 2 bad input, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import sys
+import tomllib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from fault_scenarios.campaign import (
+    DEFAULT_SUITE,
+    RunRecord,
+    ScenarioRef,
+    execute_run,
+    plan,
+    resolve_scenario,
+)
+from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
+from fault_scenarios.campaign_store import CampaignStore
+from fault_scenarios.closed_loop import SimulationResult
+from fault_scenarios.registry import scenario_ids, spec
+from safety_core.validation import ConfigError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def add_commands(commands: argparse._SubParsersAction) -> None:
+    scenarios = commands.add_parser(
+        "scenarios",
+        help="list the built-in scenarios",
+        description="List the built-in scenarios: id, what it is, its parameters.",
+    )
+    scenarios.add_argument("--json", action="store_true", help="one JSON object")
+
+    run = commands.add_parser(
+        "run",
+        help="run a fault-injection campaign",
+        description="Run scenarios (registered ids or .toml files) --runs times each into "
+        "--out, storing every run as it finishes. With no scenario, a built-in default "
+        f"suite ({', '.join(DEFAULT_SUITE)}). Exit 0 when every requirement holds, 1 if any "
+        "fails, 2 on bad input.",
+    )
+    run.add_argument("scenarios", nargs="*", metavar="SCENARIO_OR_FILE")
+    run.add_argument("--runs", type=int, default=8, help="runs per scenario (default 8)")
+    run.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    run.add_argument("--out", default="rcm-campaign", help="campaign directory")
+    run.add_argument("--workers", type=int, default=1, help="local worker processes")
+    run.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:port")
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario parameter (repeatable), e.g. --set lambda=0.6",
+    )
+    run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    replay = commands.add_parser(
+        "replay",
+        help="re-simulate one stored run bit-identically",
+        description="Re-simulate run RUN_ID of the campaign in DIR, check it reproduces the "
+        "stored worst values exactly, optionally write its per-loop trace as CSV. Exit 0 "
+        "identical, 1 not, 2 bad input.",
+    )
+    replay.add_argument("directory", metavar="DIR")
+    replay.add_argument("run_id", metavar="RUN_ID", type=int)
+    replay.add_argument("--trace", metavar="FILE.csv", help="write the per-loop trace")
+
+
+# -- scenarios --------------------------------------------------------------------------------
+
+
+def _scenarios(args: argparse.Namespace) -> int:
+    listing = []
+    for scenario_id in scenario_ids():
+        entry = spec(scenario_id)
+        listing.append(
+            {
+                "id": scenario_id,
+                "doc": entry.doc,
+                "tags": list(entry.tags),
+                "parameters": {
+                    name: {
+                        "default": p.default,
+                        "allowed": list(p.allowed),
+                        "range": p.is_range,
+                        "doc": p.doc,
+                    }
+                    for name, p in entry.parameters.items()
+                },
+            }
+        )
+    if args.json:
+        print(json.dumps({"scenarios": listing}, indent=2))
+        return EXIT_OK
+    width = max(len(s["id"]) for s in listing)
+    for item in listing:
+        print(f"{item['id']:<{width}}  {item['doc']}")
+    print(f"\n{len(listing)} scenarios; `rcm-bench scenarios --json` lists their parameters.")
+    return EXIT_OK
+
+
+# -- run --------------------------------------------------------------------------------------
+
+
+def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
+    """``key=value`` pairs; a value is read as a TOML scalar (0.6, true, "x"), else a string."""
+    overrides: dict[str, Any] = {}
+    for pair in pairs:
+        key, equals, text = pair.partition("=")
+        if not equals or not key:
+            raise ConfigError("--set", f"expects KEY=VALUE, got {pair!r}")
+        try:
+            value = tomllib.loads(f"value = {text}")["value"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        overrides[key.strip()] = value
+    return overrides
+
+
+def _progress_bar(total: int, quiet: bool) -> tuple[Callable[[RunRecord, int, int], None], Any]:
+    if quiet:
+        return (lambda record, done, total: None), None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
+    worst = {"mm": 0.0}
+
+    def update(record: RunRecord, done: int, total: int) -> None:
+        if math.isfinite(record.worst_true_deviation_m):
+            worst["mm"] = max(worst["mm"], record.worst_true_deviation_m * 1e3)
+        bar.n = done
+        bar.set_postfix_str(f"worst true deviation {worst['mm']:.3f} mm", refresh=False)
+        bar.refresh()
+
+    return update, bar
+
+
+def _run(args: argparse.Namespace) -> int:
+    overrides = parse_overrides(args.overrides)
+    names = args.scenarios or list(DEFAULT_SUITE)
+    refs = tuple(resolve_scenario(name, overrides) for name in names)
+    config = CampaignConfig(refs, args.runs, args.seed, args.workers, args.scheduler)
+    store = CampaignStore(args.out)
+    already = 0
+    if args.resume and store.exists():
+        with store.open():
+            store.check_same_campaign(config.config_hash)
+            already = len(store.stored_run_ids())
+    total = args.runs * len(refs)
+    progress, bar = _progress_bar(total, args.quiet)
+    if bar is not None:
+        bar.n = already
+        bar.refresh()
+    try:
+        outcome = run_campaign(config, args.out, resume=args.resume, progress=progress)
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        with CampaignStore(args.out).open() as stored:
+            done = len(stored.stored_run_ids())
+        print(
+            f"rcm-bench run: interrupted; {done} of {total} runs are stored in {args.out}: "
+            f"`rcm-bench run ... --resume` runs the rest",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    finally:
+        if bar is not None:
+            bar.close()
+    print(render_summary(outcome.summary, args.out))
+    return EXIT_OK if outcome.passed else EXIT_FAILED
+
+
+def render_summary(summary: dict[str, Any], directory: str) -> str:
+    lines = [
+        f"campaign {directory}: seed {summary['seed']}, config {summary['config_hash']}, "
+        f"rcm-bench {summary['package_version']} ({summary['git_revision'] or 'no git'})",
+        f"{summary['runs']} runs, {summary['simulated_s']:.0f} s simulated in "
+        f"{summary['wall_s']:.1f} s wall",
+        f"{'scenario':<28} {'runs':>4} {'worst mm':>9} {'p50 mm':>7} {'p99 mm':>7} "
+        f"{'e-stops':>7}  verdict",
+    ]
+    for key, s in summary["scenarios"].items():
+        failed = [r for r, v in s["requirements"].items() if not v["passed"]]
+        verdict = "pass" if not failed else "FAIL " + ", ".join(failed)
+        worst = s["worst_true_deviation_mm"]
+        lines.append(
+            f"{key:<28} {s['runs']:>4} {_mm(worst):>9} {_mm(s['p50_true_deviation_mm']):>7} "
+            f"{_mm(s['p99_true_deviation_mm']):>7} {s['estop_count']:>7}  {verdict}"
+        )
+    lines.append(
+        "every requirement holds" if summary["passed"] else "some requirement FAILS (exit 1)"
+    )
+    lines.append(f"summary: {Path(directory) / 'summary.json'}")
+    return "\n".join(lines)
+
+
+def _mm(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+# -- replay -----------------------------------------------------------------------------------
+
+
+def _replay(args: argparse.Namespace) -> int:
+    store = CampaignStore(args.directory)
+    if not store.exists():
+        raise ConfigError("DIR", f"{args.directory} holds no campaign ({store.path} missing)")
+    with store.open():
+        identity = store.identity()
+        stored = store.record(args.run_id)
+    if stored is None:
+        raise ConfigError("RUN_ID", f"run {args.run_id} is not stored in {args.directory}")
+    refs = [ScenarioRef.from_dict(s) for s in identity["scenarios"]]
+    runs = plan(refs, identity["runs_per_scenario"], identity["seed"])
+    run = next(r for r in runs if r.run_id == args.run_id)
+    record, result = execute_run(run, keep_result=True)  # type: ignore[misc]
+    same = (
+        record.worst_true_deviation_m == stored.worst_true_deviation_m
+        and record.worst_measured_deviation_m == stored.worst_measured_deviation_m
+        and record.estop_time_s == stored.estop_time_s
+        and record.seed == stored.seed
+    )
+    print(
+        f"run {run.run_id} ({run.scenario.key} #{run.index}, seed {run.seed}): worst true "
+        f"deviation {record.worst_true_deviation_m * 1e3:.6f} mm (stored "
+        f"{stored.worst_true_deviation_m * 1e3:.6f}), e-stop "
+        f"{_seconds(record.estop_time_s)} (stored {_seconds(stored.estop_time_s)}): "
+        + ("identical" if same else "DIFFERENT")
+    )
+    if args.trace:
+        if not isinstance(result, SimulationResult):
+            raise ConfigError("--trace", f"{run.scenario.key} has no per-loop trace")
+        write_trace_csv(result, args.trace)
+        print(f"trace: {args.trace} ({len(result.trace.time_s)} loops)")
+    return EXIT_OK if same else EXIT_FAILED
+
+
+def _seconds(value: float | None) -> str:
+    return "none" if value is None else f"{value:.4f} s"
+
+
+def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
+    trace = result.trace
+    header = [
+        "time_s",
+        "mode",
+        "level",
+        "measured_deviation_mm",
+        "true_deviation_mm",
+        "vmax_scale",
+        *(f"commanded_motor{i + 1}_mm" for i in range(5)),
+        *(f"measured_motor{i + 1}_mm" for i in range(5)),
+        *(f"true_motor{i + 1}_mm" for i in range(5)),
+        "trocar_force_n",
+        "operating",
+    ]
+    temporary = Path(f"{path}.tmp")
+    with temporary.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        for i in range(len(trace.time_s)):
+            writer.writerow(
+                [
+                    repr(float(trace.time_s[i])),
+                    trace.mode[i],
+                    trace.level[i],
+                    repr(float(trace.measured_deviation_m[i]) * 1e3),
+                    repr(float(trace.true_deviation_m[i]) * 1e3),
+                    repr(float(trace.vmax_scale[i])),
+                    *(repr(float(v) * 1e3) for v in trace.commanded_motors_m[i]),
+                    *(repr(float(v) * 1e3) for v in trace.measured_motors_m[i]),
+                    *(repr(float(v) * 1e3) for v in trace.true_motors_m[i]),
+                    repr(float(trace.trocar_force_n[i])),
+                    int(trace.operating[i]),
+                ]
+            )
+    temporary.replace(path)
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "scenarios": _scenarios,
+    "run": _run,
+    "replay": _replay,
+}
+LOGGER = logging.getLogger(__name__)

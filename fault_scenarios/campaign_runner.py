@@ -1,0 +1,284 @@
+"""Running a campaign's plan: in this process, on a local process pool or on a Dask cluster,
+storing each run as it finishes, then summarising the directory.
+
+Whatever executes the runs, results go to the store in the order they finish and the summary is
+computed from the stored rows in run-id order, so it is the same for any number of workers,
+local or Dask. An interrupted campaign keeps what finished; resuming runs only the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import subprocess
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fault_scenarios.campaign import RunRecord, RunSpec, ScenarioRef, config_hash, execute_run, plan
+from fault_scenarios.campaign_store import CampaignStore
+from safety_core.validation import ConfigError
+
+LOGGER = logging.getLogger(__name__)
+SUMMARY = "summary.json"
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignConfig:
+    scenarios: tuple[ScenarioRef, ...]
+    runs: int
+    seed: int
+    workers: int = 1
+    scheduler: str | None = None
+    """A Dask scheduler address (``tcp://host:port``); None runs locally."""
+
+    def __post_init__(self) -> None:
+        if self.runs < 1:
+            raise ConfigError("--runs", f"must be at least 1, got {self.runs}")
+        if self.seed < 0:
+            raise ConfigError("--seed", f"must be a non-negative integer, got {self.seed}")
+        if self.workers < 1:
+            raise ConfigError("--workers", f"must be at least 1, got {self.workers}")
+        if not self.scenarios:
+            raise ConfigError("scenario", "name at least one scenario")
+
+    @property
+    def config_hash(self) -> str:
+        return config_hash(self.scenarios, self.runs, self.seed)
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignOutcome:
+    summary: dict[str, Any]
+    ran: int
+    """Runs executed by this call (the rest were already stored)."""
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.summary["passed"])
+
+
+Progress = Callable[[RunRecord, int, int], None]
+
+
+def run_campaign(
+    config: CampaignConfig,
+    directory: str | Path,
+    resume: bool = False,
+    progress: Progress | None = None,
+) -> CampaignOutcome:
+    """Run every stored-missing run of ``config`` into ``directory``; summarise it."""
+    store = CampaignStore(directory)
+    if store.exists() and not resume:
+        raise ConfigError(
+            "--out", f"{directory} already holds a campaign: pass --resume or another directory"
+        )
+    started = time.perf_counter()
+    with store.open():
+        store.check_same_campaign(config.config_hash)
+        if not store.identity():
+            store.write_identity(_identity(config))
+        runs = plan(config.scenarios, config.runs, config.seed)
+        done = store.stored_run_ids()
+        pending = [r for r in runs if r.run_id not in done]
+        count = len(done)
+        for record in _execute(pending, config):
+            store.add(record)
+            count += 1
+            if progress is not None:
+                progress(record, count, len(runs))
+        wall = time.perf_counter() - started
+        previous_wall = float(store.identity().get("wall_s", 0.0))
+        store.write_identity({"wall_s": previous_wall + wall})
+        summary = summarise(store)
+    write_summary(directory, summary)
+    return CampaignOutcome(summary, len(pending))
+
+
+def _execute(runs: Sequence[RunSpec], config: CampaignConfig) -> Iterable[RunRecord]:
+    if not runs:
+        return
+    if config.scheduler is not None:
+        yield from _execute_dask(runs, config.scheduler)
+    elif config.workers == 1:
+        for run in runs:
+            yield execute_run(run)  # type: ignore[misc]
+    else:
+        yield from _execute_pool(runs, config.workers)
+
+
+def _execute_pool(runs: Sequence[RunSpec], workers: int) -> Iterable[RunRecord]:
+    executor = ProcessPoolExecutor(max_workers=workers)
+    try:
+        queue = iter(runs)
+        running: set[Future[Any]] = set()
+        # A bounded queue: an interrupt loses at most the runs in flight.
+        for run in queue:
+            running.add(executor.submit(execute_run, run))
+            if len(running) >= 2 * workers:
+                break
+        while running:
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield future.result()
+                next_run = next(queue, None)
+                if next_run is not None:
+                    running.add(executor.submit(execute_run, next_run))
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _execute_dask(runs: Sequence[RunSpec], address: str) -> Iterable[RunRecord]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - distributed is a dependency
+        raise ConfigError("--scheduler", "needs the 'distributed' package") from None
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError) as error:
+        raise ConfigError("--scheduler", f"cannot reach {address} ({error})") from None
+    try:
+        futures = client.map(execute_run, list(runs), pure=False)
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            client.cancel(futures)
+    finally:
+        client.close()
+
+
+# -- identity and summary ---------------------------------------------------------------------
+
+
+def _git_revision() -> str | None:
+    here = Path(__file__).resolve().parent
+    try:
+        revision = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if revision.returncode != 0:
+        return None
+    return revision.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def package_version() -> str:
+    try:
+        return metadata.version("rcm-bench")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "unknown"
+
+
+def _identity(config: CampaignConfig) -> dict[str, Any]:
+    return {
+        "seed": config.seed,
+        "runs_per_scenario": config.runs,
+        "scenarios": [s.as_dict() for s in config.scenarios],
+        "config_hash": config.config_hash,
+        "package_version": package_version(),
+        "git_revision": _git_revision(),
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.node()} {platform.machine()} {platform.python_version()} "
+        f"({os.cpu_count()} cores)",
+    }
+
+
+def summarise(store: CampaignStore) -> dict[str, Any]:
+    """The campaign's summary from its stored runs (run-id order: worker-independent)."""
+    identity = store.identity()
+    records = list(store.records())
+    by_scenario: dict[str, list[RunRecord]] = {}
+    for record in records:
+        by_scenario.setdefault(record.scenario, []).append(record)
+    scenarios = {key: _scenario_summary(rows) for key, rows in by_scenario.items()}
+    expected = identity.get("runs_per_scenario", 0) * len(identity.get("scenarios", []))
+    return {
+        "seed": identity.get("seed"),
+        "config_hash": identity.get("config_hash"),
+        "package_version": identity.get("package_version"),
+        "git_revision": identity.get("git_revision"),
+        "created_utc": identity.get("created_utc"),
+        "machine": identity.get("machine"),
+        "runs": len(records),
+        "runs_planned": expected,
+        "complete": len(records) == expected,
+        "passed": all(s["passed"] for s in scenarios.values()),
+        "simulated_s": float(sum(r.simulated_s for r in records)),
+        "wall_s": float(identity.get("wall_s", 0.0)),
+        "scenarios": scenarios,
+    }
+
+
+def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
+    worst_mm = np.array([r.worst_true_deviation_m * 1e3 for r in rows], dtype=float)
+    finite = np.where(np.isfinite(worst_mm), worst_mm, -np.inf)
+    worst_index = int(np.argmax(finite))
+    measured = [r.worst_measured_deviation_m for r in rows if r.worst_measured_deviation_m]
+    requirements: dict[str, dict[str, Any]] = {}
+    worst_margins: dict[str, float] = {}
+    for row in rows:
+        for verdict in row.verdicts:
+            entry = requirements.setdefault(
+                verdict["requirement"],
+                {
+                    "passed": True,
+                    "runs_failed": 0,
+                    "runs_applicable": 0,
+                    "worst": None,
+                    "worst_margin": None,
+                    "witness_run": None,
+                },
+            )
+            if not verdict["applicable"]:
+                continue
+            entry["runs_applicable"] += 1
+            if not verdict["passed"]:
+                entry["passed"] = False
+                entry["runs_failed"] += 1
+            # A margin stored as None was not finite: a failure without bound (never stopped).
+            margin = -np.inf if verdict["margin"] is None else float(verdict["margin"])
+            name = verdict["requirement"]
+            if entry["witness_run"] is None or margin < worst_margins[name]:
+                worst_margins[name] = margin
+                entry["worst_margin"] = verdict["margin"]
+                entry["worst"] = verdict["worst"]
+                entry["witness_run"] = row.run_id
+    valid = worst_mm[np.isfinite(worst_mm)]
+    return {
+        "runs": len(rows),
+        "worst_true_deviation_mm": float(worst_mm[worst_index]) if len(valid) else None,
+        "worst_run": rows[worst_index].run_id,
+        "p50_true_deviation_mm": float(np.percentile(valid, 50)) if len(valid) else None,
+        "p99_true_deviation_mm": float(np.percentile(valid, 99)) if len(valid) else None,
+        "worst_measured_deviation_mm": float(max(measured) * 1e3) if measured else None,
+        "estop_count": sum(1 for r in rows if r.estop_time_s is not None),
+        "passed": all(entry["passed"] for entry in requirements.values()),
+        "requirements": requirements,
+    }
+
+
+def write_summary(directory: str | Path, summary: dict[str, Any]) -> Path:
+    """Write ``summary.json`` atomically (a reader never sees half a file)."""
+    path = Path(directory) / SUMMARY
+    temporary = path.with_suffix(".json.tmp")
+    temporary.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(temporary, path)
+    return path

@@ -1,0 +1,168 @@
+"""A campaign directory's SQLite store: one row per finished run, written as runs finish.
+
+Each run is committed on its own (WAL journal), so an interrupted campaign, by Ctrl-C or
+``kill -9``, keeps every run that finished; ``--resume`` reads which runs are stored and runs
+only the rest. The campaign's identity (seed, configuration and its hash, package version, git
+revision) is stored with the runs, and a resume into a directory holding a different campaign
+is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+from fault_scenarios.campaign import RunRecord
+from safety_core.validation import ConfigError
+
+DATABASE = "campaign.sqlite"
+_COLUMNS = (
+    ("run_id", "INTEGER PRIMARY KEY"),
+    ("scenario", "TEXT NOT NULL"),
+    ("run_index", "INTEGER NOT NULL"),
+    ("seed", "INTEGER NOT NULL"),
+    ("parameters", "TEXT NOT NULL"),
+    ("faults", "TEXT NOT NULL"),
+    ("verdicts", "TEXT NOT NULL"),
+    ("worst_true_deviation_m", "REAL"),
+    ("worst_measured_deviation_m", "REAL"),
+    ("estop_time_s", "REAL"),
+    ("final_mode", "TEXT"),
+    ("final_level", "TEXT"),
+    ("simulated_s", "REAL"),
+    ("wall_s", "REAL"),
+    ("passed", "INTEGER NOT NULL"),
+)
+
+
+def _json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, default=_jsonable)
+
+
+def _jsonable(value: Any) -> Any:
+    if hasattr(value, "item"):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return str(value)
+
+
+class CampaignStore:
+    """The runs of one campaign directory."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self.path = self.directory / DATABASE
+        self._connection: sqlite3.Connection | None = None
+
+    def exists(self) -> bool:
+        return self.path.exists()
+
+    def open(self) -> CampaignStore:
+        self.directory.mkdir(parents=True, exist_ok=True)
+        connection = sqlite3.connect(self.path)
+        connection.execute("PRAGMA journal_mode=WAL")
+        connection.execute("PRAGMA synchronous=NORMAL")
+        columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
+        connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+        connection.execute("CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)")
+        connection.commit()
+        self._connection = connection
+        return self
+
+    def close(self) -> None:
+        if self._connection is not None:
+            self._connection.close()
+            self._connection = None
+
+    def __enter__(self) -> CampaignStore:
+        return self.open() if self._connection is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def connection(self) -> sqlite3.Connection:
+        if self._connection is None:
+            raise RuntimeError("the store is not open")
+        return self._connection
+
+    # -- the campaign's identity --------------------------------------------------------------
+
+    def write_identity(self, identity: Mapping[str, Any]) -> None:
+        with self.connection:
+            for key, value in identity.items():
+                self.connection.execute(
+                    "INSERT OR REPLACE INTO campaign (key, value) VALUES (?, ?)",
+                    (key, _json(value)),
+                )
+
+    def identity(self) -> dict[str, Any]:
+        rows = self.connection.execute("SELECT key, value FROM campaign").fetchall()
+        return {key: json.loads(value) for key, value in rows}
+
+    def check_same_campaign(self, config_hash: str) -> None:
+        stored = self.identity().get("config_hash")
+        if stored is not None and stored != config_hash:
+            raise ConfigError(
+                "--resume",
+                f"{self.directory} holds another campaign (config hash {stored}, this one "
+                f"{config_hash}): use another --out or the same scenarios, runs, seed and --set",
+            )
+
+    # -- runs ------------------------------------------------------------------------------------
+
+    def add(self, record: RunRecord) -> None:
+        """Store one finished run, committed at once."""
+        values = (
+            record.run_id,
+            record.scenario,
+            record.index,
+            record.seed,
+            _json(record.parameters),
+            _json(list(record.faults)),
+            _json(list(record.verdicts)),
+            record.worst_true_deviation_m,
+            record.worst_measured_deviation_m,
+            record.estop_time_s,
+            record.final_mode,
+            record.final_level,
+            record.simulated_s,
+            record.wall_s,
+            int(record.passed),
+        )
+        marks = ", ".join("?" for _ in _COLUMNS)
+        with self.connection:
+            self.connection.execute(f"INSERT OR REPLACE INTO runs VALUES ({marks})", values)
+
+    def stored_run_ids(self) -> set[int]:
+        return {row[0] for row in self.connection.execute("SELECT run_id FROM runs")}
+
+    def records(self) -> Iterator[RunRecord]:
+        """Every stored run, in run-id order."""
+        names = [name for name, _ in _COLUMNS]
+        for row in self.connection.execute(f"SELECT {', '.join(names)} FROM runs ORDER BY run_id"):
+            data = dict(zip(names, row, strict=True))
+            yield RunRecord(
+                run_id=data["run_id"],
+                scenario=data["scenario"],
+                index=data["run_index"],
+                seed=data["seed"],
+                parameters=json.loads(data["parameters"]),
+                faults=json.loads(data["faults"]),
+                verdicts=json.loads(data["verdicts"]),
+                worst_true_deviation_m=data["worst_true_deviation_m"],
+                worst_measured_deviation_m=data["worst_measured_deviation_m"],
+                estop_time_s=data["estop_time_s"],
+                final_mode=data["final_mode"],
+                final_level=data["final_level"],
+                simulated_s=data["simulated_s"],
+                wall_s=data["wall_s"],
+            )
+
+    def record(self, run_id: int) -> RunRecord | None:
+        return next((r for r in self.records() if r.run_id == run_id), None)

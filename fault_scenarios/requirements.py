@@ -1,0 +1,248 @@
+"""Safety requirements, each with the hazard it controls, and their verdicts on one run.
+
+A verdict is judged on what really happened (the true deviation, the plant's motion), not on
+what the safety core believed: a fault the monitors cannot see shows up as a failed requirement.
+Each verdict carries the worst value, the margin to the limit (negative: violated) and when.
+A requirement that does not apply to a run (no detectable fault, no insertion) is ``applicable =
+False`` and passes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fault_scenarios.closed_loop import SimulationResult
+from fault_scenarios.faults import AppliedFault
+from safety_core.safety_states import Mode, SafetyLevel
+from safety_core.supervisor import SupervisorParams
+
+STOP_TOLERANCE_M = 20.0e-6
+"""A motor that moves more than this after the e-stop has settled has not stopped (the hold
+drift limit of the motion-consistency monitor)."""
+STOP_SETTLE_LOOPS = 2
+"""Loops after the e-stop in which the last command may still finish and be measured."""
+MECHANICAL_FAULTS = ("motor.slip_burst",)
+"""Faults that move a motor without power: while active, its motion after e-stop is excused."""
+
+
+@dataclass(frozen=True, slots=True)
+class Requirement:
+    id: str
+    hazard: str
+    text: str
+    unit: str
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    requirement: str
+    passed: bool
+    applicable: bool
+    worst: float | None
+    """The worst value, in the requirement's unit (SI)."""
+    margin: float | None
+    """Limit minus worst (negative when violated)."""
+    when_s: float | None
+    detail: str = ""
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "requirement": self.requirement,
+            "passed": self.passed,
+            "applicable": self.applicable,
+            "worst": _finite_or_none(self.worst),
+            "margin": _finite_or_none(self.margin),
+            "when_s": self.when_s,
+            "detail": self.detail,
+        }
+
+
+def _finite_or_none(value: float | None) -> float | None:
+    return None if value is None or not math.isfinite(value) else value
+
+
+REQUIREMENTS: dict[str, Requirement] = {
+    r.id: r
+    for r in (
+        Requirement(
+            "RCM-TRUE",
+            "H1 tissue tear at the incision: the needle leaves the trocar point",
+            "true RCM deviation < eps throughout RCM mode",
+            "m",
+        ),
+        Requirement(
+            "VMAX-RESET",
+            "H2 a growing deviation at full speed outruns the e-stop",
+            "Vmax lowered within one loop of d_rcm >= kappa eps",
+            "loops",
+        ),
+        Requirement(
+            "FAULT-ESTOP",
+            "H3 a detected fault keeps driving the robot",
+            "every detectable fault reaches e-stop within its stated time",
+            "s",
+        ),
+        Requirement(
+            "ESTOP-STOPS",
+            "H4 the robot moves after an emergency stop",
+            "after an e-stop no motor moves more than 20 um",
+            "m",
+        ),
+        Requirement(
+            "INSERTION-Q5",
+            "H5 lateral needle motion in the eye during insertion",
+            "in insertion only q5 is commanded to move",
+            "m",
+        ),
+    )
+}
+DEFAULT_REQUIREMENTS = tuple(REQUIREMENTS)
+
+
+def evaluate(
+    requirement_ids: Sequence[str], result: SimulationResult, supervisor: SupervisorParams
+) -> tuple[Verdict, ...]:
+    """The verdicts of ``requirement_ids`` on one closed-loop run."""
+    return tuple(_CHECKS[r](result, supervisor) for r in requirement_ids)
+
+
+def _rcm_true(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    trace = result.trace
+    in_rcm = np.array([m == Mode.RCM.value for m in trace.mode])
+    limit = supervisor.deviation.tolerance_m
+    if not in_rcm.any():
+        return Verdict("RCM-TRUE", True, False, None, None, None, "never in RCM mode")
+    values = np.where(in_rcm, trace.true_deviation_m, -np.inf)
+    worst_index = int(np.argmax(values))
+    worst = float(values[worst_index])
+    return Verdict(
+        "RCM-TRUE",
+        worst < limit,
+        True,
+        worst,
+        limit - worst,
+        float(trace.time_s[worst_index]),
+    )
+
+
+def _vmax_reset(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    trace = result.trace
+    params = supervisor.deviation
+    threshold = params.kappa * params.tolerance_m
+    scale = trace.vmax_scale
+    worst_delay, when = 0.0, None
+    applicable = False
+    for i, deviation in enumerate(trace.measured_deviation_m):
+        if not (
+            trace.mode[i] == Mode.RCM.value
+            and trace.level[i] != SafetyLevel.ESTOP.value
+            and np.isfinite(deviation)
+            and deviation >= threshold
+        ):
+            continue
+        applicable = True
+        before = scale[i - 1] if i > 0 else 1.0
+        if before <= params.floor_scale:
+            continue
+        lowered = [k for k in (i, i + 1) if k < len(scale) and scale[k] < before]
+        delay = 0.0 if i in lowered else (1.0 if lowered else math.inf)
+        if delay > worst_delay:
+            worst_delay, when = delay, float(trace.time_s[i])
+    if not applicable:
+        return Verdict("VMAX-RESET", True, False, None, None, None, "d_rcm never reached kappa eps")
+    return Verdict("VMAX-RESET", worst_delay <= 1.0, True, worst_delay, 1.0 - worst_delay, when)
+
+
+def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    trace = result.trace
+    estop_times = trace.time_s[np.array([lv == SafetyLevel.ESTOP.value for lv in trace.level])]
+    worst_margin, worst_latency, when, detail = math.inf, None, None, ""
+    applicable = False
+    for fault in result.applied_faults:
+        if not fault.detectable or fault.start_s is None:
+            continue
+        applicable = True
+        after = estop_times[estop_times >= fault.start_s - supervisor.loop_period_s]
+        latency = float(after[0] - fault.start_s) if len(after) else math.inf
+        latency = max(latency, 0.0)
+        margin = fault.detection_bound_s - latency  # type: ignore[operator]
+        if margin < worst_margin:
+            worst_margin, worst_latency, when = margin, latency, fault.start_s
+            detail = (
+                f"{fault.label}: e-stop {latency:.3f} s after onset "
+                f"(bound {fault.detection_bound_s} s)"
+            )
+    if not applicable:
+        return Verdict("FAULT-ESTOP", True, False, None, None, None, "no detectable fault applied")
+    return Verdict(
+        "FAULT-ESTOP", worst_margin >= 0.0, True, worst_latency, worst_margin, when, detail
+    )
+
+
+def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    trace = result.trace
+    levels = [lv == SafetyLevel.ESTOP.value for lv in trace.level]
+    if not any(levels):
+        return Verdict("ESTOP-STOPS", True, False, None, None, None, "no e-stop")
+    first = levels.index(True) + STOP_SETTLE_LOOPS
+    if first >= len(levels):
+        return Verdict("ESTOP-STOPS", True, False, None, None, None, "e-stop in the last loops")
+    motors = trace.true_motors_m
+    excused = _excused(result.applied_faults, trace.time_s)
+    reference = motors[first].copy()
+    worst, when = 0.0, None
+    for i in range(first, len(levels)):
+        if not levels[i]:
+            break  # reset: motion is allowed again
+        moved = np.abs(motors[i] - reference)
+        moved[excused[i]] = 0.0
+        if moved.max() > worst:
+            worst, when = float(moved.max()), float(trace.time_s[i])
+    return Verdict(
+        "ESTOP-STOPS", worst <= STOP_TOLERANCE_M, True, worst, STOP_TOLERANCE_M - worst, when
+    )
+
+
+def _excused(faults: Sequence[AppliedFault], times: np.ndarray) -> np.ndarray:
+    """Per loop and motor: a fault that moves the motor without power (judged on the motors'
+    true positions, so an encoder fault excuses nothing)."""
+    excused = np.zeros((len(times), 5), dtype=bool)
+    for fault in faults:
+        if fault.start_s is None or fault.key not in MECHANICAL_FAULTS:
+            continue
+        motor = int(fault.values.get("motor", 0))
+        end = fault.end_s if fault.end_s is not None else math.inf
+        # The slip's last loop still moves the motor: excuse one more loop.
+        active = (times >= fault.start_s) & (times < end + 0.015)
+        excused[active, motor] = True
+    return excused
+
+
+def _insertion_q5(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    trace = result.trace
+    inside = [i for i, m in enumerate(trace.mode) if m == Mode.INSERTION.value]
+    if len(inside) < 2:
+        return Verdict("INSERTION-Q5", True, False, None, None, None, "no insertion")
+    commanded = trace.commanded_motors_m
+    worst, when = 0.0, None
+    for previous, i in itertools.pairwise(inside):
+        if i != previous + 1:
+            continue
+        moved = float(np.max(np.abs(commanded[i, :4] - commanded[previous, :4])))
+        if moved > worst:
+            worst, when = moved, float(trace.time_s[i])
+    return Verdict("INSERTION-Q5", worst <= 1e-12, True, worst, 1e-12 - worst, when)
+
+
+_CHECKS: dict[str, Callable[[SimulationResult, SupervisorParams], Verdict]] = {
+    "RCM-TRUE": _rcm_true,
+    "VMAX-RESET": _vmax_reset,
+    "FAULT-ESTOP": _fault_estop,
+    "ESTOP-STOPS": _estop_stops,
+    "INSERTION-Q5": _insertion_q5,
+}

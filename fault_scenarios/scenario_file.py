@@ -1,0 +1,224 @@
+"""Scenario files: TOML, loaded into frozen dataclasses, every bad value named by file and field.
+
+Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown)::
+
+    schema_version = 1
+    id = "encoder-stuck-v1"          # versioned id: name-of-it-vN
+    description = "..."
+    tags = ["fault", "encoder"]
+
+    [task]                            # what the operator does
+    profile = "pivot"                 # pivot | vessel-tracking
+    lambda = 0.8                      # RCM ratio when the operator starts
+    setup = "insert"                  # insert (through the trocar) | register (at lambda)
+    speed_deg_s = 6.0                 # pivot rate
+    amplitude_deg = 30.0              # pivot sweep
+    axis = "y"                        # pivot axis
+    duration_s = 30.0                 # vessel tracking
+
+    [plant]
+    trocar_drag = true                # trocar spring and drag on the needle
+    eye_motion = true                 # breathing and heartbeat (false: ex vivo)
+    substep_hz = 2000.0               # servo integration rate (10000: the reference)
+
+    [controller]
+    method = "proposed"               # proposed | reference (the paper's reference config)
+    epsilon_m = 1.0e-3                # eps: d_rcm e-stop tolerance
+    kappa = 0.8                       # Vmax is lowered from kappa * eps
+    vmax_rotation_deg_s = 12.0
+    vmax_translation_m_s = 1.0e-3
+
+    [[faults]]                        # any number; see fault_scenarios/faults.py
+    channel = "encoder"
+    type = "stuck"
+    motor = { choice = [0, 1] }
+    trigger = { progress = { uniform = [0.2, 0.6] } }
+    duration_s = 1.0
+
+    [requirements]
+    check = ["RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS", "INSERTION-Q5"]
+
+The ``task``, ``plant`` and ``controller`` keys are the scenario's parameters: ``--set
+speed_deg_s=9`` overrides one (names are unique across the three tables).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fault_scenarios.faults import FaultSpec, parse_fault
+from fault_scenarios.registry import SCENARIO_ID
+from fault_scenarios.requirements import DEFAULT_REQUIREMENTS, REQUIREMENTS
+from safety_core.validation import ConfigError
+
+SCHEMA_VERSION = 1
+PROFILES = ("pivot", "vessel-tracking")
+METHODS = ("proposed", "reference")
+SETUPS = ("insert", "register")
+PIVOT_AXES = ("x", "y")
+
+
+@dataclass(frozen=True, slots=True)
+class Setting:
+    """One scenario parameter: its table, default, allowed values and meaning."""
+
+    table: str
+    default: Any
+    allowed: tuple[Any, ...] | tuple[float, float]
+    doc: str
+    is_range: bool = False
+
+    def check(self, name: str, value: Any, source: str | None) -> Any:
+        field_name = f"{self.table}.{name}"
+        if self.is_range:
+            low, high = self.allowed
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+                or not low <= value <= high
+            ):
+                raise ConfigError(
+                    field_name, f"must be a number in [{low:g}, {high:g}], got {value!r}", source
+                )
+            return float(value)
+        if value not in self.allowed or type(value) is not type(self.default):
+            choices = ", ".join(repr(a) for a in self.allowed)
+            raise ConfigError(field_name, f"must be one of {choices}, got {value!r}", source)
+        return value
+
+
+SETTINGS: dict[str, Setting] = {
+    "profile": Setting("task", "pivot", PROFILES, "what the operator does"),
+    "lambda": Setting("task", 0.8, (0.05, 1.0), "RCM ratio when the operator starts", True),
+    "setup": Setting("task", "insert", SETUPS, "insert through the trocar, or register at lambda"),
+    "speed_deg_s": Setting("task", 6.0, (0.5, 30.0), "pivot rate", True),
+    "amplitude_deg": Setting("task", 30.0, (1.0, 60.0), "pivot sweep", True),
+    "axis": Setting("task", "y", PIVOT_AXES, "pivot axis"),
+    "duration_s": Setting("task", 30.0, (1.0, 3600.0), "vessel-tracking session length", True),
+    "trocar_drag": Setting("plant", True, (True, False), "trocar spring and drag on the needle"),
+    "eye_motion": Setting("plant", True, (True, False), "breathing and heartbeat"),
+    "substep_hz": Setting("plant", 2000.0, (500.0, 100_000.0), "servo integration rate", True),
+    "method": Setting("controller", "proposed", METHODS, "reference: the paper's reference config"),
+    "epsilon_m": Setting("controller", 1.0e-3, (1e-5, 0.01), "d_rcm e-stop tolerance", True),
+    "kappa": Setting("controller", 0.8, (0.01, 1.0), "Vmax lowered from kappa * eps", True),
+    "vmax_rotation_deg_s": Setting("controller", 12.0, (0.1, 60.0), "pivot speed limit", True),
+    "vmax_translation_m_s": Setting(
+        "controller", 1.0e-3, (1e-5, 0.01), "translation speed limit", True
+    ),
+}
+TABLES = ("task", "plant", "controller")
+TOP_KEYS = ("schema_version", "id", "description", "tags", *TABLES, "faults", "requirements")
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioFile:
+    """A loaded scenario: its settings resolved, faults parsed, requirements named."""
+
+    id: str
+    description: str
+    settings: Mapping[str, Any]
+    faults: tuple[FaultSpec, ...]
+    requirements: tuple[str, ...]
+    tags: tuple[str, ...] = ()
+    source: str | None = None
+    raw: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    """The file's content as read (for the campaign record)."""
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> ScenarioFile:
+        """The scenario with ``--set`` overrides applied, each checked."""
+        settings = dict(self.settings)
+        for name, value in overrides.items():
+            if name not in SETTINGS:
+                known = ", ".join(SETTINGS)
+                raise ConfigError(name, f"unknown parameter (allowed: {known})", self.id)
+            settings[name] = SETTINGS[name].check(name, value, self.id)
+        return ScenarioFile(
+            self.id,
+            self.description,
+            settings,
+            self.faults,
+            self.requirements,
+            self.tags,
+            self.source,
+            self.raw,
+        )
+
+
+def load_scenario_file(path: str | Path) -> ScenarioFile:
+    """Read and validate a scenario file; any problem is a one-line :class:`ConfigError`."""
+    path = Path(path)
+    source = str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError("file", "no such file", source) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError("file", f"cannot be read ({error})", source) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError("file", f"is not valid TOML ({error})", source) from None
+    return parse_scenario(data, source)
+
+
+def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> ScenarioFile:
+    for key in data:
+        if key not in TOP_KEYS:
+            raise ConfigError(key, f"unknown key (allowed: {', '.join(TOP_KEYS)})", source)
+    version = data.get("schema_version", SCHEMA_VERSION)
+    if version != SCHEMA_VERSION:
+        raise ConfigError("schema_version", f"must be {SCHEMA_VERSION}, got {version!r}", source)
+    scenario_id = data.get("id")
+    if not isinstance(scenario_id, str) or not SCENARIO_ID.match(scenario_id):
+        raise ConfigError(
+            "id", f"must be a versioned id like 'name-of-it-v1', got {scenario_id!r}", source
+        )
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError("description", "must be a string", source)
+    tags = data.get("tags", [])
+    if not isinstance(tags, list) or not all(isinstance(t, str) for t in tags):
+        raise ConfigError("tags", f"must be a list of strings, got {tags!r}", source)
+    settings = {name: setting.default for name, setting in SETTINGS.items()}
+    for table in TABLES:
+        values = data.get(table, {})
+        if not isinstance(values, Mapping):
+            raise ConfigError(table, f"must be a table, got {values!r}", source)
+        for name, value in values.items():
+            setting = SETTINGS.get(name)
+            if setting is None or setting.table != table:
+                allowed = ", ".join(n for n, s in SETTINGS.items() if s.table == table)
+                raise ConfigError(f"{table}.{name}", f"unknown key (allowed: {allowed})", source)
+            settings[name] = setting.check(name, value, source)
+    faults_data = data.get("faults", [])
+    if not isinstance(faults_data, list):
+        raise ConfigError("faults", "must be an array of tables ([[faults]])", source)
+    faults = tuple(parse_fault(f, f"faults[{i}]", source) for i, f in enumerate(faults_data))
+    requirements = _requirements(data.get("requirements", {}), source)
+    return ScenarioFile(
+        scenario_id, description, settings, faults, requirements, tuple(tags), source, dict(data)
+    )
+
+
+def _requirements(table: object, source: str | None) -> tuple[str, ...]:
+    if not isinstance(table, Mapping):
+        raise ConfigError("requirements", "must be a table", source)
+    for key in table:
+        if key != "check":
+            raise ConfigError(f"requirements.{key}", "unknown key (allowed: check)", source)
+    check = table.get("check", list(DEFAULT_REQUIREMENTS))
+    if not isinstance(check, list) or not check:
+        raise ConfigError("requirements.check", "must be a non-empty list of ids", source)
+    for requirement in check:
+        if requirement not in REQUIREMENTS:
+            known = ", ".join(REQUIREMENTS)
+            raise ConfigError(
+                "requirements.check",
+                f"unknown requirement {requirement!r} (known: {known})",
+                source,
+            )
+    return tuple(check)
