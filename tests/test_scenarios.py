@@ -60,11 +60,12 @@ def test_unknown_scenario_lists_the_known_ones() -> None:
 
 @pytest.mark.parametrize("scenario_id", scenario_ids())
 def test_every_scenario_is_deterministic_for_a_seed(scenario_id: str) -> None:
-    """Every registered scenario, with its defaults and its every choice, run twice."""
+    """Every registered scenario run twice with its defaults; the paper's with every choice
+    (the fault scenarios share one set of settings, whose choices the paper's cover)."""
     entry = spec(scenario_id)
     choices = [{}]
     for name, parameter in entry.parameters.items():
-        if not parameter.is_range:
+        if not parameter.is_range and "paper" in entry.tags:
             choices += [{name: value} for value in parameter.allowed if value != parameter.default]
     for overrides in choices:
         first = make(scenario_id, **overrides).run(seed=7)

@@ -1,0 +1,272 @@
+"""Fault scenarios and campaigns: files, faults, verdicts, storage, resume, replay, Dask."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fault_scenarios.campaign import plan, resolve_scenario, run_seed
+from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
+from fault_scenarios.campaign_store import CampaignStore
+from fault_scenarios.cli import main
+from fault_scenarios.faults import FAULT_TYPES
+from fault_scenarios.registry import make, scenario_ids, spec
+from fault_scenarios.scenario_file import load_scenario_file
+from safety_core.validation import ConfigError
+
+FAULT_SCENARIOS = [s for s in scenario_ids() if "fault" in spec(s).tags]
+VOLATILE = ("wall_s", "created_utc", "machine")
+
+
+def _write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+MINIMAL = """
+schema_version = 1
+id = "my-fault-v1"
+[task]
+profile = "pivot"
+speed_deg_s = 6.0
+amplitude_deg = 10.0
+"""
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        ("colour = 3", "colour"),
+        ("[plant]\nsubstep_hz = 'fast'", "plant.substep_hz"),
+        ("[plant]\nwobble = 1", "plant.wobble"),
+        ("[controller]\nmethod = 'best'", "controller.method"),
+        ("[[faults]]\nchannel = 'encoder'\ntype = 'melted'", "faults[0].type"),
+        ("[[faults]]\nchannel = 'radio'\ntype = 'off'", "faults[0].channel"),
+        ("[[faults]]\nchannel = 'encoder'\ntype = 'off'\nmotor = 7", "faults[0].motor"),
+        (
+            "[[faults]]\nchannel = 'encoder'\ntype = 'garbage'\nnoise_m = { uniform = [2, 1] }",
+            "faults[0].noise_m.uniform",
+        ),
+        (
+            "[[faults]]\nchannel = 'motor'\ntype = 'stall'\ntrigger = { when = 3 }",
+            "faults[0].trigger.when",
+        ),
+        ("[requirements]\ncheck = ['FAST']", "requirements.check"),
+    ],
+)
+def test_a_bad_scenario_file_names_the_file_and_the_field(
+    tmp_path: Path, extra: str, field: str
+) -> None:
+    # A top-level key goes before the first table; a table goes at the end.
+    text = MINIMAL + extra if extra.startswith("[") else f"{extra}\n{MINIMAL}"
+    path = _write(tmp_path, text)
+    with pytest.raises(ConfigError) as raised:
+        load_scenario_file(path)
+    message = str(raised.value)
+    assert str(path) in message and field in message, message
+    assert "\n" not in message
+
+
+def test_the_cli_refuses_bad_input_in_one_line_with_exit_code_two(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = _write(tmp_path, MINIMAL + "[task]\n", "bad.toml")  # a table defined twice
+    out = tmp_path / "out"
+    for argv in (
+        ["run", str(bad), "--out", str(out)],
+        ["run", "paper-pivot-v1", "--set", "speed=3", "--out", str(out)],
+        ["run", "paper-pivot-v1", "--set", "lambda=7", "--out", str(out)],
+        ["run", "no-such-v1", "--out", str(out)],
+        ["run", "paper-pivot-v1", "--runs", "0", "--out", str(out)],
+        ["replay", str(tmp_path / "nowhere"), "0"],
+    ):
+        assert main(argv) == 2, argv
+        error = capsys.readouterr().err
+        assert error.count("\n") == 1 and "Traceback" not in error, (argv, error)
+    assert not out.exists(), "nothing half-written"
+
+
+def test_every_fault_type_has_a_builtin_scenario() -> None:
+    covered = {
+        f"{fault.channel}.{fault.type}" for s in FAULT_SCENARIOS for fault in make(s).file.faults
+    }
+    assert covered == set(FAULT_TYPES)
+
+
+@pytest.mark.parametrize("scenario_id", FAULT_SCENARIOS)
+def test_each_fault_scenario_applies_its_fault_within_its_ranges(scenario_id: str) -> None:
+    result = make(scenario_id).run(seed=3)
+    assert result.applied_faults, scenario_id
+    for applied in result.applied_faults:
+        assert applied.start_s is not None, f"{scenario_id}: {applied.label} never started"
+        for name, doc in FAULT_TYPES[applied.key].parameters.items():
+            assert doc.low <= applied.values[name] <= doc.high
+
+
+@pytest.mark.parametrize("scenario_id", ["encoder-off-v1", "motor-stall-v1", "loop-overrun-v1"])
+def test_detectable_faults_reach_estop_within_their_bound(scenario_id: str) -> None:
+    record = _run_one(scenario_id, seed=5)
+    verdict = next(v for v in record.verdicts if v["requirement"] == "FAULT-ESTOP")
+    assert verdict["applicable"] and verdict["passed"], verdict
+    assert record.estop_time_s is not None
+    stops = next(v for v in record.verdicts if v["requirement"] == "ESTOP-STOPS")
+    assert stops["passed"], stops
+
+
+def test_a_plausible_wrong_fault_shows_up_as_a_failed_requirement(tmp_path: Path) -> None:
+    """A registration 1.5 mm off the trocar: the encoders see nothing, the verdict does."""
+    path = _write(
+        tmp_path,
+        MINIMAL + "[[faults]]\nchannel = 'registration'\ntype = 'offset'\nmagnitude_m = 1.5e-3\n",
+    )
+    record = _run_one(str(path), seed=1)
+    assert record.estop_time_s is None, "invisible to the monitors"
+    rcm = next(v for v in record.verdicts if v["requirement"] == "RCM-TRUE")
+    assert not rcm["passed"] and rcm["margin"] < 0.0, rcm
+    assert record.worst_measured_deviation_m < 0.1e-3
+
+
+def _run_one(name: str, seed: int):  # type: ignore[no-untyped-def]
+    from fault_scenarios.campaign import RunSpec, execute_run
+
+    return execute_run(RunSpec(0, resolve_scenario(name, {}), 0, seed))
+
+
+def test_run_seeds_depend_on_campaign_seed_scenario_and_index_only() -> None:
+    refs = [resolve_scenario("encoder-off-v1", {}), resolve_scenario("motor-stall-v1", {})]
+    first = plan(refs, 3, seed=11)
+    assert [r.seed for r in first] == [run_seed(11, r.scenario.key, r.index) for r in first]
+    assert len({r.seed for r in first}) == 6
+    assert [r.seed for r in plan(refs[1:], 3, seed=11)] == [r.seed for r in first[3:]]
+
+
+def _summary(directory: Path) -> dict:
+    summary = json.loads((directory / "summary.json").read_text())
+    return {k: v for k, v in summary.items() if k not in VOLATILE}
+
+
+SMALL = ("encoder-off-v1", "motor-runaway-v1")
+
+
+def test_same_seed_gives_the_same_summary_with_one_or_two_workers(tmp_path: Path) -> None:
+    refs = tuple(resolve_scenario(s, {}) for s in SMALL)
+    run_campaign(CampaignConfig(refs, 3, 4, workers=1), tmp_path / "one")
+    run_campaign(CampaignConfig(refs, 3, 4, workers=2), tmp_path / "two")
+    assert _summary(tmp_path / "one") == _summary(tmp_path / "two")
+    summary = _summary(tmp_path / "one")
+    assert summary["complete"] and summary["runs"] == 6
+    for key in ("seed", "config_hash", "package_version", "git_revision", "simulated_s"):
+        assert summary[key] is not None
+    scenario = summary["scenarios"]["encoder-off-v1"]
+    for key in (
+        "runs",
+        "worst_true_deviation_mm",
+        "worst_run",
+        "p50_true_deviation_mm",
+        "p99_true_deviation_mm",
+        "estop_count",
+        "requirements",
+    ):
+        assert key in scenario
+
+
+def test_an_interrupted_campaign_keeps_its_runs_and_resume_finishes_it(tmp_path: Path) -> None:
+    refs = tuple(resolve_scenario(s, {}) for s in SMALL)
+    config = CampaignConfig(refs, 3, 9)
+
+    def interrupt(record, done, total):  # type: ignore[no-untyped-def]
+        if done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(config, tmp_path / "cut", progress=interrupt)
+    with CampaignStore(tmp_path / "cut").open() as store:
+        assert len(store.stored_run_ids()) == 2
+    with pytest.raises(ConfigError, match="--resume"):
+        run_campaign(config, tmp_path / "cut")
+    resumed = run_campaign(config, tmp_path / "cut", resume=True)
+    assert resumed.ran == 4
+    run_campaign(config, tmp_path / "whole")
+    assert _summary(tmp_path / "cut") == _summary(tmp_path / "whole")
+
+
+def test_a_campaign_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    command = [
+        sys.executable,
+        "-m",
+        "fault_scenarios.cli",
+        "run",
+        *SMALL,
+        "--runs",
+        "4",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    database = out / "campaign.sqlite"
+    deadline = time.monotonic() + 120
+    stored = 0
+    while time.monotonic() < deadline and process.poll() is None:
+        if database.exists():
+            with sqlite3.connect(database) as connection:
+                try:
+                    stored = connection.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+                except sqlite3.OperationalError:
+                    stored = 0
+            if stored >= 2:
+                break
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert stored >= 2
+    assert subprocess.run([*command, "--resume"]).returncode in (0, 1)
+    whole = tmp_path / "whole"
+    uninterrupted = ["run", *SMALL, "--runs", "4", "--seed", "2", "--out", str(whole), "--quiet"]
+    assert main(uninterrupted) in (0, 1)
+    assert _summary(out) == _summary(whole)
+
+
+def test_replay_reproduces_a_stored_run_and_writes_its_trace(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "c"
+    assert main(["run", "motor-stall-v1", "--runs", "2", "--out", str(out), "--quiet"]) in (0, 1)
+    capsys.readouterr()
+    trace = tmp_path / "trace.csv"
+    assert main(["replay", str(out), "1", "--trace", str(trace)]) == 0
+    assert "identical" in capsys.readouterr().out
+    lines = trace.read_text().splitlines()
+    assert lines[0].startswith("time_s,mode,level,measured_deviation_mm,true_deviation_mm")
+    assert len(lines) > 100
+
+
+def test_runs_go_to_a_real_dask_cluster_on_loopback_with_the_same_result(
+    tmp_path: Path,
+) -> None:
+    distributed = pytest.importorskip("distributed")
+    refs = tuple(resolve_scenario(s, {}) for s in SMALL)
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        run_campaign(
+            CampaignConfig(refs, 2, 6, scheduler=cluster.scheduler_address), tmp_path / "dask"
+        )
+    run_campaign(CampaignConfig(refs, 2, 6), tmp_path / "local")
+    assert _summary(tmp_path / "dask") == _summary(tmp_path / "local")
