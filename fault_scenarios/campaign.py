@@ -11,6 +11,7 @@ workers): it builds the scenario, runs it, judges its requirements and returns a
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -25,9 +26,11 @@ import numpy as np
 
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.fault_scenario import FaultScenario
+from fault_scenarios.faults import SampledFault
 from fault_scenarios.registry import make
 from fault_scenarios.requirements import evaluate
 from fault_scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
+from safety_core.validation import ConfigError
 
 PAPER_REQUIREMENTS = ("RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS")
 DEFAULT_SUITE = (
@@ -92,6 +95,8 @@ class RunSpec:
     index: int
     """The run's index within its scenario."""
     seed: int
+    point: Mapping[str, Any] | None = None
+    """Fault values chosen by a search instead of sampled (``"<fault>.<name>"`` -> value)."""
 
 
 def run_seed(campaign_seed: int, scenario_key: str, index: int) -> int:
@@ -150,14 +155,42 @@ def execute_run(run: RunSpec, keep_result: bool = False) -> RunRecord | tuple[Ru
     """Run one campaign run and judge it (``keep_result``: also return the raw result)."""
     start = time.perf_counter()
     scenario = run.scenario.build()
-    result = scenario.run(run.seed)
+    if run.point is None:
+        result = scenario.run(run.seed)
+    else:
+        if not isinstance(scenario, FaultScenario):
+            raise ConfigError("scenario", f"{run.scenario.key} has no fault parameters to choose")
+        result = scenario.run(run.seed, faults=apply_point(scenario, run.seed, run.point))
     wall = time.perf_counter() - start
     record = _record(run, scenario, result, wall)
     return (record, result) if keep_result else record
 
 
+def apply_point(
+    scenario: FaultScenario, seed: int, point: Mapping[str, Any]
+) -> tuple[SampledFault, ...]:
+    """The run's sampled faults with the values of ``point`` put in: ``"<i>.<parameter>"``,
+    ``"<i>.trigger"`` or ``"<i>.duration_s"`` for fault ``i``."""
+    faults = list(scenario.sample_faults(seed))
+    for key, value in point.items():
+        index_text, _, name = key.partition(".")
+        index = int(index_text)
+        fault = faults[index]
+        if name == "trigger":
+            faults[index] = dataclasses.replace(
+                fault, trigger=dataclasses.replace(fault.trigger, value=value)
+            )
+        elif name == "duration_s":
+            faults[index] = dataclasses.replace(fault, duration_s=float(value))
+        else:
+            faults[index] = dataclasses.replace(fault, values={**fault.values, name: value})
+    return tuple(faults)
+
+
 def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
     parameters: dict[str, Any] = dict(getattr(scenario, "settings", {}) or {})
+    if run.point is not None:
+        parameters["search_point"] = dict(run.point)
     if not parameters and hasattr(scenario, "__dataclass_fields__"):
         parameters = {
             k: getattr(scenario, k)

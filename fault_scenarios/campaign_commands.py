@@ -21,6 +21,7 @@ from typing import Any
 from fault_scenarios.campaign import (
     DEFAULT_SUITE,
     RunRecord,
+    RunSpec,
     ScenarioRef,
     execute_run,
     plan,
@@ -67,6 +68,22 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     )
     run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    search = commands.add_parser(
+        "search",
+        help="search a scenario's fault distributions for its worst case",
+        description="Explore the supports of SCENARIO's fault distributions with a seeded "
+        "cross-entropy method, maximising the worst true RCM deviation, for --budget runs "
+        "stored in --out like a campaign's. Exit 0 when every requirement held in every run, "
+        "1 when the search found a violation, 2 on bad input.",
+    )
+    search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
+    search.add_argument("--budget", type=int, default=40, help="runs to spend (default 40)")
+    search.add_argument("--seed", type=int, default=0)
+    search.add_argument("--out", default="rcm-search", help="result directory")
+    search.add_argument("--workers", type=int, default=1)
+    search.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    search.add_argument("--quiet", action="store_true", help="no progress bar")
 
     replay = commands.add_parser(
         "replay",
@@ -131,22 +148,37 @@ def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
     return overrides
 
 
-def _progress_bar(total: int, quiet: bool) -> tuple[Callable[[RunRecord, int, int], None], Any]:
-    if quiet:
-        return (lambda record, done, total: None), None
-    from tqdm import tqdm
+class _ProgressBar:
+    """A tqdm bar on stderr, drawn from the first finished run on (bad input draws nothing)."""
 
-    bar = tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
-    worst = {"mm": 0.0}
+    def __init__(self, total: int, already: int = 0, quiet: bool = False) -> None:
+        self.total, self.already, self.quiet = total, already, quiet
+        self.worst_mm = 0.0
+        self._bar: Any = None
 
-    def update(record: RunRecord, done: int, total: int) -> None:
+    def __call__(self, record: RunRecord, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=self.total,
+                initial=self.already,
+                unit="run",
+                file=sys.stderr,
+                dynamic_ncols=True,
+            )
         if math.isfinite(record.worst_true_deviation_m):
-            worst["mm"] = max(worst["mm"], record.worst_true_deviation_m * 1e3)
-        bar.n = done
-        bar.set_postfix_str(f"worst true deviation {worst['mm']:.3f} mm", refresh=False)
-        bar.refresh()
+            self.worst_mm = max(self.worst_mm, record.worst_true_deviation_m * 1e3)
+        self._bar.n = done
+        self._bar.set_postfix_str(f"worst true deviation {self.worst_mm:.3f} mm", refresh=False)
+        self._bar.refresh()
 
-    return update, bar
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -161,15 +193,11 @@ def _run(args: argparse.Namespace) -> int:
             store.check_same_campaign(config.config_hash)
             already = len(store.stored_run_ids())
     total = args.runs * len(refs)
-    progress, bar = _progress_bar(total, args.quiet)
-    if bar is not None:
-        bar.n = already
-        bar.refresh()
+    bar = _ProgressBar(total, already, args.quiet)
     try:
-        outcome = run_campaign(config, args.out, resume=args.resume, progress=progress)
+        outcome = run_campaign(config, args.out, resume=args.resume, progress=bar)
     except KeyboardInterrupt:
-        if bar is not None:
-            bar.close()
+        bar.close()
         with CampaignStore(args.out).open() as stored:
             done = len(stored.stored_run_ids())
         print(
@@ -179,8 +207,7 @@ def _run(args: argparse.Namespace) -> int:
         )
         return EXIT_INTERRUPTED
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     print(render_summary(outcome.summary, args.out))
     return EXIT_OK if outcome.passed else EXIT_FAILED
 
@@ -213,6 +240,33 @@ def _mm(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+# -- search ---------------------------------------------------------------------------------
+
+
+def _search(args: argparse.Namespace) -> int:
+    from fault_scenarios.worst_case_search import run_search
+
+    ref = resolve_scenario(args.scenario, parse_overrides(args.overrides))
+    if args.workers < 1:
+        raise ConfigError("--workers", f"must be at least 1, got {args.workers}")
+    bar = _ProgressBar(args.budget, quiet=args.quiet)
+    try:
+        outcome = run_search(ref, args.budget, args.seed, args.out, args.workers, progress=bar)
+    finally:
+        bar.close()
+    best = outcome.best
+    print(render_summary(outcome.summary, args.out))
+    point = ", ".join(
+        f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}"
+        for k, v in best.parameters.get("search_point", {}).items()
+    )
+    print(
+        f"worst case: run {best.run_id}, true deviation {best.worst_true_deviation_m * 1e3:.3f} mm "
+        f"at {point}; replay: rcm-bench replay {args.out} {best.run_id}"
+    )
+    return EXIT_OK if outcome.summary["passed"] else EXIT_FAILED
+
+
 # -- replay -----------------------------------------------------------------------------------
 
 
@@ -226,8 +280,12 @@ def _replay(args: argparse.Namespace) -> int:
     if stored is None:
         raise ConfigError("RUN_ID", f"run {args.run_id} is not stored in {args.directory}")
     refs = [ScenarioRef.from_dict(s) for s in identity["scenarios"]]
-    runs = plan(refs, identity["runs_per_scenario"], identity["seed"])
-    run = next(r for r in runs if r.run_id == args.run_id)
+    if identity.get("kind") == "search":
+        point = stored.parameters.get("search_point")
+        run = RunSpec(stored.run_id, refs[0], stored.index, stored.seed, point)
+    else:
+        runs = plan(refs, identity["runs_per_scenario"], identity["seed"])
+        run = next(r for r in runs if r.run_id == args.run_id)
     record, result = execute_run(run, keep_result=True)  # type: ignore[misc]
     same = (
         record.worst_true_deviation_m == stored.worst_true_deviation_m
@@ -296,5 +354,6 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenarios": _scenarios,
     "run": _run,
     "replay": _replay,
+    "search": _search,
 }
 LOGGER = logging.getLogger(__name__)

@@ -1,0 +1,85 @@
+"""The worst-case search: its search space, determinism, storage, and that it finds a narrow
+worst case that sampling the distributions as written rarely visits."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fault_scenarios.campaign import resolve_scenario
+from fault_scenarios.cli import main
+from fault_scenarios.worst_case_search import Dimension, run_search, search_space
+
+NARROW = "encoder-drift-window-v1"
+
+
+@given(
+    low=st.floats(-1e-2, 1e-2),
+    width=st.floats(1e-9, 2e-2),
+    fraction=st.floats(0.0, 1.0),
+)
+def test_search_coordinates_map_back_into_the_support(
+    low: float, width: float, fraction: float
+) -> None:
+    dimension = Dimension("0.x", low, low + width)
+    u_low, u_high = dimension.search_bounds
+    value = dimension.from_search(u_low + fraction * (u_high - u_low))
+    assert dimension.low <= value <= dimension.high
+    assert dimension.from_search(dimension.to_search(value)) == pytest.approx(
+        value, rel=1e-9, abs=1e-15
+    )
+
+
+def test_magnitudes_spanning_zero_are_searched_on_a_log_like_scale() -> None:
+    (dimension,) = search_space(resolve_scenario(NARROW, {}).build())
+    assert dimension.key == "0.rate_m_s" and dimension.scale is not None
+    u_low, u_high = dimension.search_bounds
+    window = dimension.to_search(50e-6) - dimension.to_search(-50e-6)
+    assert window / (u_high - u_low) > 0.1, "the slow drifts are a tenth of the search range"
+    assert Dimension("0.trigger", 0.2, 0.7).scale is None
+
+
+def _points(directory: Path) -> list[tuple]:
+    from fault_scenarios.campaign_store import CampaignStore
+
+    with CampaignStore(directory).open() as store:
+        return [
+            (r.run_id, r.seed, r.parameters["search_point"], r.worst_true_deviation_m)
+            for r in store.records()
+        ]
+
+
+def test_the_search_is_seeded_and_worker_independent_and_finds_the_narrow_worst_case(
+    tmp_path: Path,
+) -> None:
+    ref = resolve_scenario(NARROW, {})
+    one = run_search(ref, 16, 1, tmp_path / "one", workers=1)
+    run_search(ref, 16, 1, tmp_path / "two", workers=2)
+    assert _points(tmp_path / "one") == _points(tmp_path / "two")
+    assert one.ran == 16
+    # Outside |rate| < 50 um/s the monitors catch the drift and the deviation stays near the
+    # eye's own 0.3-0.45 mm; inside it the needle goes much further.
+    assert one.best.worst_true_deviation_m > 0.6e-3, one.best
+    rate = one.best.parameters["search_point"]["0.rate_m_s"]
+    assert abs(rate) < 60e-6
+    summary = json.loads((tmp_path / "one" / "summary.json").read_text())
+    assert summary["runs"] == 16 and summary["complete"]
+
+
+def test_search_runs_replay_and_bad_input_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "s"
+    assert main(["search", NARROW, "--budget", "4", "--out", str(out), "--quiet"]) in (0, 1)
+    assert "worst case: run" in capsys.readouterr().out
+    assert main(["replay", str(out), "3"]) == 0
+    assert "identical" in capsys.readouterr().out
+    assert main(["search", "paper-pivot-v1", "--budget", "4", "--out", str(tmp_path / "p")]) == 2
+    assert main(["search", NARROW, "--budget", "0", "--out", str(tmp_path / "z")]) == 2
+    assert main(["search", NARROW, "--budget", "4", "--out", str(out)]) == 2, "exists"
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert len(errors) == 3 and all("Traceback" not in e for e in errors)
