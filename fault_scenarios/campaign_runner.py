@@ -12,6 +12,7 @@ import json
 import logging
 import os
 import platform
+import signal
 import subprocess
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -116,8 +117,20 @@ def _execute(runs: Sequence[RunSpec], config: CampaignConfig) -> Iterable[RunRec
         yield from _execute_pool(runs, config.workers)
 
 
+def _worker_setup(log_level: int) -> None:
+    """A pool worker leaves Ctrl-C to the parent (which stores, cancels and stops it) and logs
+    like the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger().setLevel(log_level)
+
+
 def _execute_pool(runs: Sequence[RunSpec], workers: int) -> Iterable[RunRecord]:
-    executor = ProcessPoolExecutor(max_workers=workers)
+    executor = ProcessPoolExecutor(
+        max_workers=workers,
+        initializer=_worker_setup,
+        initargs=(logging.getLogger().getEffectiveLevel(),),
+    )
+    interrupted = False
     try:
         queue = iter(runs)
         running: set[Future[Any]] = set()
@@ -133,8 +146,16 @@ def _execute_pool(runs: Sequence[RunSpec], workers: int) -> Iterable[RunRecord]:
                 next_run = next(queue, None)
                 if next_run is not None:
                     running.add(executor.submit(execute_run, next_run))
+    except BaseException:
+        interrupted = True
+        raise
     finally:
-        executor.shutdown(wait=True, cancel_futures=True)
+        if interrupted:
+            # Runs in flight are lost (they are not stored, so a resume runs them again); do
+            # not wait for them.
+            for process in list(getattr(executor, "_processes", {}).values()):
+                process.terminate()
+        executor.shutdown(wait=not interrupted, cancel_futures=True)
 
 
 def _execute_dask(runs: Sequence[RunSpec], address: str) -> Iterable[RunRecord]:

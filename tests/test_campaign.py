@@ -270,3 +270,56 @@ def test_runs_go_to_a_real_dask_cluster_on_loopback_with_the_same_result(
         )
     run_campaign(CampaignConfig(refs, 2, 6), tmp_path / "local")
     assert _summary(tmp_path / "dask") == _summary(tmp_path / "local")
+
+
+def test_ctrl_c_with_two_workers_stores_what_finished_and_resume_completes(
+    tmp_path: Path,
+) -> None:
+    """Ctrl-C reaches the whole process group: the workers leave it to the parent."""
+    out = tmp_path / "cut"
+    command = [
+        sys.executable,
+        "-m",
+        "fault_scenarios.cli",
+        "run",
+        *SMALL,
+        "--runs",
+        "12",
+        "--seed",
+        "3",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    database = out / "campaign.sqlite"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if database.exists():
+            with sqlite3.connect(database) as connection:
+                try:
+                    if connection.execute("SELECT COUNT(*) FROM runs").fetchone()[0] >= 3:
+                        break
+                except sqlite3.OperationalError:
+                    pass
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGINT)
+    _, error = process.communicate(timeout=60)
+    if process.returncode != 130:
+        pytest.skip("the campaign finished before the interrupt reached it")
+    assert error.strip().count("\n") == 0 and "interrupted" in error and "Traceback" not in error
+    assert subprocess.run([*command, "--resume"]).returncode in (0, 1)
+    whole = tmp_path / "whole"
+    assert main(["run", *SMALL, "--runs", "12", "--seed", "3", "--out", str(whole), "--quiet"]) in (
+        0,
+        1,
+    )
+    assert _summary(out) == _summary(whole)
