@@ -47,3 +47,13 @@ def _builtin_files() -> list[Path]:
 
 for _path in _builtin_files():
     register(scenario_from_file(load_scenario_file(_path)))
+
+
+def builtin_scenarios_markdown() -> str:
+    """The registered scenarios as a Markdown table (docs/scenarios.md is generated from it)."""
+    from fault_scenarios.registry import scenario_ids, spec
+
+    lines = ["| id | what it is |", "|---|---|"]
+    for scenario_id in scenario_ids():
+        lines.append(f"| `{scenario_id}` | {spec(scenario_id).doc} |")
+    return "\n".join(lines)

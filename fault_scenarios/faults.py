@@ -471,3 +471,29 @@ def _check_support(
             raise ConfigError(field, f"must be whole numbers, got {value!r}", source)
         if not low <= value <= high:
             raise ConfigError(field, f"must lie in [{low:g}, {high:g}], got {value!r}", source)
+
+
+def fault_taxonomy_markdown() -> str:
+    """The taxonomy as a Markdown table (docs/scenarios.md is generated from it)."""
+    lines = [
+        "| channel | type | PX4 family | what it does | parameters (default, range) "
+        "| e-stop within |",
+        "|---|---|---|---|---|---|",
+    ]
+    for fault in _TYPES:
+        parameters = "; ".join(
+            f"`{name}` {doc.default:g} in [{doc.low:g}, {doc.high:g}]: {doc.doc}"
+            for name, doc in fault.parameters.items()
+        )
+        if fault.channel in MOTOR_CHANNELS:
+            parameters = "`motor` 0-4" + ("; " + parameters if parameters else "")
+        bound = (
+            "not meant to be detected"
+            if fault.detection_bound_s is None
+            else (f"{fault.detection_bound_s:g} s")
+        )
+        lines.append(
+            f"| {fault.channel} | `{fault.type}` | {fault.family} | {fault.doc} "
+            f"| {parameters or '-'} | {bound} |"
+        )
+    return "\n".join(lines)

@@ -246,3 +246,14 @@ _CHECKS: dict[str, Callable[[SimulationResult, SupervisorParams], Verdict]] = {
     "ESTOP-STOPS": _estop_stops,
     "INSERTION-Q5": _insertion_q5,
 }
+
+
+def requirements_markdown() -> str:
+    """The requirements as a Markdown table (docs/scenarios.md is generated from it)."""
+    lines = ["| id | hazard | requirement | worst value in |", "|---|---|---|---|"]
+    for requirement in REQUIREMENTS.values():
+        lines.append(
+            f"| `{requirement.id}` | {requirement.hazard} | {requirement.text} "
+            f"| {requirement.unit} |"
+        )
+    return "\n".join(lines)
