@@ -19,14 +19,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from fault_scenarios.campaign import DEFAULT_SUITE, resolve_scenario
+from fault_scenarios.campaign import resolve_scenarios
 from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
+from fault_scenarios.suites import DEFAULT_SUITE
 
 VOLATILE = ("wall_s", "created_utc", "machine")
 
 
 def measure(workers: int, runs: int, seed: int, directory: Path) -> tuple[float, dict]:
-    refs = tuple(resolve_scenario(s, {}) for s in DEFAULT_SUITE)
+    refs = resolve_scenarios([DEFAULT_SUITE], {})
     config = CampaignConfig(refs, runs, seed, workers=workers)
     start = time.perf_counter()
     outcome = run_campaign(config, directory / f"workers-{workers}")
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         two, second = measure(2, args.runs, args.seed, directory)
     figures = {
         "benchmark": "campaign_scaling",
-        "runs": args.runs * len(DEFAULT_SUITE),
+        "runs": args.runs * len(resolve_scenarios([DEFAULT_SUITE], {})),
         "runs_per_s_1_worker": one,
         "runs_per_s_2_workers": two,
         "speedup": two / one,

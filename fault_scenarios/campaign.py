@@ -30,20 +30,10 @@ from fault_scenarios.faults import SampledFault
 from fault_scenarios.registry import make
 from fault_scenarios.requirements import evaluate
 from fault_scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
+from fault_scenarios.suites import expand
 from safety_core.validation import ConfigError
 
 PAPER_REQUIREMENTS = ("RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS")
-DEFAULT_SUITE = (
-    "paper-pivot-v1",
-    "encoder-off-v1",
-    "encoder-stuck-v1",
-    "encoder-bias-v1",
-    "motor-stall-v1",
-    "motor-runaway-v1",
-    "loop-overrun-v1",
-)
-"""What ``rcm-bench run`` runs when no scenario is named: the paper's pivot and one fault per
-kind of monitor, a few minutes on one core."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +46,16 @@ class ScenarioRef:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     file_content: Mapping[str, Any] | None = None
     file_path: str | None = None
+
+    @property
+    def label(self) -> str:
+        """The id with its overrides, ``paper-pivot-v1[lambda=0.6,method=reference]``: what a
+        campaign's results are grouped by. Runs of one id share their seeds whatever the
+        overrides (common random numbers: a sweep compares settings, not noise)."""
+        if not self.overrides:
+            return self.key
+        settings = ",".join(f"{k}={self.overrides[k]}" for k in sorted(self.overrides))
+        return f"{self.key}[{settings}]"
 
     def build(self) -> Any:
         if self.file_content is not None:
@@ -74,6 +74,13 @@ class ScenarioRef:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ScenarioRef:
         return cls(data["key"], data["overrides"], data["file_content"], data["file_path"])
+
+
+def resolve_scenarios(
+    names: Sequence[str], overrides: Mapping[str, Any]
+) -> tuple[ScenarioRef, ...]:
+    """Scenario ids, ``.toml`` files and suites (:mod:`suites`) as the refs a campaign runs."""
+    return tuple(resolve_scenario(name, settings) for name, settings in expand(names, overrides))
 
 
 def resolve_scenario(name: str, overrides: Mapping[str, Any]) -> ScenarioRef:
@@ -205,7 +212,7 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
         faults = [f.as_dict() for f in result.applied_faults]
         return RunRecord(
             run.run_id,
-            run.scenario.key,
+            run.scenario.label,
             run.index,
             run.seed,
             parameters,
@@ -222,7 +229,7 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
     # Not a closed-loop run (the free-hand surgeon, the loop-time test): no verdicts.
     return RunRecord(
         run.run_id,
-        run.scenario.key,
+        run.scenario.label,
         run.index,
         run.seed,
         parameters,

@@ -19,18 +19,19 @@ from pathlib import Path
 from typing import Any
 
 from fault_scenarios.campaign import (
-    DEFAULT_SUITE,
     RunRecord,
     RunSpec,
     ScenarioRef,
     execute_run,
     plan,
     resolve_scenario,
+    resolve_scenarios,
 )
 from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
 from fault_scenarios.campaign_store import CampaignStore
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.registry import scenario_ids, spec
+from fault_scenarios.suites import DEFAULT_SUITE, SUITES
 from safety_core.validation import ConfigError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -47,10 +48,10 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     run = commands.add_parser(
         "run",
         help="run a fault-injection campaign",
-        description="Run scenarios (registered ids or .toml files) --runs times each into "
-        "--out, storing every run as it finishes. With no scenario, a built-in default "
-        f"suite ({', '.join(DEFAULT_SUITE)}). Exit 0 when every requirement holds, 1 if any "
-        "fails, 2 on bad input.",
+        description="Run scenarios (registered ids, suites or .toml files) --runs times each "
+        "into --out, storing every run as it finishes. With no scenario, the built-in "
+        f"{DEFAULT_SUITE}. Exit 0 when every requirement holds, 1 if any fails, 2 on bad "
+        "input, 130 when interrupted.",
     )
     run.add_argument("scenarios", nargs="*", metavar="SCENARIO_OR_FILE")
     run.add_argument("--runs", type=int, default=8, help="runs per scenario (default 8)")
@@ -120,13 +121,27 @@ def _scenarios(args: argparse.Namespace) -> int:
                 },
             }
         )
+    suites = [
+        {
+            "id": suite.id,
+            "doc": suite.doc,
+            "members": [{"scenario": m, "overrides": dict(o)} for m, o in suite.members],
+        }
+        for suite in SUITES.values()
+    ]
     if args.json:
-        print(json.dumps({"scenarios": listing}, indent=2))
+        print(json.dumps({"scenarios": listing, "suites": suites}, indent=2))
         return EXIT_OK
-    width = max(len(s["id"]) for s in listing)
+    width = max(len(s["id"]) for s in listing + suites)
     for item in listing:
         print(f"{item['id']:<{width}}  {item['doc']}")
-    print(f"\n{len(listing)} scenarios; `rcm-bench scenarios --json` lists their parameters.")
+    print("\nsuites (run as one campaign):")
+    for item in suites:
+        print(f"{item['id']:<{width}}  {item['doc']} ({len(item['members'])} scenarios)")
+    print(
+        f"\n{len(listing)} scenarios, {len(suites)} suites; `rcm-bench scenarios --json` lists "
+        "their parameters and members."
+    )
     return EXIT_OK
 
 
@@ -183,8 +198,8 @@ class _ProgressBar:
 
 def _run(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.overrides)
-    names = args.scenarios or list(DEFAULT_SUITE)
-    refs = tuple(resolve_scenario(name, overrides) for name in names)
+    names = args.scenarios or [DEFAULT_SUITE]
+    refs = resolve_scenarios(names, overrides)
     config = CampaignConfig(refs, args.runs, args.seed, args.workers, args.scheduler)
     store = CampaignStore(args.out)
     already = 0
@@ -213,12 +228,13 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def render_summary(summary: dict[str, Any], directory: str) -> str:
+    width = max([28, *(len(key) for key in summary["scenarios"])])
     lines = [
         f"campaign {directory}: seed {summary['seed']}, config {summary['config_hash']}, "
         f"rcm-bench {summary['package_version']} ({summary['git_revision'] or 'no git'})",
         f"{summary['runs']} runs, {summary['simulated_s']:.0f} s simulated in "
         f"{summary['wall_s']:.1f} s wall",
-        f"{'scenario':<28} {'runs':>4} {'worst mm':>9} {'p50 mm':>7} {'p99 mm':>7} "
+        f"{'scenario':<{width}} {'runs':>4} {'worst mm':>9} {'p50 mm':>7} {'p99 mm':>7} "
         f"{'e-stops':>7}  verdict",
     ]
     for key, s in summary["scenarios"].items():
@@ -226,7 +242,7 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         verdict = "pass" if not failed else "FAIL " + ", ".join(failed)
         worst = s["worst_true_deviation_mm"]
         lines.append(
-            f"{key:<28} {s['runs']:>4} {_mm(worst):>9} {_mm(s['p50_true_deviation_mm']):>7} "
+            f"{key:<{width}} {s['runs']:>4} {_mm(worst):>9} {_mm(s['p50_true_deviation_mm']):>7} "
             f"{_mm(s['p99_true_deviation_mm']):>7} {s['estop_count']:>7}  {verdict}"
         )
     lines.append(

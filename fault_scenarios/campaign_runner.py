@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import platform
 import signal
@@ -51,6 +52,10 @@ class CampaignConfig:
             raise ConfigError("--workers", f"must be at least 1, got {self.workers}")
         if not self.scenarios:
             raise ConfigError("scenario", "name at least one scenario")
+        labels = [s.label for s in self.scenarios]
+        repeated = sorted({label for label in labels if labels.count(label) > 1})
+        if repeated:
+            raise ConfigError("scenario", f"named twice: {', '.join(repeated)}")
 
     @property
     def config_hash(self) -> str:
@@ -249,7 +254,14 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
 
 
 def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
-    worst_mm = np.array([r.worst_true_deviation_m * 1e3 for r in rows], dtype=float)
+    # None: a run without a deviation (the loop-time test), stored as NULL.
+    worst_mm = np.array(
+        [
+            math.nan if r.worst_true_deviation_m is None else r.worst_true_deviation_m * 1e3
+            for r in rows
+        ],
+        dtype=float,
+    )
     finite = np.where(np.isfinite(worst_mm), worst_mm, -np.inf)
     worst_index = int(np.argmax(finite))
     measured = [r.worst_measured_deviation_m for r in rows if r.worst_measured_deviation_m]

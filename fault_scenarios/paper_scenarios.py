@@ -15,6 +15,7 @@ of issue 5 switch eye motion on.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -118,7 +119,8 @@ class LoopTimeResult:
     modelled_periods_s: np.ndarray
     measured_compute_s: np.ndarray = field(compare=False)
     """Real wall-clock compute time of our safety core (machine-dependent, not replayable)."""
-    worst_true_deviation_m: float = 0.0
+    worst_true_deviation_m: float = field(default=math.nan, compare=False)
+    """Not a closed-loop run: no deviation (NaN)."""
 
     def figures_ms(self) -> dict[str, float]:
         def stats(values: np.ndarray) -> tuple[float, float, float]:

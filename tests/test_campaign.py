@@ -323,3 +323,20 @@ def test_ctrl_c_with_two_workers_stores_what_finished_and_resume_completes(
         1,
     )
     assert _summary(out) == _summary(whole)
+
+
+def test_suites_expand_to_labelled_members_sharing_seeds_across_a_sweep() -> None:
+    from fault_scenarios.campaign import resolve_scenarios
+    from fault_scenarios.suites import SUITES
+
+    refs = resolve_scenarios(["paper-pivot-sweep-v1"], {"trocar_drag": True})
+    assert len(refs) == 24 == len(SUITES["paper-pivot-sweep-v1"].members)
+    labels = {r.label for r in refs}
+    assert len(labels) == 24
+    assert "paper-pivot-v1[lambda=0.6,method=reference,speed_deg_s=12.0,trocar_drag=True]" in labels
+    runs = plan(list(refs), 2, seed=5)
+    assert {r.seed for r in runs if r.index == 0} == {run_seed(5, "paper-pivot-v1", 0)}
+    with pytest.raises(ConfigError, match="swept by suite"):
+        resolve_scenarios(["paper-pivot-sweep-v1"], {"lambda": 0.5})
+    with pytest.raises(ConfigError, match="named twice"):
+        CampaignConfig((refs[0], refs[0]), 1, 0)

@@ -1,0 +1,101 @@
+"""Suites: named, versioned sets of scenarios with their settings, run as one campaign.
+
+The paper's experiments are sweeps of one scenario over its parameters (Figs. 9-10: lambda x
+speed x method), so they are suites of ``paper-pivot-v1`` with overrides; runs of one scenario
+share their seeds across a sweep (common random numbers), so the sweep compares settings, not
+noise. ``rcm-bench run SUITE`` expands a suite; ``--set`` applies on top of every member, except
+to a parameter the suite itself sweeps.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from safety_core.validation import ConfigError
+
+PAPER_LAMBDAS = (1.0, 0.8, 0.6)
+PAPER_SPEEDS_DEG_S = (3.0, 6.0, 9.0, 12.0)
+PAPER_METHODS = ("proposed", "reference")
+
+
+@dataclass(frozen=True, slots=True)
+class Suite:
+    id: str
+    doc: str
+    members: tuple[tuple[str, Mapping[str, Any]], ...]
+
+
+def _pivot_sweep() -> tuple[tuple[str, Mapping[str, Any]], ...]:
+    return tuple(
+        ("paper-pivot-v1", {"lambda": lam, "speed_deg_s": speed, "method": method})
+        for method, lam, speed in itertools.product(
+            PAPER_METHODS, PAPER_LAMBDAS, PAPER_SPEEDS_DEG_S
+        )
+    )
+
+
+_VESSEL = tuple(("paper-vessel-tracking-v1", {"operator": o}) for o in ("robot", "human"))
+_LOOP_TIME = tuple(("paper-loop-time-v1", {"load": load}) for load in ("idle", "busy"))
+DEFAULT_MEMBERS = tuple(
+    (scenario, {})
+    for scenario in (
+        "paper-pivot-v1",
+        "encoder-off-v1",
+        "encoder-stuck-v1",
+        "encoder-bias-v1",
+        "motor-stall-v1",
+        "motor-runaway-v1",
+        "loop-overrun-v1",
+    )
+)
+
+SUITES: dict[str, Suite] = {
+    suite.id: suite
+    for suite in (
+        Suite(
+            "default-suite-v1",
+            "what `rcm-bench run` runs by default: the paper's pivot and one fault per kind of "
+            "monitor",
+            DEFAULT_MEMBERS,
+        ),
+        Suite(
+            "paper-pivot-sweep-v1",
+            "the paper's pivots (Figs. 9-10): lambda 1/0.8/0.6 x 3/6/9/12 deg/s x proposed/"
+            "reference, in free air",
+            _pivot_sweep(),
+        ),
+        Suite(
+            "paper-vessel-tracking-sweep-v1",
+            "vessel tracking on the eye (Fig. 11): robot and free hand",
+            _VESSEL,
+        ),
+        Suite("paper-loop-time-sweep-v1", "the loop-time test (Fig. 8): idle and busy", _LOOP_TIME),
+        Suite(
+            "paper-v1",
+            "every experiment of the paper's section IV-A",
+            _pivot_sweep() + _VESSEL + _LOOP_TIME,
+        ),
+    )
+}
+DEFAULT_SUITE = "default-suite-v1"
+
+
+def expand(names: Sequence[str], overrides: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """Scenario names and suites as (scenario, overrides) pairs, ``overrides`` on top."""
+    members: list[tuple[str, dict[str, Any]]] = []
+    for name in names:
+        suite = SUITES.get(name)
+        if suite is None:
+            members.append((name, dict(overrides)))
+            continue
+        for scenario, settings in suite.members:
+            clash = sorted(set(settings) & set(overrides))
+            if clash:
+                raise ConfigError(
+                    "--set", f"{', '.join(clash)} is swept by suite {name}: name the scenario"
+                )
+            members.append((scenario, {**settings, **overrides}))
+    return members
