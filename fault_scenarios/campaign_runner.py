@@ -88,33 +88,41 @@ def run_campaign(
         raise ConfigError(
             "--out", f"{directory} already holds a campaign: pass --resume or another directory"
         )
+    # Reach the cluster before anything is written: a wrong address leaves no directory behind.
+    client = _connect(config.scheduler) if config.scheduler is not None else None
     started = time.perf_counter()
-    with store.open():
-        store.check_same_campaign(config.config_hash)
-        if not store.identity():
-            store.write_identity(_identity(config))
-        runs = plan(config.scenarios, config.runs, config.seed)
-        done = store.stored_run_ids()
-        pending = [r for r in runs if r.run_id not in done]
-        count = len(done)
-        for record in _execute(pending, config):
-            store.add(record)
-            count += 1
-            if progress is not None:
-                progress(record, count, len(runs))
-        wall = time.perf_counter() - started
-        previous_wall = float(store.identity().get("wall_s", 0.0))
-        store.write_identity({"wall_s": previous_wall + wall})
-        summary = summarise(store)
+    try:
+        with store.open():
+            store.check_same_campaign(config.config_hash)
+            if not store.identity():
+                store.write_identity(_identity(config))
+            runs = plan(config.scenarios, config.runs, config.seed)
+            done = store.stored_run_ids()
+            pending = [r for r in runs if r.run_id not in done]
+            count = len(done)
+            for record in _execute(pending, config, client):
+                store.add(record)
+                count += 1
+                if progress is not None:
+                    progress(record, count, len(runs))
+            wall = time.perf_counter() - started
+            previous_wall = float(store.identity().get("wall_s", 0.0))
+            store.write_identity({"wall_s": previous_wall + wall})
+            summary = summarise(store)
+    finally:
+        if client is not None:
+            client.close()
     write_summary(directory, summary)
     return CampaignOutcome(summary, len(pending))
 
 
-def _execute(runs: Sequence[RunSpec], config: CampaignConfig) -> Iterable[RunRecord]:
+def _execute(
+    runs: Sequence[RunSpec], config: CampaignConfig, client: Any = None
+) -> Iterable[RunRecord]:
     if not runs:
         return
-    if config.scheduler is not None:
-        yield from _execute_dask(runs, config.scheduler)
+    if client is not None:
+        yield from _execute_dask(runs, client)
     elif config.workers == 1:
         for run in runs:
             yield execute_run(run)  # type: ignore[misc]
@@ -163,24 +171,27 @@ def _execute_pool(runs: Sequence[RunSpec], workers: int) -> Iterable[RunRecord]:
         executor.shutdown(wait=not interrupted, cancel_futures=True)
 
 
-def _execute_dask(runs: Sequence[RunSpec], address: str) -> Iterable[RunRecord]:
+def _connect(address: str) -> Any:
+    """A Dask client for the scheduler at ``address`` (bad input if it cannot be reached)."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:  # pragma: no cover - distributed is a dependency
         raise ConfigError("--scheduler", "needs the 'distributed' package") from None
     try:
-        client = Client(address, timeout=10)
-    except (OSError, TimeoutError) as error:
+        return Client(address, timeout=10)
+    except (OSError, TimeoutError, ValueError) as error:
         raise ConfigError("--scheduler", f"cannot reach {address} ({error})") from None
+
+
+def _execute_dask(runs: Sequence[RunSpec], client: Any) -> Iterable[RunRecord]:
+    from distributed import as_completed
+
+    futures = client.map(execute_run, list(runs), pure=False)
     try:
-        futures = client.map(execute_run, list(runs), pure=False)
-        try:
-            for future in as_completed(futures):
-                yield future.result()
-        finally:
-            client.cancel(futures)
+        for future in as_completed(futures):
+            yield future.result()
     finally:
-        client.close()
+        client.cancel(futures)
 
 
 # -- identity and summary ---------------------------------------------------------------------
