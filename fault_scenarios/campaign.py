@@ -27,7 +27,7 @@ import numpy as np
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.fault_scenario import FaultScenario
 from fault_scenarios.faults import SampledFault
-from fault_scenarios.registry import make
+from fault_scenarios.registry import make, scenario_ids
 from fault_scenarios.requirements import evaluate
 from fault_scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
 from fault_scenarios.suites import expand
@@ -85,7 +85,8 @@ def resolve_scenarios(
 
 def resolve_scenario(name: str, overrides: Mapping[str, Any]) -> ScenarioRef:
     """``name`` is a registered id or a path to a ``.toml`` file; checks it builds."""
-    if name.endswith(".toml") or Path(name).exists():
+    registered = name in scenario_ids()
+    if not registered and (name.endswith(".toml") or Path(name).is_file()):
         file: ScenarioFile = load_scenario_file(name)
         ref = ScenarioRef(file.id, dict(overrides), dict(file.raw), name)
     else:
@@ -123,8 +124,10 @@ def plan(scenarios: Sequence[ScenarioRef], runs: int, seed: int) -> list[RunSpec
 
 def config_hash(scenarios: Sequence[ScenarioRef], runs: int, seed: int) -> str:
     """What makes two campaigns the same campaign (a resume must match it)."""
+    # A file is identified by its content, not by how its path was typed.
+    named = [{k: v for k, v in s.as_dict().items() if k != "file_path"} for s in scenarios]
     canonical = json.dumps(
-        {"scenarios": [s.as_dict() for s in scenarios], "runs": runs, "seed": seed},
+        {"scenarios": named, "runs": runs, "seed": seed},
         sort_keys=True,
         default=str,
     )

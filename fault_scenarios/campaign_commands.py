@@ -245,6 +245,12 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
             f"{key:<{width}} {s['runs']:>4} {_mm(worst):>9} {_mm(s['p50_true_deviation_mm']):>7} "
             f"{_mm(s['p99_true_deviation_mm']):>7} {s['estop_count']:>7}  {verdict}"
         )
+    for key, s in summary["scenarios"].items():
+        if s.get("runs_with_unseen_faults"):
+            lines.append(
+                f"note: in {s['runs_with_unseen_faults']} run(s) of {key} a fault never reached "
+                "a control loop (it tested nothing there): check its trigger and duration"
+            )
     lines.append(
         "every requirement holds" if summary["passed"] else "some requirement FAILS (exit 1)"
     )
@@ -268,6 +274,14 @@ def _search(args: argparse.Namespace) -> int:
     bar = _ProgressBar(args.budget, quiet=args.quiet)
     try:
         outcome = run_search(ref, args.budget, args.seed, args.out, args.workers, progress=bar)
+    except KeyboardInterrupt:
+        bar.close()
+        print(
+            f"rcm-bench search: interrupted; the runs so far are stored in {args.out} (a search "
+            "does not resume: its next generation depends on all of the last one)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     finally:
         bar.close()
     best = outcome.best

@@ -93,7 +93,7 @@ def run_campaign(
     started = time.perf_counter()
     try:
         with store.open():
-            store.check_same_campaign(config.config_hash)
+            store.check_same_campaign(config.config_hash, package_version(), _git_revision())
             if not store.identity():
                 store.write_identity(_identity(config))
             runs = plan(config.scenarios, config.runs, config.seed)
@@ -314,6 +314,9 @@ def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
         "p99_true_deviation_mm": float(np.percentile(valid, 99)) if len(valid) else None,
         "worst_measured_deviation_mm": float(max(measured) * 1e3) if measured else None,
         "estop_count": sum(1 for r in rows if r.estop_time_s is not None),
+        "runs_with_unseen_faults": sum(
+            1 for r in rows if any(not f.get("seen", True) for f in r.faults)
+        ),
         "passed": all(entry["passed"] for entry in requirements.values()),
         "requirements": requirements,
     }

@@ -105,14 +105,27 @@ class CampaignStore:
         rows = self.connection.execute("SELECT key, value FROM campaign").fetchall()
         return {key: json.loads(value) for key, value in rows}
 
-    def check_same_campaign(self, config_hash: str) -> None:
-        stored = self.identity().get("config_hash")
+    def check_same_campaign(
+        self, config_hash: str, package_version: str | None = None, git_revision: str | None = None
+    ) -> None:
+        """A resume must be the same campaign, run by the same code (else the stored runs and
+        the new ones would not be one campaign)."""
+        identity = self.identity()
+        stored = identity.get("config_hash")
         if stored is not None and stored != config_hash:
             raise ConfigError(
                 "--resume",
                 f"{self.directory} holds another campaign (config hash {stored}, this one "
                 f"{config_hash}): use another --out or the same scenarios, runs, seed and --set",
             )
+        for key, current in (("package_version", package_version), ("git_revision", git_revision)):
+            previous = identity.get(key)
+            if stored is not None and current is not None and previous != current:
+                raise ConfigError(
+                    "--resume",
+                    f"{self.directory} was run by {key} {previous}, this is {current}: resume "
+                    "with that code, or start a new campaign",
+                )
 
     # -- runs ------------------------------------------------------------------------------------
 

@@ -23,7 +23,9 @@ from safety_core.validation import ConfigError
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
+EXIT_INTERNAL_ERROR = 3
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
+LOGGER = logging.getLogger("rcm-bench")
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -165,6 +167,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as error:
         print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Exception as error:  # a defect, not a finding: never exit 1 ("a requirement fails")
+        LOGGER.debug("internal error", exc_info=True)
+        print(
+            f"rcm-bench {args.command}: internal error: {type(error).__name__}: {error} "
+            "(finished runs are kept; --log-level DEBUG shows the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL_ERROR
     parser.error(f"unknown command {args.command!r}")
 
 

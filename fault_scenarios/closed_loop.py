@@ -386,6 +386,7 @@ def simulate(
                 if fault.key == "eye.jerk":
                     direction = injector.random_direction(fault)
                     plant.jerk_eye(now, fault.values["magnitude_m"] * direction)
+                    injector.mark_permanent(fault)
             readings = injector.readings(readings, now)  # type: ignore[arg-type]
             master = injector.master(master, now)
         record = supervisor.step(
@@ -400,6 +401,7 @@ def simulate(
         period = periods.next()
         targets, speeds = record.command.targets_m, record.command.speeds_m_s
         if injector is not None:
+            injector.set_estop(record.level is SafetyLevel.ESTOP)
             period = periods.replace_last(injector.period(period, now))
             if injector.command_lost(now) and plant.last_command is not None:
                 targets, speeds = plant.last_command

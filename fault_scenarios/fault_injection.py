@@ -39,6 +39,8 @@ class _Active:
     held_reading: EncoderReading | None = None
     held_master: tuple[float, ...] | None = None
     loops: int = 0
+    seen: bool = False
+    """Whether any loop was affected (a 5 ms fault between two loops is not)."""
 
     def on(self, now: float) -> bool:
         return self.start_s is not None and self.start_s <= now < self.end_s  # type: ignore[operator]
@@ -92,12 +94,25 @@ class FaultInjector:
         return started
 
     def start_now(self, fault: SampledFault, now: float) -> None:
-        """Start ``fault`` at ``now`` whatever its trigger (a fault present from the start)."""
+        """Start ``fault`` at ``now`` for good, whatever its trigger and duration (a
+        registration offset: present from the start)."""
         active = next(a for a in self._faults if a.fault is fault)
-        active.start_s, active.end_s = now, now + fault.duration_s
+        active.start_s, active.end_s, active.seen = now, math.inf, True
+
+    def mark_permanent(self, fault: SampledFault) -> None:
+        """A one-off fault that has taken effect and stays (an eye jerk: the eye stays put)."""
+        active = next(a for a in self._faults if a.fault is fault)
+        active.end_s, active.seen = math.inf, True
 
     def _on(self, channel: str, now: float) -> list[_Active]:
-        return [a for a in self._faults if a.fault.channel == channel and a.on(now)]
+        active = [a for a in self._faults if a.fault.channel == channel and a.on(now)]
+        for a in active:
+            a.seen = True
+        return active
+
+    def set_estop(self, estop: bool) -> None:
+        """The level the supervisor just left: an e-stop cuts the motors' power this loop."""
+        self._estop = estop
 
     # -- what crosses each channel ------------------------------------------------------------
 
@@ -186,9 +201,15 @@ class FaultInjector:
 
     def plant(self, now: float) -> PlantOverrides | None:
         """What the active faults do to the plant over the loop starting at ``now``."""
-        active = [a for a in self._faults if a.on(now)]
-        if not any(a.fault.channel in ("motor", "trocar", "eye", "link") for a in active):
+        active = [
+            a
+            for a in self._faults
+            if a.on(now) and a.fault.channel in ("motor", "trocar", "eye", "link")
+        ]
+        if not active:
             return None
+        for a in active:
+            a.seen = True
         speed = np.ones(5)
         forced = np.full(5, np.nan)
         drag = stiffness = amplitude = 1.0
@@ -243,6 +264,7 @@ class FaultInjector:
             end = None if start is None else min(active.end_s, end_s)  # type: ignore[type-var]
             if start is not None and start > end_s:
                 start = end = None
+            bound = fault.fault_type.bound_for(fault.values, fault.duration_s)
             records.append(
                 AppliedFault(
                     label=fault.label,
@@ -250,8 +272,9 @@ class FaultInjector:
                     values=dict(fault.values),
                     start_s=start,
                     end_s=end if end is None or math.isfinite(end) else end_s,
-                    detectable=fault.fault_type.detectable,
-                    detection_bound_s=fault.fault_type.detection_bound_s,
+                    detectable=bound is not None,
+                    detection_bound_s=bound,
+                    seen=active.seen,
                 )
             )
         return tuple(records)

@@ -19,7 +19,7 @@ distributions (:mod:`fault_scenarios.distributions`). :meth:`FaultSpec.sample` d
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +39,12 @@ MOTOR_CHANNELS = ("encoder", "motor")
 """Channels with one instance per motor, chosen by the ``motor`` parameter (0-4)."""
 TRIGGER_KINDS = ("time_s", "mode", "progress")
 TRIGGER_MODES = ("unconstrained", "rcm", "insertion")
+MAX_TIME_S = 1.0e4
+"""Trigger times, delays and durations beyond this (about three hours) are refused."""
+MAX_PROGRESS = 0.999
+PERMANENT = {"registration.offset": ("trigger", "duration_s"), "eye.jerk": ("duration_s",)}
+"""Faults that, once present, stay: the registration is off from the start; a jerked eye stays
+where it jumped to."""
 WRONG = {"bias": "wrong", "scale": "wrong", "drift": "wrong"}
 
 
@@ -60,6 +66,16 @@ class FaultType:
     parameters: Mapping[str, ParameterDoc] = field(default_factory=dict)
     detection_bound_s: float | None = None
     """The e-stop time the safety core is held to after onset; None: not meant to be detected."""
+    bound_rule: Callable[[Mapping[str, Any], float], float | None] | None = None
+    """When the bound depends on the fault's size: the bound for its values and duration, None
+    where a fault that small is not meant to be detected (a 1 um noise is no fault)."""
+    bound_doc: str = ""
+
+    def bound_for(self, values: Mapping[str, Any], duration_s: float) -> float | None:
+        """The e-stop time a fault with ``values`` is held to (None: not meant to be seen)."""
+        if self.bound_rule is not None:
+            return self.bound_rule(values, duration_s)
+        return self.detection_bound_s
 
     @property
     def key(self) -> str:
@@ -72,7 +88,38 @@ class FaultType:
 
     @property
     def detectable(self) -> bool:
-        return self.detection_bound_s is not None
+        return self.detection_bound_s is not None or self.bound_rule is not None
+
+    def describe_bound(self) -> str:
+        if self.bound_doc:
+            return self.bound_doc
+        if self.detection_bound_s is None:
+            return "not meant to be detected"
+        return f"{self.detection_bound_s:g} s"
+
+
+LOOP_S = 0.015
+"""The host loop: a monitor sees a fault at the earliest in the loop after it starts."""
+STRAY_M = 0.2e-3
+"""A motor moving on its own must be stopped within 0.3 s or before it has strayed this far
+(a fifth of the clinical tolerance): a slow runaway is caught later, but harmlessly."""
+
+
+def _stray_bound(speed_m_s: float) -> float | None:
+    speed = abs(speed_m_s)
+    if speed < 0.05e-3:
+        return None  # slower than a drift: the monitors are not meant to see it within a run
+    return max(0.3, STRAY_M / speed + 0.1)
+
+
+def _dropout_bound(probability: float) -> float | None:
+    if probability < 0.01:
+        return None
+    if probability >= 1.0:
+        return 0.05
+    # 99 % sure that a dropout, which the encoder monitor trips on, has happened.
+    loops = math.ceil(math.log(0.01) / math.log(1.0 - probability))
+    return loops * LOOP_S + 0.05
 
 
 def _p(default: float, low: float, high: float, doc: str) -> ParameterDoc:
@@ -88,7 +135,9 @@ _TYPES = [
         "garbage",
         "Gaussian noise on the value",
         {"noise_m": _p(50e-6, 0.0, 10e-3, "standard deviation")},
-        0.05,
+        None,
+        lambda v, d: 0.1 if v["noise_m"] >= 50e-6 else None,
+        "0.1 s when noise_m >= 50 um (beyond the plausibility allowance)",
     ),
     FaultType(
         "encoder",
@@ -130,7 +179,9 @@ _TYPES = [
         "intermittent",
         "readings drop out at random",
         {"dropout_probability": _p(0.2, 0.0, 1.0, "per loop")},
-        0.1,
+        None,
+        lambda v, d: _dropout_bound(v["dropout_probability"]),
+        "0.05 s after the first dropout, 99 % sure (from 1 % per loop on)",
     ),
     # Motors: what the plant does.
     FaultType("motor", "stall", "the motor does not move", {}, 0.5),
@@ -139,7 +190,9 @@ _TYPES = [
         "slip_burst",
         "the motor slides backwards at a speed",
         {"speed_m_s": _p(2e-3, 0.0, 20e-3, "slip speed")},
-        0.3,
+        None,
+        lambda v, d: _stray_bound(v["speed_m_s"]) if v["speed_m_s"] * d >= STRAY_M else None,
+        "0.3 s, or before the motor strays 0.2 mm (slips of 0.2 mm or more)",
     ),
     FaultType(
         "motor",
@@ -154,7 +207,9 @@ _TYPES = [
         "the driver moves the motor at a speed whatever it is commanded (until e-stop cuts the "
         "power)",
         {"speed_m_s": _p(2e-3, -20e-3, 20e-3, "runaway velocity")},
-        0.3,
+        None,
+        lambda v, d: _stray_bound(v["speed_m_s"]),
+        "0.3 s, or before the motor strays 0.2 mm (from 0.05 mm/s on)",
     ),
     # Master input.
     FaultType(
@@ -181,7 +236,9 @@ _TYPES = [
         "overrun",
         "loops take longer than their period",
         {"factor": _p(3.0, 1.0, 20.0, "period multiplier")},
-        0.1,
+        None,
+        lambda v, d: LOOP_S * v["factor"] + 0.05 if v["factor"] >= 2.2 else None,
+        "the overrun loop plus 0.05 s, for loops beyond 2.2 periods (the 30 ms watchdog)",
     ),
     FaultType(
         "timing",
@@ -289,9 +346,11 @@ class FaultSpec:
                 values[name] = float(min(max(float(values[name]), doc.low), doc.high))
         trigger_value = self.trigger.value
         if isinstance(trigger_value, Fixed | Uniform | Normal | Choice):
-            trigger_value = trigger_value.sample(rng)
+            high = MAX_PROGRESS if self.trigger.kind == "progress" else MAX_TIME_S
+            trigger_value = min(max(float(trigger_value.sample(rng)), 0.0), high)
         trigger = Trigger(self.trigger.kind, trigger_value, self.trigger.delay_s)
-        duration = float(self.duration_s.sample(rng))
+        # A normal draw may fall outside its support: durations are never negative.
+        duration = max(0.0, float(self.duration_s.sample(rng)))
         # Directions and dropouts of random faults come from their own generator, seeded here.
         entropy = int(rng.integers(2**63))
         return SampledFault(index, self.channel, self.type, trigger, duration, values, entropy)
@@ -351,6 +410,9 @@ class AppliedFault:
     end_s: float | None
     detectable: bool
     detection_bound_s: float | None
+    """The e-stop time this fault, with its values, is held to (None: not meant to be seen)."""
+    seen: bool = True
+    """Whether any control loop was affected: a fault that never was tested nothing."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -361,6 +423,7 @@ class AppliedFault:
             "end_s": self.end_s,
             "detectable": self.detectable,
             "detection_bound_s": self.detection_bound_s,
+            "seen": self.seen,
         }
 
 
@@ -393,6 +456,10 @@ def parse_fault(table: object, field: str, source: str | None = None) -> FaultSp
     parameters: dict[str, Distribution] = {}
     if channel in MOTOR_CHANNELS:
         motor = parse_distribution(table.get("motor", 0), f"{field}.motor", source)
+        if not isinstance(motor, Fixed | Choice):
+            raise ConfigError(
+                f"{field}.motor", "must be a motor index 0-4 or {choice = [...]} of them", source
+            )
         _check_support(motor, f"{field}.motor", 0, 4, source, integer=True)
         parameters["motor"] = motor
     elif "motor" in table:
@@ -402,9 +469,16 @@ def parse_fault(table: object, field: str, source: str | None = None) -> FaultSp
             distribution = parse_distribution(table[name], f"{field}.{name}", source)
             _check_support(distribution, f"{field}.{name}", doc.low, doc.high, source)
             parameters[name] = distribution
+    for key in PERMANENT.get(fault_type.key, ()):
+        if key in table:
+            raise ConfigError(
+                f"{field}.{key}",
+                f"{fault_type.key} is present for the rest of the run: no {key}",
+                source,
+            )
     if "duration_s" in table:
         duration = parse_distribution(table["duration_s"], f"{field}.duration_s", source)
-        _check_support(duration, f"{field}.duration_s", 0.0, 1e6, source)
+        _check_support(duration, f"{field}.duration_s", 0.0, MAX_TIME_S, source)
     else:
         duration = Fixed(math.inf)  # until the end of the run
     return FaultSpec(
@@ -433,8 +507,14 @@ def _parse_trigger(value: object, field: str, source: str | None) -> Trigger:
         )
     kind = kinds[0]
     delay = value.get("delay_s", 0.0)
-    if not isinstance(delay, int | float) or isinstance(delay, bool) or delay < 0.0:
-        raise ConfigError(f"{field}.delay_s", f"must be a number >= 0, got {delay!r}", source)
+    if (
+        not isinstance(delay, int | float)
+        or isinstance(delay, bool)
+        or not 0.0 <= delay <= MAX_TIME_S
+    ):
+        raise ConfigError(
+            f"{field}.delay_s", f"must be a number in [0, {MAX_TIME_S:g}], got {delay!r}", source
+        )
     if kind == "mode":
         if value["mode"] not in TRIGGER_MODES:
             raise ConfigError(
@@ -444,7 +524,8 @@ def _parse_trigger(value: object, field: str, source: str | None) -> Trigger:
             )
         return Trigger("mode", value["mode"], float(delay))
     distribution = parse_distribution(value[kind], f"{field}.{kind}", source)
-    high = 1.0 if kind == "progress" else math.inf
+    # At progress 1 the operator's profile has ended: the fault could never start.
+    high = MAX_PROGRESS if kind == "progress" else MAX_TIME_S
     _check_support(distribution, f"{field}.{kind}", 0.0, high, source)
     return Trigger(kind, distribution, float(delay))
 
@@ -487,11 +568,7 @@ def fault_taxonomy_markdown() -> str:
         )
         if fault.channel in MOTOR_CHANNELS:
             parameters = "`motor` 0-4" + ("; " + parameters if parameters else "")
-        bound = (
-            "not meant to be detected"
-            if fault.detection_bound_s is None
-            else (f"{fault.detection_bound_s:g} s")
-        )
+        bound = fault.describe_bound()
         lines.append(
             f"| {fault.channel} | `{fault.type}` | {fault.family} | {fault.doc} "
             f"| {parameters or '-'} | {bound} |"

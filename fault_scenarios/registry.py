@@ -52,7 +52,8 @@ class Parameter:
                     name, f"must be a number in [{low}, {high}], got {value!r}", scenario_id
                 )
             return float(value)
-        if value not in self.allowed:
+        # 1 == True in Python: a yes/no parameter takes only true or false.
+        if value not in self.allowed or isinstance(value, bool) != isinstance(self.default, bool):
             choices = ", ".join(repr(a) for a in self.allowed)
             raise ConfigError(name, f"must be one of {choices}, got {value!r}", scenario_id)
         return value

@@ -164,7 +164,7 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     worst_margin, worst_latency, when, detail = math.inf, None, None, ""
     applicable = False
     for fault in result.applied_faults:
-        if not fault.detectable or fault.start_s is None:
+        if not fault.detectable or fault.start_s is None or not fault.seen:
             continue
         applicable = True
         after = estop_times[estop_times >= fault.start_s - supervisor.loop_period_s]
@@ -194,15 +194,18 @@ def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verd
         return Verdict("ESTOP-STOPS", True, False, None, None, None, "e-stop in the last loops")
     motors = trace.true_motors_m
     excused = _excused(result.applied_faults, trace.time_s)
-    reference = motors[first].copy()
+    # Motion is accumulated loop by loop, leaving out the loops in which a fault moved a motor
+    # without power: what such a fault moved is not motion the e-stop failed to stop.
+    travelled = np.zeros(motors.shape[1])
     worst, when = 0.0, None
-    for i in range(first, len(levels)):
+    for i in range(first + 1, len(levels)):
         if not levels[i]:
             break  # reset: motion is allowed again
-        moved = np.abs(motors[i] - reference)
-        moved[excused[i]] = 0.0
-        if moved.max() > worst:
-            worst, when = float(moved.max()), float(trace.time_s[i])
+        step = np.abs(motors[i] - motors[i - 1])
+        step[excused[i] | excused[i - 1]] = 0.0
+        travelled += step
+        if travelled.max() > worst:
+            worst, when = float(travelled.max()), float(trace.time_s[i])
     return Verdict(
         "ESTOP-STOPS", worst <= STOP_TOLERANCE_M, True, worst, STOP_TOLERANCE_M - worst, when
     )
@@ -217,8 +220,8 @@ def _excused(faults: Sequence[AppliedFault], times: np.ndarray) -> np.ndarray:
             continue
         motor = int(fault.values.get("motor", 0))
         end = fault.end_s if fault.end_s is not None else math.inf
-        # The slip's last loop still moves the motor: excuse one more loop.
-        active = (times >= fault.start_s) & (times < end + 0.015)
+        # The loop in which the slip ends still moves the motor: excuse one more loop.
+        active = (times >= fault.start_s - 0.015) & (times < end + 0.015)
         excused[active, motor] = True
     return excused
 

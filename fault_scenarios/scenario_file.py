@@ -214,7 +214,7 @@ def _requirements(table: object, source: str | None) -> tuple[str, ...]:
     if not isinstance(check, list) or not check:
         raise ConfigError("requirements.check", "must be a non-empty list of ids", source)
     for requirement in check:
-        if requirement not in REQUIREMENTS:
+        if not isinstance(requirement, str) or requirement not in REQUIREMENTS:
             known = ", ".join(REQUIREMENTS)
             raise ConfigError(
                 "requirements.check",

@@ -60,6 +60,8 @@ class Dimension:
     low: float = 0.0
     high: float = 0.0
     choices: tuple[Any, ...] = ()
+    magnitude: bool = True
+    """A fault's size (not a time, a duration or an index): may be searched on a log scale."""
 
     @property
     def categorical(self) -> bool:
@@ -70,9 +72,8 @@ class Dimension:
         largest = max(abs(self.low), abs(self.high))
         smallest = min(abs(self.low), abs(self.high))
         spans_zero = self.low < 0.0 < self.high
-        if largest == 0.0 or not (
-            spans_zero or smallest == 0.0 or largest / smallest >= 10**MAGNITUDE_DECADES
-        ):
+        many_decades = smallest > 0.0 and largest / smallest >= 10**MAGNITUDE_DECADES
+        if not self.magnitude or largest == 0.0 or not (spans_zero or many_decades):
             return None
         return largest * 10**-MAGNITUDE_DECADES
 
@@ -107,10 +108,13 @@ def search_space(scenario: FaultScenario) -> list[Dimension]:
             key = f"{index}.{name}"
             if isinstance(distribution, Fixed):
                 continue
+            magnitude = name in docs
             if isinstance(distribution, Choice):
                 dimensions.append(Dimension(key, choices=distribution.values))
             elif isinstance(distribution, Uniform):
-                dimensions.append(Dimension(key, distribution.low, distribution.high))
+                dimensions.append(
+                    Dimension(key, distribution.low, distribution.high, magnitude=magnitude)
+                )
             elif isinstance(distribution, Normal):
                 spread = 3.0 * distribution.std
                 dimensions.append(
@@ -118,6 +122,7 @@ def search_space(scenario: FaultScenario) -> list[Dimension]:
                         key,
                         max(low, distribution.mean - spread),
                         min(high, distribution.mean + spread),
+                        magnitude=magnitude,
                     )
                 )
     return dimensions

@@ -340,3 +340,101 @@ def test_suites_expand_to_labelled_members_sharing_seeds_across_a_sweep() -> Non
         resolve_scenarios(["paper-pivot-sweep-v1"], {"lambda": 0.5})
     with pytest.raises(ConfigError, match="named twice"):
         CampaignConfig((refs[0], refs[0]), 1, 0)
+
+
+@pytest.mark.parametrize(
+    ("fault", "field"),
+    [
+        ("channel = 'encoder'\ntype = 'off'\nmotor = { normal = [4, 2] }", "faults[0].motor"),
+        (
+            "channel = 'encoder'\ntype = 'off'\ntrigger = { time_s = 1.0, delay_s = nan }",
+            "faults[0].trigger.delay_s",
+        ),
+        (
+            "channel = 'encoder'\ntype = 'off'\ntrigger = { time_s = inf }",
+            "faults[0].trigger.time_s",
+        ),
+        (
+            "channel = 'encoder'\ntype = 'off'\ntrigger = { progress = 1.0 }",
+            "faults[0].trigger.progress",
+        ),
+        (
+            "channel = 'registration'\ntype = 'offset'\ntrigger = { time_s = 5.0 }",
+            "faults[0].trigger",
+        ),
+        ("channel = 'eye'\ntype = 'jerk'\nduration_s = 1.0", "faults[0].duration_s"),
+    ],
+)
+def test_faults_that_could_never_apply_or_index_nothing_are_refused(
+    tmp_path: Path, fault: str, field: str
+) -> None:
+    path = _write(tmp_path, MINIMAL + "[[faults]]\n" + fault + "\n")
+    with pytest.raises(ConfigError) as raised:
+        load_scenario_file(path)
+    assert field in str(raised.value) and str(path) in str(raised.value)
+
+
+def test_requirement_ids_must_be_strings(tmp_path: Path) -> None:
+    path = _write(tmp_path, MINIMAL + "[requirements]\ncheck = [['RCM-TRUE']]\n")
+    with pytest.raises(ConfigError, match=r"requirements\.check"):
+        load_scenario_file(path)
+
+
+def test_a_yes_no_parameter_takes_only_true_or_false() -> None:
+    with pytest.raises(ConfigError, match="trocar_drag"):
+        make("paper-pivot-v1", trocar_drag=1)
+
+
+def test_a_fault_that_no_loop_saw_is_not_judged_and_is_reported(tmp_path: Path) -> None:
+    """5 ms of a missing encoder between two 15 ms loops tests nothing: not a pass of FAULT-ESTOP
+    by luck, not a failure either, but a note in the summary."""
+    path = _write(
+        tmp_path,
+        MINIMAL + "[[faults]]\nchannel = 'encoder'\ntype = 'off'\nmotor = 1\n"
+        "trigger = { time_s = 1.003 }\nduration_s = 0.001\n",
+    )
+    ref = resolve_scenario(str(path), {})
+    outcome = run_campaign(CampaignConfig((ref,), 1, 0), tmp_path / "c")
+    (fault,) = next(iter(CampaignStore(tmp_path / "c").open().records())).faults
+    assert fault["seen"] is False
+    scenario = outcome.summary["scenarios"]["my-fault-v1"]
+    assert scenario["runs_with_unseen_faults"] == 1
+    assert scenario["requirements"]["FAULT-ESTOP"]["runs_applicable"] == 0
+
+
+def test_a_slip_still_going_at_the_estop_is_not_motion_the_estop_failed_to_stop(
+    tmp_path: Path,
+) -> None:
+    path = _write(
+        tmp_path,
+        MINIMAL + "[[faults]]\nchannel = 'motor'\ntype = 'slip_burst'\nmotor = 0\n"
+        "trigger = { progress = 0.4 }\nduration_s = 0.4\nspeed_m_s = 3.0e-3\n",
+    )
+    record = _run_one(str(path), seed=2)
+    assert record.estop_time_s is not None
+    verdicts = {v["requirement"]: v for v in record.verdicts}
+    assert verdicts["ESTOP-STOPS"]["passed"], verdicts["ESTOP-STOPS"]
+    assert verdicts["FAULT-ESTOP"]["passed"], verdicts["FAULT-ESTOP"]
+
+
+def test_a_registered_id_wins_over_a_directory_of_that_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "encoder-off-v1").mkdir()
+    assert resolve_scenario("encoder-off-v1", {}).file_content is None
+
+
+def test_a_defect_during_a_run_is_an_internal_error_not_a_failed_requirement(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from fault_scenarios import fault_scenario
+
+    def broken(self, seed, faults=None):  # type: ignore[no-untyped-def]
+        raise RuntimeError("simulated defect")
+
+    monkeypatch.setattr(fault_scenario.FaultScenario, "run", broken)
+    code = main(["run", "encoder-off-v1", "--runs", "1", "--out", str(tmp_path / "c"), "--quiet"])
+    assert code == 3
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "internal error" in error and "simulated defect" in error
