@@ -207,42 +207,24 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
             for k in scenario.__dataclass_fields__
             if isinstance(getattr(scenario, k), int | float | str | bool)
         }
-    if isinstance(result, SimulationResult):
-        summary = result.summary
-        requirements = getattr(scenario, "requirements", PAPER_REQUIREMENTS)
-        supervisor = result.spec.supervisor
-        verdicts = [v.as_dict() for v in evaluate(requirements, result, supervisor)]
-        faults = [f.as_dict() for f in result.applied_faults]
-        return RunRecord(
-            run.run_id,
-            run.scenario.label,
-            run.index,
-            run.seed,
-            parameters,
-            faults,
-            verdicts,
-            summary.worst_true_deviation_m,
-            summary.worst_measured_deviation_m,
-            summary.estop_time_s,
-            summary.final_mode,
-            summary.final_level,
-            summary.simulated_s,
-            wall,
-        )
-    # Not a closed-loop run (the free-hand surgeon, the loop-time test): no verdicts.
+    common = (run.run_id, run.scenario.label, run.index, run.seed, parameters)
+    if not isinstance(result, SimulationResult):
+        # Not a closed-loop run (the free-hand surgeon, the loop-time test): no verdicts.
+        worst = float(getattr(result, "worst_true_deviation_m", math.nan))
+        simulated = float(getattr(result, "simulated_s", 0.0))
+        return RunRecord(*common, [], [], worst, None, None, None, None, simulated, wall)
+    summary = result.summary
+    requirements = getattr(scenario, "requirements", PAPER_REQUIREMENTS)
+    verdicts = [v.as_dict() for v in evaluate(requirements, result, result.spec.supervisor)]
     return RunRecord(
-        run.run_id,
-        run.scenario.label,
-        run.index,
-        run.seed,
-        parameters,
-        [],
-        [],
-        float(getattr(result, "worst_true_deviation_m", math.nan)),
-        None,
-        None,
-        None,
-        None,
-        float(getattr(result, "simulated_s", 0.0)),
+        *common,
+        [f.as_dict() for f in result.applied_faults],
+        verdicts,
+        summary.worst_true_deviation_m,
+        summary.worst_measured_deviation_m,
+        summary.estop_time_s,
+        summary.final_mode,
+        summary.final_level,
+        summary.simulated_s,
         wall,
     )

@@ -199,44 +199,62 @@ def test_an_interrupted_campaign_keeps_its_runs_and_resume_finishes_it(tmp_path:
     assert _summary(tmp_path / "cut") == _summary(tmp_path / "whole")
 
 
-def test_a_campaign_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path) -> None:
-    out = tmp_path / "killed"
-    command = [
-        sys.executable,
-        "-m",
-        "fault_scenarios.cli",
+def _campaign_arguments(out: Path, runs: int, seed: int, workers: int = 1) -> list[str]:
+    return [
         "run",
         *SMALL,
         "--runs",
-        "4",
+        str(runs),
         "--seed",
-        "2",
+        str(seed),
+        "--workers",
+        str(workers),
         "--out",
         str(out),
         "--quiet",
     ]
-    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _start_and_wait_for_runs(arguments: list[str], out: Path, runs: int) -> subprocess.Popen:
+    """Start the campaign in a process group of its own; return once ``runs`` are stored."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "fault_scenarios.cli", *arguments],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     database = out / "campaign.sqlite"
     deadline = time.monotonic() + 120
-    stored = 0
     while time.monotonic() < deadline and process.poll() is None:
         if database.exists():
             with sqlite3.connect(database) as connection:
                 try:
-                    stored = connection.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+                    if connection.execute("SELECT COUNT(*) FROM runs").fetchone()[0] >= runs:
+                        break
                 except sqlite3.OperationalError:
-                    stored = 0
-            if stored >= 2:
-                break
+                    pass
         time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    assert stored >= 2
-    assert subprocess.run([*command, "--resume"]).returncode in (0, 1)
-    whole = tmp_path / "whole"
-    uninterrupted = ["run", *SMALL, "--runs", "4", "--seed", "2", "--out", str(whole), "--quiet"]
-    assert main(uninterrupted) in (0, 1)
+    return process
+
+
+def _finish_and_compare(arguments: list[str], out: Path, whole: Path) -> None:
+    """Resume ``out``; it must equal the same campaign run without interruption."""
+    resumed = subprocess.run([sys.executable, "-m", "fault_scenarios.cli", *arguments, "--resume"])
+    assert resumed.returncode in (0, 1)
+    assert main([*arguments[:-3], "--out", str(whole), "--quiet"]) in (0, 1)
     assert _summary(out) == _summary(whole)
+
+
+def test_a_campaign_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    arguments = _campaign_arguments(out, runs=4, seed=2)
+    process = _start_and_wait_for_runs(arguments, out, runs=2)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.communicate()
+    with CampaignStore(out).open() as store:
+        assert len(store.stored_run_ids()) >= 2
+    _finish_and_compare(arguments, out, tmp_path / "whole")
 
 
 def test_replay_reproduces_a_stored_run_and_writes_its_trace(
@@ -277,52 +295,14 @@ def test_ctrl_c_with_two_workers_stores_what_finished_and_resume_completes(
 ) -> None:
     """Ctrl-C reaches the whole process group: the workers leave it to the parent."""
     out = tmp_path / "cut"
-    command = [
-        sys.executable,
-        "-m",
-        "fault_scenarios.cli",
-        "run",
-        *SMALL,
-        "--runs",
-        "12",
-        "--seed",
-        "3",
-        "--workers",
-        "2",
-        "--out",
-        str(out),
-        "--quiet",
-    ]
-    process = subprocess.Popen(
-        command,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    database = out / "campaign.sqlite"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if database.exists():
-            with sqlite3.connect(database) as connection:
-                try:
-                    if connection.execute("SELECT COUNT(*) FROM runs").fetchone()[0] >= 3:
-                        break
-                except sqlite3.OperationalError:
-                    pass
-        time.sleep(0.05)
+    arguments = _campaign_arguments(out, runs=12, seed=3, workers=2)
+    process = _start_and_wait_for_runs(arguments, out, runs=3)
     os.killpg(process.pid, signal.SIGINT)
     _, error = process.communicate(timeout=60)
     if process.returncode != 130:
         pytest.skip("the campaign finished before the interrupt reached it")
     assert error.strip().count("\n") == 0 and "interrupted" in error and "Traceback" not in error
-    assert subprocess.run([*command, "--resume"]).returncode in (0, 1)
-    whole = tmp_path / "whole"
-    assert main(["run", *SMALL, "--runs", "12", "--seed", "3", "--out", str(whole), "--quiet"]) in (
-        0,
-        1,
-    )
-    assert _summary(out) == _summary(whole)
+    _finish_and_compare(arguments, out, tmp_path / "whole")
 
 
 def test_suites_expand_to_labelled_members_sharing_seeds_across_a_sweep() -> None:
