@@ -46,15 +46,19 @@ class ScenarioRef:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     file_content: Mapping[str, Any] | None = None
     file_path: str | None = None
+    variant: Mapping[str, Any] = field(default_factory=dict)
+    """The settings that name a suite's member (part of ``overrides``; ``--set`` is not)."""
 
     @property
     def label(self) -> str:
-        """The id with its overrides, ``paper-pivot-v1[lambda=0.6,method=reference]``: what a
-        campaign's results are grouped by. Runs of one id share their seeds whatever the
-        overrides (common random numbers: a sweep compares settings, not noise)."""
-        if not self.overrides:
+        """The id with the settings of its suite variant, ``paper-pivot-v1[lambda=0.6,
+        method=reference,speed_deg_s=12.0]``: what a campaign's results are grouped by. A
+        ``--set`` does not rename a scenario, so that a campaign under other settings (a
+        controller change) compares with its baseline scenario by scenario. Runs of one id share
+        their seeds whatever the settings (common random numbers)."""
+        if not self.variant:
             return self.key
-        settings = ",".join(f"{k}={self.overrides[k]}" for k in sorted(self.overrides))
+        settings = ",".join(f"{k}={self.variant[k]}" for k in sorted(self.variant))
         return f"{self.key}[{settings}]"
 
     def build(self) -> Any:
@@ -69,18 +73,28 @@ class ScenarioRef:
             "overrides": dict(self.overrides),
             "file_content": self.file_content,
             "file_path": self.file_path,
+            "variant": dict(self.variant),
         }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ScenarioRef:
-        return cls(data["key"], data["overrides"], data["file_content"], data["file_path"])
+        return cls(
+            data["key"],
+            data["overrides"],
+            data["file_content"],
+            data["file_path"],
+            data.get("variant", {}),
+        )
 
 
 def resolve_scenarios(
     names: Sequence[str], overrides: Mapping[str, Any]
 ) -> tuple[ScenarioRef, ...]:
     """Scenario ids, ``.toml`` files and suites (:mod:`suites`) as the refs a campaign runs."""
-    return tuple(resolve_scenario(name, settings) for name, settings in expand(names, overrides))
+    return tuple(
+        dataclasses.replace(resolve_scenario(name, settings), variant=variant)
+        for name, variant, settings in expand(names, overrides)
+    )
 
 
 def resolve_scenario(name: str, overrides: Mapping[str, Any]) -> ScenarioRef:

@@ -28,6 +28,7 @@ import numpy as np
 
 from fault_scenarios.campaign import RunRecord, RunSpec, ScenarioRef, config_hash, execute_run, plan
 from fault_scenarios.campaign_store import CampaignStore
+from fault_scenarios.requirements import REQUIREMENTS
 from safety_core.validation import ConfigError
 
 LOGGER = logging.getLogger(__name__)
@@ -261,6 +262,10 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "simulated_s": float(sum(r.simulated_s for r in records)),
         "wall_s": float(identity.get("wall_s", 0.0)),
         "scenarios": scenarios,
+        "requirements": {
+            r.id: {"hazard": r.hazard, "text": r.text, "unit": r.unit}
+            for r in REQUIREMENTS.values()
+        },
     }
 
 

@@ -14,8 +14,9 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from typing import NoReturn
 
-from fault_scenarios import campaign_commands
+from fault_scenarios import campaign_commands, report_commands
 from fault_scenarios.ideal_pivot import METHODS, PIVOT_AXES, PivotResult, PivotSpec, run_ideal_pivot
+from reports.errors import ReportError
 from safety_core.kinematics import RobotModel
 from safety_core.robot_description import load_robot_description
 from safety_core.validation import ConfigError
@@ -82,6 +83,7 @@ def _build_parser() -> argparse.ArgumentParser:
     pivot.add_argument("--robot", metavar="FILE", help="robot description TOML (default nominal)")
     pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
     campaign_commands.add_commands(commands)
+    report_commands.add_commands(commands)
     return parser
 
 
@@ -164,7 +166,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_pivot(args)
         if args.command in campaign_commands.COMMANDS:
             return campaign_commands.COMMANDS[args.command](args)
-    except ConfigError as error:
+        if args.command in report_commands.COMMANDS:
+            return report_commands.COMMANDS[args.command](args)
+    except (ConfigError, ReportError) as error:
         print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except Exception as error:  # a defect, not a finding: never exit 1 ("a requirement fails")

@@ -83,13 +83,16 @@ SUITES: dict[str, Suite] = {
 DEFAULT_SUITE = "default-suite-v1"
 
 
-def expand(names: Sequence[str], overrides: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    """Scenario names and suites as (scenario, overrides) pairs, ``overrides`` on top."""
-    members: list[tuple[str, dict[str, Any]]] = []
+def expand(
+    names: Sequence[str], overrides: Mapping[str, Any]
+) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+    """Scenario names and suites as (scenario, variant, overrides) triples: ``variant`` is what
+    a suite member sets (it names the member), ``overrides`` that plus ``--set``."""
+    members: list[tuple[str, dict[str, Any], dict[str, Any]]] = []
     for name in names:
         suite = SUITES.get(name)
         if suite is None:
-            members.append((name, dict(overrides)))
+            members.append((name, {}, dict(overrides)))
             continue
         for scenario, settings in suite.members:
             clash = sorted(set(settings) & set(overrides))
@@ -97,5 +100,5 @@ def expand(names: Sequence[str], overrides: Mapping[str, Any]) -> list[tuple[str
                 raise ConfigError(
                     "--set", f"{', '.join(clash)} is swept by suite {name}: name the scenario"
                 )
-            members.append((scenario, {**settings, **overrides}))
+            members.append((scenario, dict(settings), {**settings, **overrides}))
     return members

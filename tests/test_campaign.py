@@ -313,7 +313,9 @@ def test_suites_expand_to_labelled_members_sharing_seeds_across_a_sweep() -> Non
     assert len(refs) == 24 == len(SUITES["paper-pivot-sweep-v1"].members)
     labels = {r.label for r in refs}
     assert len(labels) == 24
-    assert "paper-pivot-v1[lambda=0.6,method=reference,speed_deg_s=12.0,trocar_drag=True]" in labels
+    assert "paper-pivot-v1[lambda=0.6,method=reference,speed_deg_s=12.0]" in labels, (
+        "--set is no variant"
+    )
     runs = plan(list(refs), 2, seed=5)
     assert {r.seed for r in runs if r.index == 0} == {run_seed(5, "paper-pivot-v1", 0)}
     with pytest.raises(ConfigError, match="swept by suite"):

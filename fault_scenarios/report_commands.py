@@ -1,0 +1,104 @@
+"""The report commands of ``rcm-bench``: ``report``, ``baseline`` and ``compare``.
+
+Parsing and file output only; the content is :mod:`reports`, which reads a stored campaign
+and never simulates. Exit codes: ``report`` and ``baseline`` 0, bad input 2; ``compare`` 0 no
+regression, 1 a regression, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from reports.campaign_results import load_campaign
+from reports.errors import ReportError
+from reports.regression_gate import (
+    compare,
+    load_baseline,
+    parse_tolerance,
+    render_comparison,
+    write_baseline,
+)
+from reports.render_text import render_junit, render_markdown
+from reports.report_content import build_report
+
+FORMATS: dict[str, tuple[str, Callable]] = {
+    "md": ("report.md", render_markdown),
+    "json": ("report.json", lambda report: json.dumps(report.as_dict(), indent=2) + "\n"),
+    "junit": ("report.junit.xml", render_junit),
+}
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def add_commands(commands: argparse._SubParsersAction) -> None:
+    report = commands.add_parser(
+        "report",
+        help="write a campaign's report (Markdown, JSON, JUnit)",
+        description="Write the report of the campaign in DIR from its stored runs (no "
+        "re-simulation): identity, requirements traceability, deviation statistics with "
+        "Clopper-Pearson bounds, fault coverage.",
+    )
+    report.add_argument("directory", metavar="DIR")
+    report.add_argument(
+        "--format", default="md,json,junit", help=f"comma-separated: {', '.join(FORMATS)}"
+    )
+    report.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR)")
+
+    baseline = commands.add_parser(
+        "baseline", help="store a campaign's verdicts as a regression baseline"
+    )
+    baseline.add_argument("directory", metavar="DIR")
+    baseline.add_argument("--write", required=True, metavar="FILE", help="baseline JSON to write")
+
+    gate = commands.add_parser(
+        "compare",
+        help="the regression gate: compare a campaign with a baseline",
+        description="List per scenario x requirement the new failures, worst-deviation "
+        "increases beyond the tolerance and slower detections against the baseline. Exit 1 on "
+        "any regression, 0 otherwise.",
+    )
+    gate.add_argument("directory", metavar="DIR")
+    gate.add_argument("--baseline", required=True, metavar="FILE")
+    gate.add_argument("--tolerance", default="5%", help="relative tolerance (default 5%%)")
+
+
+def _report(args: argparse.Namespace) -> int:
+    formats = [f.strip() for f in args.format.split(",") if f.strip()]
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or not formats:
+        raise ReportError("--format", f"must be among {', '.join(FORMATS)}, got {args.format!r}")
+    results = load_campaign(args.directory)
+    report = build_report(results)
+    out = Path(args.out or args.directory)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in formats:
+        filename, render = FORMATS[name]
+        path = out / filename
+        temporary = path.with_name(path.name + ".tmp")
+        temporary.write_text(render(report), encoding="utf-8")
+        temporary.replace(path)
+        print(f"{name}: {path}")
+    return EXIT_OK
+
+
+def _baseline(args: argparse.Namespace) -> int:
+    path = write_baseline(load_campaign(args.directory), args.write)
+    print(f"baseline: {path}")
+    return EXIT_OK
+
+
+def _compare(args: argparse.Namespace) -> int:
+    tolerance = parse_tolerance(args.tolerance)
+    baseline = load_baseline(args.baseline)
+    comparison = compare(load_campaign(args.directory), baseline, tolerance)
+    print(render_comparison(comparison, tolerance))
+    return EXIT_FAILED if comparison.regressions else EXIT_OK
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "report": _report,
+    "baseline": _baseline,
+    "compare": _compare,
+}

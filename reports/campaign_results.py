@@ -1,0 +1,103 @@
+"""A stored campaign, read back for reporting: its summary and its runs, never re-simulated.
+
+Reads ``DIR/summary.json`` and the runs table of ``DIR/campaign.sqlite`` (read-only) as the
+campaign commands wrote them; a directory that is not a campaign is a :class:`ReportError`.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from reports.errors import ReportError
+
+SUMMARY = "summary.json"
+DATABASE = "campaign.sqlite"
+
+
+@dataclass(frozen=True, slots=True)
+class StoredRun:
+    run_id: int
+    scenario: str
+    index: int
+    seed: int
+    parameters: Mapping[str, Any]
+    faults: Sequence[Mapping[str, Any]]
+    verdicts: Sequence[Mapping[str, Any]]
+    worst_true_deviation_m: float | None
+    worst_measured_deviation_m: float | None
+    estop_time_s: float | None
+    final_mode: str | None
+    final_level: str | None
+    simulated_s: float
+    wall_s: float
+
+    def verdict(self, requirement: str) -> Mapping[str, Any] | None:
+        return next((v for v in self.verdicts if v["requirement"] == requirement), None)
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignResults:
+    directory: Path
+    summary: Mapping[str, Any]
+    runs: tuple[StoredRun, ...]
+
+    @property
+    def scenarios(self) -> Mapping[str, Mapping[str, Any]]:
+        return self.summary["scenarios"]
+
+    def runs_of(self, scenario: str) -> list[StoredRun]:
+        return [r for r in self.runs if r.scenario == scenario]
+
+    def replay_command(self, run_id: int) -> str:
+        return f"rcm-bench replay {self.directory} {run_id} --trace run{run_id}.csv"
+
+
+def load_campaign(directory: str | Path) -> CampaignResults:
+    directory = Path(directory)
+    summary_path, database = directory / SUMMARY, directory / DATABASE
+    if not summary_path.is_file() or not database.is_file():
+        raise ReportError(
+            "DIR", f"{directory} is not a campaign directory (needs {SUMMARY} and {DATABASE})"
+        )
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as error:
+        raise ReportError(SUMMARY, f"cannot be read ({error})", str(directory)) from None
+    for key in ("scenarios", "seed", "config_hash"):
+        if key not in summary:
+            raise ReportError(key, "missing: not a campaign summary", str(summary_path))
+    try:
+        connection = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
+        rows = connection.execute(
+            "SELECT run_id, scenario, run_index, seed, parameters, faults, verdicts, "
+            "worst_true_deviation_m, worst_measured_deviation_m, estop_time_s, final_mode, "
+            "final_level, simulated_s, wall_s FROM runs ORDER BY run_id"
+        ).fetchall()
+        connection.close()
+    except sqlite3.Error as error:
+        raise ReportError(DATABASE, f"cannot be read ({error})", str(directory)) from None
+    runs = tuple(
+        StoredRun(
+            run_id=row[0],
+            scenario=row[1],
+            index=row[2],
+            seed=row[3],
+            parameters=json.loads(row[4]),
+            faults=json.loads(row[5]),
+            verdicts=json.loads(row[6]),
+            worst_true_deviation_m=row[7],
+            worst_measured_deviation_m=row[8],
+            estop_time_s=row[9],
+            final_mode=row[10],
+            final_level=row[11],
+            simulated_s=row[12] or 0.0,
+            wall_s=row[13] or 0.0,
+        )
+        for row in rows
+    )
+    return CampaignResults(directory, summary, runs)

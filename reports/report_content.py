@@ -1,0 +1,240 @@
+"""What a campaign report says, computed once from the stored campaign; renderers format it.
+
+* **Identity**: seed, config hash, package version, git revision, date, machine.
+* **Traceability**: hazard -> requirement -> scenarios -> verdict, worst value, margin, witness
+  run and the command that replays it.
+* **Per scenario**: worst true and measured deviation, percentiles, e-stop statistics, and the
+  probability of exceeding eps (runs failing RCM-TRUE) with its 95 % Clopper-Pearson upper
+  bound.
+* **Fault coverage**: each fault type x channel exercised, in how many runs, how many of them
+  the safety core detected (e-stopped after onset), and how fast.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from reports.campaign_results import CampaignResults
+from reports.statistics import clopper_pearson_upper
+
+CONFIDENCE = 0.95
+IDENTITY_KEYS = (
+    "seed",
+    "config_hash",
+    "package_version",
+    "git_revision",
+    "created_utc",
+    "machine",
+    "runs",
+    "runs_planned",
+    "simulated_s",
+    "wall_s",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class TraceRow:
+    hazard: str
+    requirement: str
+    text: str
+    scenario: str
+    verdict: str
+    """pass, FAIL, or n/a (never applicable)."""
+    runs_applicable: int
+    runs_failed: int
+    worst: float | None
+    margin: float | None
+    unit: str
+    witness_run: int | None
+    replay: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioStatistics:
+    scenario: str
+    runs: int
+    worst_true_deviation_mm: float | None
+    worst_run: int | None
+    worst_measured_deviation_mm: float | None
+    p50_true_deviation_mm: float | None
+    p90_true_deviation_mm: float | None
+    p99_true_deviation_mm: float | None
+    estop_runs: int
+    median_estop_time_s: float | None
+    exceed_epsilon_runs: int
+    exceed_epsilon_probability: float | None
+    exceed_epsilon_upper_95: float | None
+    passed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class FaultCoverage:
+    fault_type: str
+    """channel.type, e.g. encoder.stuck."""
+    runs: int
+    runs_seen: int
+    detectable_runs: int
+    detected_runs: int
+    """Runs whose e-stop came at or after the fault's onset."""
+    median_detection_s: float | None
+    worst_detection_s: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Report:
+    identity: Mapping[str, Any]
+    traceability: tuple[TraceRow, ...]
+    scenarios: tuple[ScenarioStatistics, ...]
+    coverage: tuple[FaultCoverage, ...]
+    passed: bool
+    directory: str = ""
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "directory": self.directory,
+            "passed": self.passed,
+            "identity": dict(self.identity),
+            "traceability": [asdict(r) for r in self.traceability],
+            "scenarios": [asdict(s) for s in self.scenarios],
+            "fault_coverage": [asdict(c) for c in self.coverage],
+            "notes": list(self.notes),
+        }
+
+
+def build_report(results: CampaignResults) -> Report:
+    summary = results.summary
+    catalogue = dict(summary.get("requirements", {}))
+    for entry in results.scenarios.values():  # a summary written before the catalogue was kept
+        for requirement in entry["requirements"]:
+            catalogue.setdefault(
+                requirement, {"hazard": "(not recorded)", "text": requirement, "unit": ""}
+            )
+    identity = {key: summary.get(key) for key in IDENTITY_KEYS}
+    return Report(
+        identity=identity,
+        traceability=_traceability(results, catalogue),
+        scenarios=tuple(_scenario(results, name) for name in results.scenarios),
+        coverage=_coverage(results),
+        passed=bool(summary.get("passed")),
+        directory=str(results.directory),
+        notes=_notes(results),
+    )
+
+
+def _traceability(
+    results: CampaignResults, catalogue: Mapping[str, Mapping[str, str]]
+) -> tuple[TraceRow, ...]:
+    rows = []
+    for requirement, about in sorted(catalogue.items(), key=lambda item: item[1]["hazard"]):
+        for scenario, entry in results.scenarios.items():
+            verdict = entry["requirements"].get(requirement)
+            if verdict is None:
+                continue
+            applicable = verdict["runs_applicable"]
+            outcome = "n/a" if not applicable else ("pass" if verdict["passed"] else "FAIL")
+            witness = verdict["witness_run"]
+            rows.append(
+                TraceRow(
+                    hazard=about["hazard"],
+                    requirement=requirement,
+                    text=about["text"],
+                    scenario=scenario,
+                    verdict=outcome,
+                    runs_applicable=applicable,
+                    runs_failed=verdict["runs_failed"],
+                    worst=verdict["worst"],
+                    margin=verdict["worst_margin"],
+                    unit=about["unit"],
+                    witness_run=witness,
+                    replay=None if witness is None else results.replay_command(witness),
+                )
+            )
+    return tuple(rows)
+
+
+def _percentile(values: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(values, q)) if len(values) else None
+
+
+def _scenario(results: CampaignResults, name: str) -> ScenarioStatistics:
+    entry = results.scenarios[name]
+    runs = results.runs_of(name)
+    true_mm = np.array(
+        [r.worst_true_deviation_m * 1e3 for r in runs if r.worst_true_deviation_m is not None]
+    )
+    estops = np.array([r.estop_time_s for r in runs if r.estop_time_s is not None])
+    judged = [r.verdict("RCM-TRUE") for r in runs]
+    applicable = [v for v in judged if v is not None and v["applicable"]]
+    exceeded = sum(1 for v in applicable if not v["passed"])
+    return ScenarioStatistics(
+        scenario=name,
+        runs=len(runs),
+        worst_true_deviation_mm=entry.get("worst_true_deviation_mm"),
+        worst_run=entry.get("worst_run") if len(true_mm) else None,
+        worst_measured_deviation_mm=entry.get("worst_measured_deviation_mm"),
+        p50_true_deviation_mm=_percentile(true_mm, 50),
+        p90_true_deviation_mm=_percentile(true_mm, 90),
+        p99_true_deviation_mm=_percentile(true_mm, 99),
+        estop_runs=len(estops),
+        median_estop_time_s=_percentile(estops, 50),
+        exceed_epsilon_runs=exceeded,
+        exceed_epsilon_probability=exceeded / len(applicable) if applicable else None,
+        exceed_epsilon_upper_95=(
+            clopper_pearson_upper(exceeded, len(applicable), CONFIDENCE) if applicable else None
+        ),
+        passed=bool(entry.get("passed")),
+    )
+
+
+def _coverage(results: CampaignResults) -> tuple[FaultCoverage, ...]:
+    by_type: dict[str, list[tuple[Mapping[str, Any], float | None]]] = {}
+    for run in results.runs:
+        for fault in run.faults:
+            by_type.setdefault(fault["type"], []).append((fault, run.estop_time_s))
+    rows = []
+    for fault_type in sorted(by_type):
+        entries = by_type[fault_type]
+        seen = [(f, e) for f, e in entries if f.get("seen", True) and f["start_s"] is not None]
+        detectable = [(f, e) for f, e in seen if f["detectable"]]
+        latencies = [
+            max(0.0, e - f["start_s"])
+            for f, e in seen
+            if e is not None and e >= f["start_s"] - 0.015
+        ]
+        rows.append(
+            FaultCoverage(
+                fault_type=fault_type,
+                runs=len(entries),
+                runs_seen=len(seen),
+                detectable_runs=len(detectable),
+                detected_runs=len(latencies),
+                median_detection_s=float(np.median(latencies)) if latencies else None,
+                worst_detection_s=float(np.max(latencies)) if latencies else None,
+            )
+        )
+    return tuple(rows)
+
+
+def _notes(results: CampaignResults) -> tuple[str, ...]:
+    notes = []
+    summary = results.summary
+    if not summary.get("complete", True):
+        notes.append(
+            f"incomplete campaign: {summary.get('runs')} of {summary.get('runs_planned')} runs "
+            "stored (rcm-bench run ... --resume finishes it)"
+        )
+    for name, entry in results.scenarios.items():
+        unseen = entry.get("runs_with_unseen_faults")
+        if unseen:
+            notes.append(f"{name}: in {unseen} run(s) a fault never reached a control loop")
+        if "method=reference" in name or name.endswith("reference"):
+            notes.append(
+                f"{name}: the paper's reference configuration (no step-size decrease, no Vmax "
+                "reset, no d_rcm e-stop), reported, not a candidate controller"
+            )
+    return tuple(notes)

@@ -1,0 +1,126 @@
+"""Reports and the regression gate, from stored campaigns (never re-simulated)."""
+
+from __future__ import annotations
+
+import json
+import math
+import xml.etree.ElementTree as ElementTree
+from pathlib import Path
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fault_scenarios.cli import main
+from reports.statistics import _binomial_cdf, clopper_pearson_upper
+
+SCENARIOS = ["paper-pivot-v1", "motor-stall-v1"]
+
+
+@given(runs=st.integers(1, 400), data=st.data())
+def test_clopper_pearson_bound_leaves_five_percent_below(runs: int, data: st.DataObject) -> None:
+    failures = data.draw(st.integers(0, runs - 1))
+    upper = clopper_pearson_upper(failures, runs)
+    assert failures / runs <= upper <= 1.0
+    assert _binomial_cdf(failures, runs, upper) == pytest.approx(0.05, abs=1e-6)
+
+
+def test_zero_failures_in_n_runs_gives_about_three_over_n() -> None:
+    for runs in (30, 100, 1000):
+        upper = clopper_pearson_upper(0, runs)
+        assert upper == pytest.approx(1.0 - 0.05 ** (1.0 / runs), rel=1e-9)
+        if runs >= 100:
+            assert upper * runs == pytest.approx(-math.log(0.05), rel=0.02)
+
+
+@pytest.fixture(scope="module")
+def campaigns(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("campaigns")
+    proposed, reference = root / "proposed", root / "reference"
+    assert main(["run", *SCENARIOS, "--runs", "3", "--out", str(proposed), "--quiet"]) in (0, 1)
+    assert main(
+        [
+            "run",
+            *SCENARIOS,
+            "--runs",
+            "3",
+            "--out",
+            str(reference),
+            "--quiet",
+            "--set",
+            "method=reference",
+        ]
+    ) in (0, 1)
+    return {"proposed": proposed, "reference": reference}
+
+
+def test_report_writes_markdown_json_and_junit_from_the_stored_runs(
+    campaigns: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fault_scenarios import closed_loop
+
+    def no_simulation(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise AssertionError("a report must not simulate")
+
+    monkeypatch.setattr(closed_loop, "simulate", no_simulation)
+    out = tmp_path / "report"
+    assert main(["report", str(campaigns["reference"]), "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["identity"]["seed"] == 0 and report["identity"]["config_hash"]
+    rows = report["traceability"]
+    assert {r["scenario"] for r in rows} == set(SCENARIOS)
+    failed = [r for r in rows if r["verdict"] == "FAIL"]
+    assert failed, "the reference method fails RCM-TRUE on the paper's pivot"
+    for row in failed:
+        assert row["replay"].startswith(f"rcm-bench replay {campaigns['reference']}")
+        assert row["margin"] is None or row["margin"] < 0  # None: no finite margin (never)
+    pivot = next(s for s in report["scenarios"] if s["scenario"] == "paper-pivot-v1")
+    assert pivot["exceed_epsilon_runs"] == 3 and pivot["exceed_epsilon_upper_95"] == 1.0
+    coverage = {c["fault_type"]: c for c in report["fault_coverage"]}
+    assert coverage["motor.stall"]["detected_runs"] == 3
+    markdown = (out / "report.md").read_text()
+    assert "## Requirements traceability" in markdown and "**FAIL**" in markdown
+    suites = ElementTree.parse(out / "report.junit.xml").getroot()
+    cases = suites.findall(".//testcase")
+    assert len(cases) == len(rows)
+    failures = suites.findall(".//failure")
+    assert len(failures) == len(failed)
+    assert all("replay: rcm-bench replay" in f.get("message", "") for f in failures)
+
+
+def test_the_gate_passes_against_its_own_baseline_and_fails_a_broken_controller(
+    campaigns: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    baseline = tmp_path / "baseline.json"
+    assert main(["baseline", str(campaigns["proposed"]), "--write", str(baseline)]) == 0
+    assert main(["compare", str(campaigns["proposed"]), "--baseline", str(baseline)]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(campaigns["reference"]), "--baseline", str(baseline)]) == 1
+    table = capsys.readouterr().out
+    assert "paper-pivot-v1  RCM-TRUE     new failure" in table and "REGRESSION" in table
+    assert "deviation increase" in table
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["report", "/nonexistent/campaign"],
+        ["compare", "/nonexistent/campaign", "--baseline", "/nonexistent.json"],
+        ["report", "{proposed}", "--format", "pdf"],
+        ["compare", "{proposed}", "--baseline", "{proposed}/summary.json"],
+        ["compare", "{proposed}", "--baseline", "{baseline}", "--tolerance", "lots"],
+    ],
+)
+def test_bad_report_input_is_one_line_and_exit_two(
+    argv: list[str],
+    campaigns: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    baseline = tmp_path / "b.json"
+    main(["baseline", str(campaigns["proposed"]), "--write", str(baseline)])
+    capsys.readouterr()
+    filled = [a.format(proposed=campaigns["proposed"], baseline=baseline) for a in argv]
+    assert main(filled) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "Traceback" not in error
