@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import time
@@ -166,13 +167,42 @@ class RunRecord:
     final_level: str | None
     simulated_s: float
     wall_s: float
+    trace: bytes | None = field(default=None, compare=False, repr=False)
+    """The run's compact per-loop trace for reports (:func:`encode_trace`), stored apart."""
 
     @property
     def passed(self) -> bool:
         return all(v["passed"] for v in self.verdicts)
 
     def as_dict(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+        return {name: getattr(self, name) for name in self.__dataclass_fields__ if name != "trace"}
+
+
+TRACE_CHANNELS = ("time_s", "true_deviation_m", "measured_deviation_m", "vmax_scale")
+
+
+def encode_trace(result: Any) -> bytes | None:
+    """What a report plots of a run, as compressed ``.npz`` bytes (self-describing: the reports
+    read it with numpy alone): per loop the time, the true and measured deviation, the Vmax
+    scale, the mode and the level; for the loop-time test its modelled and measured compute
+    times. float32: a few tens of kB per run."""
+    arrays: dict[str, np.ndarray] = {}
+    if isinstance(result, SimulationResult):
+        trace = result.trace
+        for name in TRACE_CHANNELS:
+            arrays[name] = np.asarray(getattr(trace, name), dtype=np.float32)
+        arrays["mode"] = np.asarray(trace.mode, dtype="U16")
+        arrays["level"] = np.asarray(trace.level, dtype="U16")
+        arrays["operating"] = np.asarray(trace.operating, dtype=bool)
+    elif hasattr(result, "modelled_compute_s"):
+        arrays["modelled_compute_s"] = np.asarray(result.modelled_compute_s, dtype=np.float32)
+        arrays["measured_compute_s"] = np.asarray(result.measured_compute_s, dtype=np.float32)
+        arrays["modelled_periods_s"] = np.asarray(result.modelled_periods_s, dtype=np.float32)
+    else:
+        return None
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
 
 
 def execute_run(run: RunSpec, keep_result: bool = False) -> RunRecord | tuple[RunRecord, Any]:
@@ -226,7 +256,9 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
         # Not a closed-loop run (the free-hand surgeon, the loop-time test): no verdicts.
         worst = float(getattr(result, "worst_true_deviation_m", math.nan))
         simulated = float(getattr(result, "simulated_s", 0.0))
-        return RunRecord(*common, [], [], worst, None, None, None, None, simulated, wall)
+        return RunRecord(
+            *common, [], [], worst, None, None, None, None, simulated, wall, encode_trace(result)
+        )
     summary = result.summary
     requirements = getattr(scenario, "requirements", PAPER_REQUIREMENTS)
     verdicts = [v.as_dict() for v in evaluate(requirements, result, result.spec.supervisor)]
@@ -241,4 +273,5 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
         summary.final_level,
         summary.simulated_s,
         wall,
+        encode_trace(result),
     )

@@ -1,6 +1,7 @@
 """A campaign directory's SQLite store: one row per finished run, written as runs finish.
 
-Each run is committed on its own (WAL journal), so an interrupted campaign, by Ctrl-C or
+Each run is committed on its own (WAL journal), with its compact per-loop trace for the
+reports in a table of its own, so an interrupted campaign, by Ctrl-C or
 ``kill -9``, keeps every run that finished; ``--resume`` reads which runs are stored and runs
 only the rest. The campaign's identity (seed, configuration and its hash, package version, git
 revision) is stored with the runs, and a resume into a directory holding a different campaign
@@ -70,6 +71,9 @@ class CampaignStore:
         columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
         connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
         connection.execute("CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)")
+        connection.execute(
+            "CREATE TABLE IF NOT EXISTS traces (run_id INTEGER PRIMARY KEY, data BLOB NOT NULL)"
+        )
         connection.commit()
         self._connection = connection
         return self
@@ -149,8 +153,12 @@ class CampaignStore:
             int(record.passed),
         )
         marks = ", ".join("?" for _ in _COLUMNS)
-        with self.connection:
+        with self.connection:  # the run and its trace in one transaction
             self.connection.execute(f"INSERT OR REPLACE INTO runs VALUES ({marks})", values)
+            if record.trace is not None:
+                self.connection.execute(
+                    "INSERT OR REPLACE INTO traces VALUES (?, ?)", (record.run_id, record.trace)
+                )
 
     def stored_run_ids(self) -> set[int]:
         return {row[0] for row in self.connection.execute("SELECT run_id FROM runs")}

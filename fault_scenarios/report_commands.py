@@ -21,10 +21,12 @@ from reports.regression_gate import (
     render_comparison,
     write_baseline,
 )
+from reports.render_html import render_html
 from reports.render_text import render_junit, render_markdown
 from reports.report_content import build_report
 
 FORMATS: dict[str, tuple[str, Callable]] = {
+    "html": ("report.html", None),  # needs the stored traces too: rendered in _report
     "md": ("report.md", render_markdown),
     "json": ("report.json", lambda report: json.dumps(report.as_dict(), indent=2) + "\n"),
     "junit": ("report.junit.xml", render_junit),
@@ -35,14 +37,14 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 def add_commands(commands: argparse._SubParsersAction) -> None:
     report = commands.add_parser(
         "report",
-        help="write a campaign's report (Markdown, JSON, JUnit)",
+        help="write a campaign's report (HTML, Markdown, JSON, JUnit)",
         description="Write the report of the campaign in DIR from its stored runs (no "
         "re-simulation): identity, requirements traceability, deviation statistics with "
         "Clopper-Pearson bounds, fault coverage.",
     )
     report.add_argument("directory", metavar="DIR")
     report.add_argument(
-        "--format", default="md,json,junit", help=f"comma-separated: {', '.join(FORMATS)}"
+        "--format", default="html,md,json,junit", help=f"comma-separated: {', '.join(FORMATS)}"
     )
     report.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR)")
 
@@ -76,8 +78,9 @@ def _report(args: argparse.Namespace) -> int:
     for name in formats:
         filename, render = FORMATS[name]
         path = out / filename
+        text = render_html(report, results) if name == "html" else render(report)
         temporary = path.with_name(path.name + ".tmp")
-        temporary.write_text(render(report), encoding="utf-8")
+        temporary.write_text(text, encoding="utf-8")
         temporary.replace(path)
         print(f"{name}: {path}")
     return EXIT_OK

@@ -6,12 +6,15 @@ campaign commands wrote them; a directory that is not a campaign is a :class:`Re
 
 from __future__ import annotations
 
+import io
 import json
 import sqlite3
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from reports.errors import ReportError
 
@@ -52,6 +55,22 @@ class CampaignResults:
 
     def runs_of(self, scenario: str) -> list[StoredRun]:
         return [r for r in self.runs if r.scenario == scenario]
+
+    def trace(self, run_id: int) -> dict[str, np.ndarray] | None:
+        """The run's stored per-loop trace (None when the run has none)."""
+        connection = sqlite3.connect(f"file:{self.directory / DATABASE}?mode=ro", uri=True)
+        try:
+            row = connection.execute(
+                "SELECT data FROM traces WHERE run_id = ?", (run_id,)
+            ).fetchone()
+        except sqlite3.OperationalError:
+            return None  # a campaign stored before traces were kept
+        finally:
+            connection.close()
+        if row is None:
+            return None
+        with np.load(io.BytesIO(row[0]), allow_pickle=False) as arrays:
+            return {name: arrays[name] for name in arrays.files}
 
     def replay_command(self, run_id: int) -> str:
         return f"rcm-bench replay {self.directory} {run_id} --trace run{run_id}.csv"

@@ -1,0 +1,236 @@
+"""The report as one self-contained HTML file: tables and inline SVG plots, no script, nothing
+fetched from elsewhere, readable offline."""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping
+
+import numpy as np
+
+from reports import plots
+from reports.campaign_results import CampaignResults
+from reports.render_text import _mm, _probability, _value
+from reports.report_content import Report
+
+MAX_RUNS_PER_BOX = 50
+"""Box plots pool at most this many runs per scenario (the first, in run order)."""
+STYLE = """
+body { font-family: sans-serif; margin: 2em; color: #222; max-width: 1200px; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
+th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
+th { background: #f0f0f0; }
+.pass { color: #1e7e34; font-weight: bold; } .fail { color: #c0392b; font-weight: bold; }
+.na { color: #888; } .banner { padding: 0.8em; font-size: 1.2em; border-radius: 4px; }
+.banner.pass { background: #e6f4ea; } .banner.fail { background: #fdecea; }
+figure { margin: 1.5em 0; } figcaption { font-size: 0.85em; color: #555; }
+code { font-size: 0.9em; } svg { max-width: 100%; height: auto; }
+"""
+
+
+def _escape(value: object) -> str:
+    return html.escape(str(value))
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{_escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _verdict(verdict: str) -> str:
+    css = {"pass": "pass", "FAIL": "fail"}.get(verdict, "na")
+    return f'<span class="{css}">{_escape(verdict)}</span>'
+
+
+def _figure(svg: str | None, caption: str) -> str:
+    if svg is None:
+        return ""
+    return f"<figure>{svg}<figcaption>{_escape(caption)}</figcaption></figure>"
+
+
+def _box_data(results: CampaignResults) -> dict[str, np.ndarray]:
+    data: dict[str, np.ndarray] = {}
+    for scenario in results.scenarios:
+        pooled = []
+        for run in results.runs_of(scenario)[:MAX_RUNS_PER_BOX]:
+            trace = results.trace(run.run_id)
+            if trace is None or "true_deviation_m" not in trace:
+                continue
+            operating = trace["operating"] if "operating" in trace else slice(None)
+            pooled.append(np.asarray(trace["true_deviation_m"], dtype=float)[operating] * 1e3)
+        if pooled:
+            data[scenario] = np.concatenate(pooled)
+    return data
+
+
+def _worst_timeline(results: CampaignResults) -> tuple[str | None, str]:
+    candidates = [r for r in results.runs if r.worst_true_deviation_m is not None]
+    for run in sorted(candidates, key=lambda r: -r.worst_true_deviation_m):  # type: ignore[operator]
+        trace = results.trace(run.run_id)
+        if trace is None or "true_deviation_m" not in trace:
+            continue
+        epsilon_mm = float(run.parameters.get("epsilon_m", 1.0e-3)) * 1e3
+        kappa = float(run.parameters.get("kappa", 0.8))
+        title = (
+            f"worst run {run.run_id} ({run.scenario}), true deviation "
+            f"{run.worst_true_deviation_m * 1e3:.3f} mm"  # type: ignore[operator]
+        )
+        caption = (
+            f"The campaign's worst run over time: true and measured RCM deviation, mode "
+            f"(unconstrained shaded) and safety level (speed-limited yellow, e-stop red) bands, "
+            f"the κε and ε lines. Replay: {results.replay_command(run.run_id)}"
+        )
+        return plots.deviation_timeline(trace, epsilon_mm, kappa, title), caption
+    return None, ""
+
+
+def _loop_times(results: CampaignResults) -> str | None:
+    series: dict[str, np.ndarray] = {}
+    for run in results.runs:
+        trace = results.trace(run.run_id)
+        if trace is None or "modelled_compute_s" not in trace:
+            continue
+        load = run.parameters.get("load", run.scenario)
+        series[f"modelled, {load}"] = np.asarray(trace["modelled_compute_s"], float) * 1e3
+        series[f"our safety core, {load}"] = np.asarray(trace["measured_compute_s"], float) * 1e3
+    return plots.loop_time_histograms(series) if series else None
+
+
+def render_html(report: Report, results: CampaignResults) -> str:
+    identity: Mapping = report.identity
+    banner = (
+        '<div class="banner pass">Every requirement holds.</div>'
+        if report.passed
+        else '<div class="banner fail">A requirement FAILS.</div>'
+    )
+    identity_table = _table(
+        [
+            "seed",
+            "config hash",
+            "rcm-bench",
+            "git revision",
+            "date",
+            "machine",
+            "runs",
+            "simulated",
+        ],
+        [
+            [
+                _escape(identity["seed"]),
+                f"<code>{_escape(identity['config_hash'])}</code>",
+                _escape(identity["package_version"]),
+                f"<code>{_escape(identity['git_revision'])}</code>",
+                _escape(identity["created_utc"]),
+                _escape(identity["machine"]),
+                f"{identity['runs']} of {identity['runs_planned']}",
+                f"{identity['simulated_s']:.0f} s",
+            ]
+        ],
+    )
+    trace_rows = [
+        [
+            _escape(r.hazard),
+            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}",
+            _escape(r.scenario),
+            _verdict(r.verdict),
+            f"{r.runs_failed} / {r.runs_applicable}",
+            _escape(_value(r.worst, r.unit)),
+            _escape(_value(r.margin, r.unit)),
+            "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
+        ]
+        for r in report.traceability
+    ]
+    scenario_rows = [
+        [
+            _escape(s.scenario),
+            str(s.runs),
+            _mm(s.worst_true_deviation_mm),
+            _mm(s.worst_measured_deviation_mm),
+            _mm(s.p50_true_deviation_mm),
+            _mm(s.p99_true_deviation_mm),
+            str(s.estop_runs),
+            _probability(s.exceed_epsilon_probability),
+            _probability(s.exceed_epsilon_upper_95),
+        ]
+        for s in report.scenarios
+    ]
+    coverage_rows = [
+        [
+            _escape(c.fault_type),
+            str(c.runs),
+            str(c.runs_seen),
+            str(c.detectable_runs),
+            str(c.detected_runs),
+            _escape(_value(c.median_detection_s, "s")),
+            _escape(_value(c.worst_detection_s, "s")),
+        ]
+        for c in report.coverage
+    ]
+    timeline, timeline_caption = _worst_timeline(results)
+    notes = "".join(f"<li>{_escape(n)}</li>" for n in report.notes)
+    sections = [
+        f"<h1>Campaign report: {_escape(report.directory)}</h1>",
+        banner,
+        identity_table,
+        "<h2>Deviation</h2>",
+        *(
+            _figure(
+                svg,
+                "Per-loop true RCM deviation over the operator's phase, pooled over each "
+                "scenario's runs (the pivot sweeps laid out as the paper's Figs. 9-10; boxes: "
+                "quartiles, whiskers 1.5 IQR).",
+            )
+            for svg in plots.deviation_boxplots(_box_data(results))
+        ),
+        _figure(timeline, timeline_caption),
+        _figure(_loop_times(results), "Loop times as the paper's Fig. 8 (log scale)."),
+        _table(
+            [
+                "scenario",
+                "runs",
+                "worst true mm",
+                "worst measured mm",
+                "p50 mm",
+                "p99 mm",
+                "e-stops",
+                "P(> ε)",
+                "95 % upper (Clopper-Pearson)",
+            ],
+            scenario_rows,
+        ),
+        "<h2>Requirements traceability</h2>",
+        _table(
+            [
+                "hazard",
+                "requirement",
+                "scenario",
+                "verdict",
+                "failed / applicable runs",
+                "worst",
+                "margin",
+                "witness run (replay)",
+            ],
+            trace_rows,
+        ),
+        "<h2>Fault coverage</h2>",
+        _table(
+            [
+                "fault",
+                "runs",
+                "reached a loop",
+                "meant to be detected",
+                "detected",
+                "median detection",
+                "slowest",
+            ],
+            coverage_rows,
+        ),
+        f"<h2>Notes</h2><ul>{notes}</ul>" if notes else "",
+    ]
+    body = "\n".join(s for s in sections if s)
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>rcm-bench report {_escape(report.directory)}</title><style>{STYLE}</style>"
+        f"</head><body>\n{body}\n</body></html>\n"
+    )
