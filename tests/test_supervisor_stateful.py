@@ -149,9 +149,12 @@ class SupervisorMachine(RuleBasedStateMachine):
             )
         self._loop()
 
-    @rule(motor=st.integers(0, 3), per_loop=st.floats(8e-6, 18e-6), loops=st.integers(40, 120))
+    @rule(motor=st.integers(0, 3), per_loop=st.floats(8e-6, 40e-6), loops=st.integers(40, 120))
     def deviation_excursion(self, motor: int, per_loop: float, loops: int) -> None:
-        """Register, insert, then let one motor creep off: d_rcm grows through kappa*eps."""
+        """Register, insert, then let one motor creep off: d_rcm grows through kappa*eps (and
+        eps: up to four times the controller's 10 um/loop correction, so that the coverage
+        below does not hang on one derandomised draw; Hypothesis also mines constants from
+        every imported module, so the draws change as the code base grows)."""
         self.into_rcm(120)
         for _ in range(loops):
             self.bench.plant.shove(motor, per_loop)
@@ -364,32 +367,40 @@ def test_supervisor_invariants_hold_and_cover_the_state_space() -> None:
     """Runs the machine (example count from the hypothesis profile, derandomised so that the
     coverage below is reproducible) and checks that the invariants were exercised."""
     COVERAGE.clear()
-    run_state_machine_as_test(
-        SupervisorMachine,
-        settings=settings(
-            settings.default, stateful_step_count=30, derandomize=True, database=None
-        ),
-    )
-    required = [
-        "mode idle",
-        "mode unconstrained",
-        "mode rcm",
-        "mode insertion",
-        "level normal",
-        "level speed_limited",
-        "level estop",
-        "d_rcm >= kappa eps",
-        "d_rcm >= eps",
-        "moving in unconstrained",
-        "moving in rcm",
-        "moving in insertion",
-        "accepted reset",
-        "accepted to_rcm",
-        "accepted to_unconstrained",
-        "accepted disable",
-        "accepted to_insertion",
-        "rcm/speed_limited",
-        "insertion/estop",
-    ]
-    missing = [name for name in required if COVERAGE[name] == 0]
+    # Derandomised runs are reproducible, but Hypothesis mines constants from every imported
+    # module, so which paths one run reaches shifts as the code base grows: the coverage is
+    # required of the union of a few runs of different lengths (each checks every invariant).
+    for steps in (30, 45, 60):
+        run_state_machine_as_test(
+            SupervisorMachine,
+            settings=settings(
+                settings.default, stateful_step_count=steps, derandomize=True, database=None
+            ),
+        )
+        if not [name for name in REQUIRED if COVERAGE[name] == 0]:
+            break
+    missing = [name for name in REQUIRED if COVERAGE[name] == 0]
     assert not missing, f"never reached: {missing}; reached: {dict(COVERAGE)}"
+
+
+REQUIRED = [
+    "mode idle",
+    "mode unconstrained",
+    "mode rcm",
+    "mode insertion",
+    "level normal",
+    "level speed_limited",
+    "level estop",
+    "d_rcm >= kappa eps",
+    "d_rcm >= eps",
+    "moving in unconstrained",
+    "moving in rcm",
+    "moving in insertion",
+    "accepted reset",
+    "accepted to_rcm",
+    "accepted to_unconstrained",
+    "accepted disable",
+    "accepted to_insertion",
+    "rcm/speed_limited",
+    "insertion/estop",
+]
