@@ -77,8 +77,8 @@ def measure(substep_hz: float, seed: int) -> dict[str, float]:
     commands: list[tuple[np.ndarray, np.ndarray, float, float]] = []
     original_run = closed_loop._Plant.run
 
-    def recording(plant: closed_loop._Plant, targets, speeds, period):  # type: ignore[no-untyped-def]
-        worst, force = original_run(plant, targets, speeds, period)
+    def recording(plant, targets, speeds, period, overrides=None):  # type: ignore[no-untyped-def]
+        worst, force = original_run(plant, targets, speeds, period, overrides)
         commands.append((targets, speeds, period, worst))
         return worst, force
 
