@@ -169,7 +169,9 @@ def _execute_pool(runs: Sequence[RunSpec], workers: int) -> Iterable[RunRecord]:
             # not wait for them.
             for process in list(getattr(executor, "_processes", {}).values()):
                 process.terminate()
-        executor.shutdown(wait=not interrupted, cancel_futures=True)
+        # Wait even when interrupted: the workers are gone, so this only joins the pool's own
+        # threads, which otherwise write into closed pipes and print tracebacks at exit.
+        executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _connect(address: str) -> Any:
