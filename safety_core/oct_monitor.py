@@ -1,22 +1,35 @@
-"""OCT depth monitor: freshness and depth limits of the tip-to-retina measurement (SPEC §5, §7).
+"""OCT depth monitor: a Kalman filter fusing the slider's advance with OCT depth (SPEC §5, §7).
 
 An OCT reading gives the signed distance from the needle tip to the retinal surface along the
-needle: positive above the surface, negative below it (``depth = -distance``). It serves twice:
+needle: positive above the surface, negative below it (``depth = -distance``). A reading
+describes the tip when the volume was scanned, seconds ago, and the slider may have advanced
+since. :class:`DepthEstimator` therefore tracks the *surface's position in slider coordinates*,
+``s = slider(t_scan) + distance``: any reading, however late, measures ``s`` once it is paired
+with where the slider was at its scan time (a history of measured slider positions), and the
+distance now is ``s - slider(now)``. A one-state ``filterpy`` Kalman filter fuses the readings:
+between volumes ``s`` is a random walk whose variance grows with the slider's travel (the
+tissue deforms as the tip presses and drags it, ``deformation_fraction`` of the travel), and
+each volume corrects it with the OCT's error (``measurement_sd_m``). Five volumes with the
+slider still (the workflow's calibration) average to a fifth of a volume's variance.
 
-* the insertion guard: a fresh reading within ``insertion_distance_m`` (0.5 mm [paper]) of the
+Outliers are judged asymmetrically, on the safe side: a reading that puts the tip *shallower*
+than the filter's gate allows (and beyond the OCT's own error bound) would loosen the depth limit and is rejected (after
+``max_rejections`` in a row the readings are believed: the filter re-anchors on the latest); a
+reading that puts the tip *deeper* than expected tightens it and re-anchors the filter at once.
+Only accepted readings keep the depth fresh.
+
+It serves twice:
+
+* the insertion guard: a fresh estimate within ``insertion_distance_m`` (0.5 mm [paper]) of the
   retina allows the switch to insertion mode;
-* in insertion, e-stop causes: a reading older than ``max_age_s`` (or none) is stale, and a
-  depth beyond ``max_depth_m`` is past the hard limit before the RPE.
+* in insertion, e-stop causes: no accepted reading for ``max_age_s`` is stale, and a depth beyond
+  ``max_depth_m`` is past the hard limit before the RPE. The insertion step may advance only up
+  to the hard limit (:meth:`DepthEstimator.depth_budget_m`).
 
-A reading describes the tip when the volume was taken, seconds ago, and the slider may have
-advanced since. :class:`DepthTracker` therefore *predicts* the depth now: the reading's depth
-plus the slider's advance since the reading's timestamp (from a history of slider positions).
-Tissue deforms before it is punctured, so the true depth grows by at most the advance: the
-prediction errs on the safe side. The insertion step may advance only up to the hard limit.
-
-A volume takes about 2.4 s to scan (128 x 512 A-scans at 27,000 A-scans/s) plus 0.4 s to
-process [paper], so readings arrive every few seconds; the default maximum age allows one late
-volume.
+Before puncture the surface moves with a pressing tip, so the true depth grows by at most the
+advance: the prediction errs on the safe side. A volume takes about 2.4 s to scan (128 x 512
+A-scans at 27,000 A-scans/s) plus 0.4 s to process [paper]; the default maximum age allows one
+lost volume.
 """
 
 from __future__ import annotations
@@ -26,8 +39,14 @@ import numbers
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
 from safety_core.safety_states import EStopCause
-from safety_core.validation import require_positive
+from safety_core.validation import require_int_in_range, require_non_negative, require_positive
+
+
+DEPTH_ROUNDING_M = 1.0e-9
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -36,11 +55,27 @@ class OctMonitorParams:
     max_age_s: float = 6.0
     max_depth_m: float = 200.0e-6
     """Hard limit below the retinal surface: inside the ~250 um retina, before the RPE."""
+    measurement_sd_m: float = 5.5e-6
+    """The OCT tip prediction's error (a third of the paper's 16.5 um maximum)."""
+    deformation_fraction: float = 0.1
+    """How far the surface may move, per metre of slider travel, between two volumes."""
+    gate_sigmas: float = 4.0
+    """A reading this many standard deviations shallower than expected is an outlier..."""
+    min_gate_m: float = 35.0e-6
+    """... and never one within this of the estimate: two readings within the OCT's 16.5 um
+    error bound differ by up to 33 um."""
+    max_rejections: int = 2
+    """Shallow outliers rejected in a row before the filter believes them."""
 
     def __post_init__(self) -> None:
         require_positive("insertion_distance_m", self.insertion_distance_m)
         require_positive("max_age_s", self.max_age_s)
         require_positive("max_depth_m", self.max_depth_m)
+        require_positive("measurement_sd_m", self.measurement_sd_m)
+        require_non_negative("deformation_fraction", self.deformation_fraction)
+        require_positive("gate_sigmas", self.gate_sigmas)
+        require_non_negative("min_gate_m", self.min_gate_m)
+        require_int_in_range("max_rejections", self.max_rejections, 0, 100)
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,79 +86,174 @@ class OctReading:
     timestamp_s: float
 
 
-def _fresh(reading: object, now_s: float, params: OctMonitorParams) -> bool:
+def _values(reading: object) -> tuple[float, float] | None:
+    """(distance, stamp) of a well-formed, finite reading, else None."""
     if not isinstance(reading, OctReading):
-        return False
+        return None
     values = (reading.distance_to_surface_m, reading.timestamp_s)
     if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in values):
-        return False
+        return None
     try:
         distance, stamp = (float(v) for v in values)
     except (OverflowError, ValueError):
-        return False
-    return (
-        math.isfinite(distance)
-        and math.isfinite(stamp)
-        and (0.0 <= now_s - stamp <= params.max_age_s)
+        return None
+    if not (math.isfinite(distance) and math.isfinite(stamp)):
+        return None
+    return distance, stamp
+
+
+class DepthEstimator:
+    """The fused tip-to-surface distance from OCT readings and the slider's advance."""
+
+    __slots__ = (
+        "_filter",
+        "_history",
+        "_last_seen_stamp",
+        "_last_travel_slider",
+        "accepted",
+        "accepted_stamp_s",
+        "params",
+        "rejected",
+        "rejected_in_row",
     )
 
-
-class DepthTracker:
-    """Predicted tip-to-surface distance from the last OCT reading and the slider's advance."""
-
-    __slots__ = ("_history", "params")
-
-    def __init__(self, params: OctMonitorParams, history: int = 2048) -> None:
+    def __init__(self, params: OctMonitorParams, history: int = 4096) -> None:
         self.params = params
         self._history: deque[tuple[float, float]] = deque(maxlen=history)
+        kf = KalmanFilter(dim_x=1, dim_z=1)
+        kf.F = np.eye(1)
+        kf.H = np.eye(1)
+        kf.R = np.eye(1) * params.measurement_sd_m**2
+        self._filter = kf
+        self._last_seen_stamp = -math.inf
+        self._last_travel_slider: float | None = None
+        self.accepted_stamp_s: float | None = None
+        """Scan time of the newest accepted reading (None: no estimate yet)."""
+        self.accepted = 0
+        self.rejected = 0
+        self.rejected_in_row = 0
+
+    # -- inputs ---------------------------------------------------------------------------------
 
     def record_slider(self, now_s: float, slider_m: float) -> None:
         """Remember where the slider was at ``now_s`` (once per loop with valid encoders)."""
         if not self._history or now_s > self._history[-1][0]:
             self._history.append((now_s, slider_m))
 
-    def _slider_at(self, stamp_s: float) -> float | None:
-        """The slider position at ``stamp_s``: the last recorded at or before it."""
-        found = None
-        for time_s, slider in reversed(self._history):
-            if time_s <= stamp_s:
-                found = slider
-                break
-        return found
+    def observe(self, reading: object, now_s: float) -> None:
+        """Fuse ``reading`` if it is new (a later scan than any seen), well-formed, not from the
+        future and placed in the slider's history."""
+        values = _values(reading)
+        if values is None or not math.isfinite(now_s):
+            return
+        distance, stamp = values
+        if stamp <= self._last_seen_stamp or stamp > now_s:
+            return
+        slider_then = self._slider_at(stamp)
+        if slider_then is None:
+            return
+        self._last_seen_stamp = stamp
+        surface = slider_then + distance
+        kf = self._filter
+        if self.accepted_stamp_s is None:
+            self._anchor(surface, stamp, slider_then)
+            return
+        self._predict(slider_then)
+        innovation = surface - float(kf.x[0, 0])
+        spread = math.sqrt(float(kf.P[0, 0]) + float(kf.R[0, 0]))
+        gate = max(self.params.gate_sigmas * spread, self.params.min_gate_m)
+        if innovation > gate and self.rejected_in_row < self.params.max_rejections:
+            # Shallower than the filter allows: believing it would loosen the depth limit.
+            self.rejected += 1
+            self.rejected_in_row += 1
+            return
+        if abs(innovation) > gate:
+            self._anchor(surface, stamp, slider_then)  # deeper (the safe side), or persistent
+            return
+        kf.update(np.array([[surface]]))
+        self._accept(stamp)
 
-    def predicted_distance_m(self, reading: object, now_s: float) -> float | None:
-        """Distance to the surface now (negative below it), or None without a fresh reading or
-        a slider history reaching back to it."""
-        if not _fresh(reading, now_s, self.params) or not self._history:
-            return None
-        assert isinstance(reading, OctReading)
-        then = self._slider_at(float(reading.timestamp_s))
-        if then is None:
-            return None
-        advance = self._history[-1][1] - then
-        return float(reading.distance_to_surface_m) - advance
+    # -- the estimate ---------------------------------------------------------------------------
 
-    def tip_near_retina(self, reading: object, now_s: float) -> bool:
+    def fresh(self, now_s: float) -> bool:
+        stamp = self.accepted_stamp_s
+        return (
+            stamp is not None
+            and bool(self._history)
+            and math.isfinite(now_s)
+            and 0.0 <= now_s - stamp <= self.params.max_age_s
+        )
+
+    def predicted_distance_m(self, now_s: float) -> float | None:
+        """Distance to the surface now (negative below it), or None without a fresh estimate."""
+        if not self.fresh(now_s):
+            return None
+        return float(self._filter.x[0, 0]) - self._history[-1][1]
+
+    def distance_sd_m(self) -> float:
+        """The estimate's standard deviation (inf before the first reading)."""
+        if self.accepted_stamp_s is None:
+            return math.inf
+        slider_now = self._history[-1][1] if self._history else None
+        extra = 0.0
+        if slider_now is not None and self._last_travel_slider is not None:
+            travel = abs(slider_now - self._last_travel_slider)
+            extra = (self.params.deformation_fraction * travel) ** 2
+        return math.sqrt(float(self._filter.P[0, 0]) + extra)
+
+    def tip_near_retina(self, now_s: float) -> bool:
         """The insertion guard: the tip within the insertion distance of the retina, and not
         already past the hard depth limit."""
-        distance = self.predicted_distance_m(reading, now_s)
+        distance = self.predicted_distance_m(now_s)
         return distance is not None and (
             -self.params.max_depth_m < distance <= self.params.insertion_distance_m
         )
 
-    def insertion_causes(self, reading: object, now_s: float) -> frozenset[EStopCause]:
+    def insertion_causes(self, now_s: float) -> frozenset[EStopCause]:
         """E-stop causes of the OCT channel while in insertion mode."""
-        distance = self.predicted_distance_m(reading, now_s)
+        distance = self.predicted_distance_m(now_s)
         if distance is None:
             return frozenset({EStopCause.OCT_STALE})
-        if -distance > self.params.max_depth_m:
+        # Rounding of the slider-coordinate arithmetic must not trip a step the budget allowed
+        # to end exactly at the limit (1 nm: a fiftieth of an encoder count).
+        if -distance > self.params.max_depth_m + DEPTH_ROUNDING_M:
             return frozenset({EStopCause.OCT_DEPTH_LIMIT})
         return frozenset()
 
-    def depth_budget_m(self, reading: object, now_s: float) -> float:
+    def depth_budget_m(self, now_s: float) -> float:
         """How much further the slider may advance before the predicted depth reaches the hard
-        limit (0 without a fresh reading)."""
-        distance = self.predicted_distance_m(reading, now_s)
+        limit (0 without a fresh estimate)."""
+        distance = self.predicted_distance_m(now_s)
         if distance is None:
             return 0.0
         return max(0.0, distance + self.params.max_depth_m)
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _slider_at(self, stamp_s: float) -> float | None:
+        """The slider position at ``stamp_s``: the last recorded at or before it."""
+        for time_s, slider in reversed(self._history):
+            if time_s <= stamp_s:
+                return slider
+        return None
+
+    def _predict(self, slider_m: float) -> None:
+        """Grow the variance by the deformation the travel since the last reading allows."""
+        last = self._last_travel_slider
+        travel = 0.0 if last is None else abs(slider_m - last)
+        kf = self._filter
+        kf.Q = np.eye(1) * (self.params.deformation_fraction * travel) ** 2
+        kf.predict()
+        self._last_travel_slider = slider_m
+
+    def _anchor(self, surface_m: float, stamp_s: float, slider_m: float) -> None:
+        kf = self._filter
+        kf.x = np.array([[surface_m]])
+        kf.P = kf.R.copy()
+        self._last_travel_slider = slider_m
+        self._accept(stamp_s)
+
+    def _accept(self, stamp_s: float) -> None:
+        self.accepted_stamp_s = stamp_s
+        self.accepted += 1
+        self.rejected_in_row = 0

@@ -48,7 +48,7 @@ from safety_core.kinematics import RobotModel
 from safety_core.loop_watchdog import LoopWatchdog, WatchdogParams, finite_real
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
 from safety_core.needle_motion import NeedleMotion, StepOutcome
-from safety_core.oct_monitor import DepthTracker, OctMonitorParams, OctReading
+from safety_core.oct_monitor import DepthEstimator, OctMonitorParams, OctReading
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
 from safety_core.safety_machine import CommandResult, SafetyStateMachine
@@ -153,6 +153,12 @@ class LoopRecord:
     """Causes on their rising edge this loop (each logged once)."""
     max_innovation_m: float
     command: MotorCommand
+    oct_distance_m: float = math.nan
+    """The depth filter's tip-to-surface distance now (negative below the surface); NaN
+    without a fresh OCT estimate."""
+    oct_distance_sd_m: float = math.inf
+    oct_readings_accepted: int = 0
+    """OCT readings fused so far (the insertion workflow counts its calibration volumes)."""
 
     @property
     def registered(self) -> bool:
@@ -190,7 +196,7 @@ class SafetySupervisor:
         self._encoders = EncoderMonitor(model, p.encoders)
         self._consistency = MotionConsistencyMonitor(p.motion)
         self._watchdog = LoopWatchdog(p.watchdog)
-        self._depth = DepthTracker(p.oct)
+        self._depth = DepthEstimator(p.oct)
         self._x_rcm: np.ndarray | None = None
         self._lambda = 1.0
         self._vmax_scale = 1.0
@@ -228,7 +234,7 @@ class SafetySupervisor:
         if self.machine.mode is Mode.INSERTION and mode_before is not Mode.INSERTION:
             # The loop that enters insertion: the slider must not move on a bad depth (loops
             # already in insertion were checked with the other monitors).
-            depth_causes = self._depth.insertion_causes(loop.oct, now)
+            depth_causes = self._depth.insertion_causes(now)
             if depth_causes:
                 seen.present |= depth_causes
                 self._trip(seen.present)
@@ -292,6 +298,7 @@ class SafetySupervisor:
                 seen.present.add(EStopCause.MOTION_INCONSISTENT)
             if not math.isnan(now):
                 self._depth.record_slider(now, float(seen.motors[4]))
+        self._depth.observe(loop.oct, now)
         if self._watchdog.check(loop.loop_time_s):
             seen.present.add(EStopCause.LOOP_OVERRUN)
 
@@ -302,7 +309,7 @@ class SafetySupervisor:
             if p.deviation.deviation_estop and seen.d_rcm >= p.deviation.tolerance_m:
                 seen.present.add(EStopCause.RCM_DEVIATION)
         if self.machine.mode is Mode.INSERTION:
-            seen.present |= self._depth.insertion_causes(loop.oct, now)
+            seen.present |= self._depth.insertion_causes(now)
         return seen
 
     def _clock_consistent(self, now: float, loop_time: float | None) -> bool:
@@ -345,7 +352,7 @@ class SafetySupervisor:
             loop.master, previous_shaped, p.limits, p.loop_period_s, self._vmax_scale
         )
         self._shaped = shaped.speeds
-        budget = self._depth.depth_budget_m(loop.oct, now) if mode is Mode.INSERTION else 0.0
+        budget = self._depth.depth_budget_m(now) if mode is Mode.INSERTION else 0.0
         outcome, fraction = self._move(mode, seen.q, seen.tip, seen.base, shaped.speeds, budget)
         if outcome in SOLVER_FAILURES:
             self._ik_streak += 1
@@ -371,6 +378,7 @@ class SafetySupervisor:
         limits = self.params.limits
         x = self._x_rcm
         level = self.machine.level
+        distance = self._depth.predicted_distance_m(now)
         return LoopRecord(
             time_s=now,
             mode=self.machine.mode,
@@ -393,6 +401,9 @@ class SafetySupervisor:
             new_causes=frozenset(seen.new),
             max_innovation_m=self._consistency.worst_innovation_m,
             command=MotorCommand(self._targets.copy(), self._speeds.copy()),
+            oct_distance_m=math.nan if distance is None else distance,
+            oct_distance_sd_m=self._depth.distance_sd_m(),
+            oct_readings_accepted=self._depth.accepted,
         )
 
     def _failsafe_record(self, loop: object) -> LoopRecord:
@@ -429,7 +440,7 @@ class SafetySupervisor:
         depth_inside = (1.0 - self._lambda) * self.model.needle_length_m
         facts = {
             Guard.ENCODERS_VALID: seen.motors is not None,
-            Guard.TIP_NEAR_RETINA: self._depth.tip_near_retina(loop.oct, now),
+            Guard.TIP_NEAR_RETINA: self._depth.tip_near_retina(now),
             Guard.NEEDLE_OUT_OF_EYE: (
                 self._x_rcm is not None and depth_inside <= p.out_of_eye_depth_m
             ),

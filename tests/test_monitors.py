@@ -6,14 +6,14 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
 from safety_core.encoder_monitor import EncoderMonitor, EncoderReading
 from safety_core.loop_watchdog import LoopWatchdog
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
-from safety_core.oct_monitor import DepthTracker, OctMonitorParams, OctReading
+from safety_core.oct_monitor import DepthEstimator, OctMonitorParams, OctReading
 from safety_core.safety_states import EStopCause
 from safety_core.validation import ConfigError
 from tests.strategies import NOMINAL
@@ -187,42 +187,74 @@ def test_watchdog_trips_on_one_missed_loop_or_a_late_streak() -> None:
 # -- OCT --------------------------------------------------------------------------------------
 
 
-def _tracker(slider_history: list[tuple[float, float]]) -> DepthTracker:
-    tracker = DepthTracker(OctMonitorParams())
+def _estimator(slider_history: list[tuple[float, float]]) -> DepthEstimator:
+    estimator = DepthEstimator(OctMonitorParams())
     for time_s, slider in slider_history:
-        tracker.record_slider(time_s, slider)
-    return tracker
+        estimator.record_slider(time_s, slider)
+    return estimator
+
+
+def _observed(reading: object, now: float = 10.5) -> DepthEstimator:
+    estimator = _estimator([(10.0, 0.005), (10.5, 0.005)])
+    estimator.observe(reading, now)
+    return estimator
 
 
 def test_oct_guard_stale_and_depth() -> None:
     params = OctMonitorParams()
-    tracker = _tracker([(10.0, 0.005), (10.5, 0.005)])
-    near = OctReading(0.4e-3, 10.0)
-    assert tracker.tip_near_retina(near, 10.5)
-    assert not tracker.tip_near_retina(OctReading(0.6e-3, 10.0), 10.5)
-    assert not tracker.tip_near_retina(OctReading(-1.0e-3, 10.0), 10.5), "already too deep"
-    assert not tracker.tip_near_retina(near, 10.0 + params.max_age_s + 0.1)
-    assert not tracker.tip_near_retina(None, 10.0)
-    assert tracker.insertion_causes(None, 10.5) == {EStopCause.OCT_STALE}
-    assert tracker.insertion_causes(OctReading(-0.1e-3, 10.0), 10.5) == frozenset()
-    assert tracker.insertion_causes(OctReading(-0.25e-3, 10.0), 10.5) == {
+    near = _observed(OctReading(0.4e-3, 10.0))
+    assert near.tip_near_retina(10.5)
+    assert not near.tip_near_retina(10.0 + params.max_age_s + 0.1), "stale"
+    assert not _observed(OctReading(0.6e-3, 10.0)).tip_near_retina(10.5)
+    assert not _observed(OctReading(-1.0e-3, 10.0)).tip_near_retina(10.5), "already too deep"
+    assert not _observed(None).tip_near_retina(10.0)
+    assert _observed(None).insertion_causes(10.5) == {EStopCause.OCT_STALE}
+    assert _observed(OctReading(-0.1e-3, 10.0)).insertion_causes(10.5) == frozenset()
+    assert _observed(OctReading(-0.25e-3, 10.0)).insertion_causes(10.5) == {
         EStopCause.OCT_DEPTH_LIMIT
     }
-    assert tracker.insertion_causes(OctReading(math.nan, 10.0), 10.5) == {EStopCause.OCT_STALE}
-    assert tracker.insertion_causes(OctReading(10**400, 10.0), 10.5) == {EStopCause.OCT_STALE}
-    assert tracker.insertion_causes("deep", 10.5) == {EStopCause.OCT_STALE}
+    for garbage in (OctReading(math.nan, 10.0), OctReading(10**400, 10.0), "deep"):
+        assert _observed(garbage).insertion_causes(10.5) == {EStopCause.OCT_STALE}
+    assert _observed(OctReading(0.1e-3, 11.0)).insertion_causes(10.5) == {
+        EStopCause.OCT_STALE
+    }, "a reading from the future is not believed"
 
 
 def test_depth_is_predicted_from_the_slider_advance_since_the_reading() -> None:
     """A reading 0.1 mm above the retina, then 0.25 mm of slider advance: 0.15 mm deep now."""
-    tracker = _tracker([(1.0, 0.010), (2.0, 0.01025)])
-    reading = OctReading(0.1e-3, 1.0)
-    assert tracker.predicted_distance_m(reading, 2.0) == pytest.approx(-0.15e-3)
-    assert tracker.insertion_causes(reading, 2.0) == frozenset()
-    assert tracker.depth_budget_m(reading, 2.0) == pytest.approx(0.05e-3)
-    tracker.record_slider(2.5, 0.01031)
-    assert tracker.insertion_causes(reading, 2.5) == {EStopCause.OCT_DEPTH_LIMIT}
-    assert tracker.depth_budget_m(reading, 2.5) == 0.0
+    estimator = _estimator([(1.0, 0.010), (2.0, 0.01025)])
+    estimator.observe(OctReading(0.1e-3, 1.0), 2.0)
+    assert estimator.predicted_distance_m(2.0) == pytest.approx(-0.15e-3)
+    assert estimator.insertion_causes(2.0) == frozenset()
+    assert estimator.depth_budget_m(2.0) == pytest.approx(0.05e-3)
+    estimator.record_slider(2.5, 0.01031)
+    assert estimator.insertion_causes(2.5) == {EStopCause.OCT_DEPTH_LIMIT}
+    assert estimator.depth_budget_m(2.5) == 0.0
+
+
+def test_a_late_reading_is_placed_at_its_scan_time() -> None:
+    """A volume scanned at t = 1 s (slider at 10 mm) arrives at 3 s, after 0.1 mm of advance:
+    it measures the surface where the slider stood then, not where it stands now."""
+    estimator = _estimator([(1.0, 0.010), (2.0, 0.0101), (3.0, 0.0101)])
+    estimator.observe(OctReading(0.3e-3, 1.0), 3.0)
+    assert estimator.predicted_distance_m(3.0) == pytest.approx(0.2e-3)
+
+
+@example(errors=[-16.5e-6, 16.5e-6, -16.5e-6, 16.5e-6, 16.5e-6])
+@given(errors=st.lists(st.floats(-16.5e-6, 16.5e-6), min_size=5, max_size=5))
+def test_five_still_volumes_average_their_errors(errors: list[float]) -> None:
+    """The calibration: five volumes with the slider still give their mean, with a fifth of
+    one volume's variance."""
+    estimator = _estimator([(0.0, 0.01)])
+    for index, error in enumerate(errors):
+        estimator.record_slider(3.0 * index + 0.5, 0.01)
+        estimator.observe(OctReading(0.3e-3 + error, 3.0 * index + 0.4), 3.0 * index + 0.5)
+    assert estimator.accepted == 5
+    assert estimator.predicted_distance_m(12.5) == pytest.approx(
+        0.3e-3 + float(np.mean(errors)), abs=1e-9
+    )
+    sd = OctMonitorParams().measurement_sd_m
+    assert estimator.distance_sd_m() == pytest.approx(sd / math.sqrt(5), rel=1e-6)
 
 
 def test_motor_slowed_ten_percent_by_load_is_not_a_fault() -> None:

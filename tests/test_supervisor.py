@@ -227,12 +227,36 @@ def _into_insertion(bench: Bench) -> LoopRecord:
     return record
 
 
-def test_stale_oct_in_insertion_trips() -> None:
+def test_stale_oct_in_insertion_trips_in_the_loop_the_estimate_ages_out() -> None:
+    """No new volume after the one that allowed insertion: the e-stop comes in the first loop
+    after the reading is older than max_age_s, not before; a late, older reading arriving
+    meanwhile does not refresh it."""
     bench = Bench()
     _into_insertion(bench)
-    bench.oct = OctReading(0.1e-3, bench.plant.time_s - 10.0)
-    record = bench.loop()
-    assert EStopCause.OCT_STALE in record.new_causes
+    stamp = bench.oct.timestamp_s
+    max_age = bench.supervisor.params.oct.max_age_s
+    records = []
+    while bench.plant.time_s - stamp <= max_age + 0.05:
+        if len(records) == 10:
+            bench.oct = OctReading(0.1e-3, stamp - 1.0)
+        records.append(bench.loop())
+    tripped = next(r for r in records if EStopCause.OCT_STALE in r.new_causes)
+    assert max_age < tripped.time_s - stamp <= max_age + bench.supervisor.params.loop_period_s
+    assert all(r.level is not SafetyLevel.ESTOP for r in records if r.time_s - stamp <= max_age)
+
+
+def test_oct_outliers_on_the_shallow_side_are_rejected_on_the_deep_side_believed() -> None:
+    """A volume that puts the tip 0.2 mm shallower than the filter expects would loosen the
+    depth limit: rejected. One that puts it deeper tightens it: believed at once."""
+    bench = Bench()
+    _into_insertion(bench)
+    before = bench.run(20).oct_distance_m  # the insertion's last command settles
+    bench.oct = OctReading(before + 0.2e-3, bench.plant.time_s)
+    shallow = bench.loop()
+    assert shallow.oct_distance_m == pytest.approx(before, abs=1e-6)
+    bench.oct = OctReading(before - 0.1e-3, bench.plant.time_s)
+    deep = bench.loop()
+    assert deep.oct_distance_m == pytest.approx(before - 0.1e-3, abs=1e-6)
 
 
 def test_oct_depth_beyond_the_limit_trips() -> None:
