@@ -13,9 +13,10 @@ each volume corrects it with the OCT's error (``measurement_sd_m``). Five volume
 slider still (the workflow's calibration) average to a fifth of a volume's variance.
 
 Outliers are judged asymmetrically, on the safe side: a reading that puts the tip *shallower*
-than the filter's gate allows (and beyond the OCT's own error bound) would loosen the depth limit and is rejected (after
-``max_rejections`` in a row the readings are believed: the filter re-anchors on the latest); a
-reading that puts the tip *deeper* than expected tightens it and re-anchors the filter at once.
+than the filter's gate allows (and beyond the OCT's own error bound) would loosen the depth
+limit and is rejected (after ``max_rejections`` in a row the readings are believed: the filter
+re-anchors on the latest); a reading that puts the tip *deeper* than expected tightens it and
+re-anchors the filter at once.
 Only accepted readings keep the depth fresh.
 
 It serves twice:
@@ -44,7 +45,6 @@ from filterpy.kalman import KalmanFilter
 
 from safety_core.safety_states import EStopCause
 from safety_core.validation import require_int_in_range, require_non_negative, require_positive
-
 
 DEPTH_ROUNDING_M = 1.0e-9
 

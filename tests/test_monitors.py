@@ -215,9 +215,9 @@ def test_oct_guard_stale_and_depth() -> None:
     }
     for garbage in (OctReading(math.nan, 10.0), OctReading(10**400, 10.0), "deep"):
         assert _observed(garbage).insertion_causes(10.5) == {EStopCause.OCT_STALE}
-    assert _observed(OctReading(0.1e-3, 11.0)).insertion_causes(10.5) == {
-        EStopCause.OCT_STALE
-    }, "a reading from the future is not believed"
+    assert _observed(OctReading(0.1e-3, 11.0)).insertion_causes(10.5) == {EStopCause.OCT_STALE}, (
+        "a reading from the future is not believed"
+    )
 
 
 def test_depth_is_predicted_from_the_slider_advance_since_the_reading() -> None:
