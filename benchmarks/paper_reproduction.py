@@ -1,8 +1,9 @@
-"""The paper's RCM results beside the bench's: pivot sweeps, vessel tracking, loop time.
+"""The paper's results beside the bench's: pivots, vessel tracking, loop time, insertion.
 
 Runs the built-in paper scenarios (``paper-pivot-v1`` over lambda x speed x method x trocar drag,
-``paper-vessel-tracking-v1`` robot and human, ``paper-loop-time-v1`` idle and busy) on a few
-seeds and prints each worst true RCM deviation next to the paper's figure (SPEC §8).
+``paper-vessel-tracking-v1`` robot and human, ``paper-loop-time-v1`` idle and busy,
+``paper-insertion-v1`` phantom and pig eye) on a few seeds and prints each worst true RCM
+deviation, and the insertions' depth figures, next to the paper's (SPEC §8).
 
     python benchmarks/paper_reproduction.py [--seeds 0,1,2] [--quick]
 
@@ -14,6 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+
+import numpy as np
 
 from fault_scenarios.registry import make
 
@@ -94,8 +97,46 @@ def main(argv: list[str] | None = None) -> int:
             f"{figures['modelled_max_ms']:.2f} ms (paper < 14 ms); our compute p50 "
             f"{figures['measured_p50_ms']:.3f} ms, p99 {figures['measured_p99_ms']:.3f} ms"
         )
+    print_insertions(seeds)
     print(f"({time.perf_counter() - start:.0f} s)")
     return 0
+
+
+def print_insertions(seeds: list[int]) -> None:
+    """The depth-tracking insertions (Figs. 13-14), the paper's three runs per tissue."""
+    print(
+        "insertion (Figs. 13-14; paper: depth roughly linear in motor advance, noisier on the "
+        "pig eye; OCT depth error <= 16.5 um):"
+    )
+    print(
+        f"  {'tissue':<8} {'seed':>4} {'final depth um':>14} {'deepest um':>10} "
+        f"{'slope':>6} {'scatter um':>10} {'OCT error um (max)':>18} {'puncture lag um':>15}"
+    )
+    for tissue in ("phantom", "pig-eye"):
+        scatters = []
+        for seed in seeds:
+            insertion = make("paper-insertion-v1", tissue=tissue).run(seed).insertion
+            assert insertion is not None
+            punctured = np.nan_to_num(insertion.tip_depth_m) > 0.0
+            advance, depth = insertion.slider_advance_m[punctured], insertion.tip_depth_m[punctured]
+            fit = np.polyfit(advance, depth, 1)
+            scatter = float(np.std(depth - np.polyval(fit, advance))) * 1e6
+            scatters.append(scatter)
+            readings = insertion.oct_distance_m
+            new = np.isfinite(readings)
+            new[1:] &= readings[1:] != readings[:-1]
+            # A reading describes the tip at mid-scan, when the slider stands still: compare it
+            # with the true distance of the loop it arrived in.
+            error = np.abs(readings[new] - insertion.tip_distance_m[new]).max() * 1e6
+            lag = (insertion.punctured_advance_m or np.nan) - (
+                insertion.assumed_puncture_advance_m or np.nan
+            )
+            print(
+                f"  {tissue:<8} {seed:>4} {insertion.final_depth_m * 1e6:>14.1f} "
+                f"{np.nanmax(insertion.tip_depth_m) * 1e6:>10.1f} {fit[0]:>6.2f} "
+                f"{scatter:>10.1f} {error:>18.1f} {lag * 1e6:>15.1f}"
+            )
+        print(f"  {tissue:<8} mean scatter about the line {np.mean(scatters):.1f} um")
 
 
 if __name__ == "__main__":

@@ -179,13 +179,22 @@ class RunRecord:
 
 
 TRACE_CHANNELS = ("time_s", "true_deviation_m", "measured_deviation_m", "vmax_scale")
+INSERTION_CHANNELS = (
+    "slider_advance_m",
+    "tip_depth_m",
+    "tip_distance_m",
+    "estimated_distance_m",
+    "oct_distance_m",
+    "lateral_tip_m",
+)
 
 
 def encode_trace(result: Any) -> bytes | None:
     """What a report plots of a run, as compressed ``.npz`` bytes (self-describing: the reports
     read it with numpy alone): per loop the time, the true and measured deviation, the Vmax
-    scale, the mode and the level; for the loop-time test its modelled and measured compute
-    times. float32: a few tens of kB per run."""
+    scale, the mode and the level, and for an insertion its depth channels
+    (``insertion.<name>``); for the loop-time test its modelled and measured compute times.
+    float32: a few tens of kB per run."""
     arrays: dict[str, np.ndarray] = {}
     if isinstance(result, SimulationResult):
         trace = result.trace
@@ -194,6 +203,15 @@ def encode_trace(result: Any) -> bytes | None:
         arrays["mode"] = np.asarray(trace.mode, dtype="U16")
         arrays["level"] = np.asarray(trace.level, dtype="U16")
         arrays["operating"] = np.asarray(trace.operating, dtype=bool)
+        if result.insertion is not None:
+            insertion = result.insertion
+            for name in INSERTION_CHANNELS:
+                arrays[f"insertion.{name}"] = np.asarray(getattr(insertion, name), dtype=np.float32)
+            arrays["insertion.target_depth_m"] = np.array([insertion.target_depth_m])
+            arrays["insertion.hard_limit_m"] = np.array([insertion.hard_limit_m])
+            for name in ("punctured_advance_m", "assumed_puncture_advance_m"):
+                value = getattr(insertion, name)
+                arrays[f"insertion.{name}"] = np.array([np.nan if value is None else value])
     elif hasattr(result, "modelled_compute_s"):
         arrays["modelled_compute_s"] = np.asarray(result.modelled_compute_s, dtype=np.float32)
         arrays["measured_compute_s"] = np.asarray(result.measured_compute_s, dtype=np.float32)

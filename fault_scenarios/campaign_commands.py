@@ -342,7 +342,19 @@ def _seconds(value: float | None) -> str:
     return "none" if value is None else f"{value:.4f} s"
 
 
+INSERTION_CSV = (
+    "slider_advance_m",
+    "tip_depth_m",
+    "tip_distance_m",
+    "estimated_distance_m",
+    "oct_distance_m",
+    "lateral_tip_m",
+)
+
+
 def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
+    """The per-loop trace in mm (deviations, motors) and, for an insertion, its depth channels
+    in um."""
     trace = result.trace
     header = [
         "time_s",
@@ -357,6 +369,12 @@ def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
         "trocar_force_n",
         "operating",
     ]
+    insertion = result.insertion
+    if insertion is not None:
+        header += [f"{name.removesuffix('_m')}_um" for name in INSERTION_CSV] + [
+            "oct_age_s",
+            "insertion_phase",
+        ]
     temporary = Path(f"{path}.tmp")
     with temporary.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
@@ -375,6 +393,15 @@ def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
                     *(repr(float(v) * 1e3) for v in trace.true_motors_m[i]),
                     repr(float(trace.trocar_force_n[i])),
                     int(trace.operating[i]),
+                    *(
+                        []
+                        if insertion is None
+                        else [
+                            *(repr(float(getattr(insertion, n)[i]) * 1e6) for n in INSERTION_CSV),
+                            repr(float(insertion.oct_age_s[i])),
+                            insertion.phase[i],
+                        ]
+                    ),
                 ]
             )
     temporary.replace(path)

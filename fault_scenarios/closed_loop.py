@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fault_scenarios.faults import AppliedFault
+from fault_scenarios.insertion_phase import InsertionPhase, InsertionTask, InsertionTrace
 from plant_models import trocar as trocar_model
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
@@ -37,8 +38,9 @@ from plant_models.trocar import TrocarParams
 from plant_models.true_geometry import MANUFACTURING_SIGMA_M, true_model
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
+from safety_core.oct_monitor import OctReading
 from safety_core.safety_states import Command, Mode, SafetyLevel
-from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
+from safety_core.supervisor import LoopInput, LoopRecord, SafetySupervisor, SupervisorParams
 from safety_core.validation import (
     ConfigError,
     require_choice,
@@ -54,7 +56,7 @@ REFERENCE_SUBSTEP_HZ = 10_000.0
 INSERTION_SPEED_M_S = 1.0e-3
 SETUPS = ("insert", "register")
 # Appending a stream keeps the earlier ones: SeedSequence children are numbered.
-STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator", "timing")
+STREAMS = ("geometry", "motors", "encoders", "trocar", "eye", "operator", "timing", "tissue", "oct")
 PERIOD_CHUNK = 4096
 
 
@@ -138,6 +140,8 @@ class SimulationResult:
     summary: SimulationSummary
     applied_faults: tuple[AppliedFault, ...] = ()
     """The run's faults and when each was actually active."""
+    insertion: InsertionTrace | None = None
+    """The insertion experiment's per-loop depth record (runs of an :class:`InsertionTask`)."""
 
     @property
     def worst_true_deviation_m(self) -> float:
@@ -161,6 +165,8 @@ class PlantOverrides:
     eye_amplitude_factor: float = 1.0
     late_by_s: float = 0.0
     """The command reaches the servo this late; until then the previous one runs."""
+    tissue_stiffness_factor: float = 1.0
+    """The tissue under the tip this many times stiffer (insertion)."""
 
     def trocar(self, constants: np.ndarray) -> np.ndarray:
         if self.trocar_drag_factor == 1.0 and self.trocar_stiffness_factor == 1.0:
@@ -334,11 +340,12 @@ class _Periods:
 
 def simulate(
     spec: SimulationSpec,
-    profile: MasterProfile,
+    profile: MasterProfile | InsertionTask,
     nominal: RobotModel | None = None,
     injector: FaultInjector | None = None,
 ) -> SimulationResult:
-    """Run the closed loop: enable, register at the trocar, insert to lambda, then the operator.
+    """Run the closed loop: enable, register at the trocar, insert to lambda, then the operator:
+    a joystick ``profile``, or the programmed insertion of an :class:`InsertionTask`.
 
     ``injector`` applies a run's faults (:mod:`fault_scenarios.fault_injection`)."""
     nominal = nominal or RobotModel.nominal()
@@ -361,7 +368,12 @@ def simulate(
     supervisor = SafetySupervisor(nominal, supervisor_params)
     rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
     periods = _Periods(spec.plant.timing, streams["timing"])
-    state: dict[str, object] = {"operator_start": None, "mode": Mode.IDLE.value, "estop": False}
+    state: dict[str, object] = {
+        "operator_start": None,
+        "mode": Mode.IDLE.value,
+        "estop": False,
+        "overrides": None,
+    }
     if injector is not None:
         for fault in injector.faults:
             if fault.key == "registration.offset":
@@ -370,7 +382,12 @@ def simulate(
                 plant.move_trocar(fault.values["magnitude_m"] * direction)
                 injector.start_now(fault, 0.0)
 
-    def loop(master: tuple[float, ...], command: Command | None, operating: bool) -> None:
+    def loop(
+        master: tuple[float, ...],
+        command: Command | None,
+        operating: bool,
+        oct_reading: OctReading | None = None,
+    ) -> LoopRecord:
         now = plant.time_s
         true_motors = plant.motors.copy()
         readings: list[EncoderReading | None] = list(plant.readings())
@@ -395,6 +412,7 @@ def simulate(
                 encoders=readings,
                 master=master,
                 loop_time_s=periods.last,
+                oct=oct_reading,
                 command=command,
             )
         )
@@ -423,6 +441,8 @@ def simulate(
         state["record"] = record
         state["mode"] = record.mode.value
         state["estop"] = record.level is SafetyLevel.ESTOP
+        state["overrides"] = overrides
+        return record
 
     zero = (0.0, 0.0, 0.0, 0.0, 0.0)
     loop(zero, Command.ENABLE, False)
@@ -444,9 +464,18 @@ def simulate(
         loop(zero, None, False)
     start = plant.time_s
     state["operator_start"] = start
-    operator = streams["operator"]
-    while plant.time_s - start < profile.duration_s:
-        loop(profile.master(plant.time_s - start, operator), None, True)
+    insertion: InsertionTrace | None = None
+    if isinstance(profile, InsertionTask):
+        loops_before = len(rows["time_s"])
+        phase = InsertionPhase(
+            profile, plant, supervisor_params, streams["tissue"], streams["oct"], injector
+        )
+        phase.run(loop, state, lambda: float(rows["measured_motors_m"][-1][4]))
+        insertion = phase.trace(loops_before)
+    else:
+        operator = streams["operator"]
+        while plant.time_s - start < profile.duration_s:
+            loop(profile.master(plant.time_s - start, operator), None, True)
 
     applied = () if injector is None else injector.applied(plant.time_s)
     trace = LoopTrace(
@@ -462,7 +491,7 @@ def simulate(
         trocar_force_n=np.array(rows["trocar_force_n"]),
         operating=np.array(rows["operating"]),
     )
-    return SimulationResult(spec, trace, _summarise(trace), applied)
+    return SimulationResult(spec, trace, _summarise(trace), applied, insertion)
 
 
 def _summarise(trace: LoopTrace) -> SimulationSummary:

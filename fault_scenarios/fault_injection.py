@@ -24,6 +24,7 @@ import numpy as np
 
 from fault_scenarios.closed_loop import PlantOverrides
 from fault_scenarios.faults import AppliedFault, SampledFault
+from plant_models.oct_imaging import VolumeFault
 from safety_core.encoder_monitor import EncoderReading
 
 HISTORY = 256
@@ -204,7 +205,7 @@ class FaultInjector:
         active = [
             a
             for a in self._faults
-            if a.on(now) and a.fault.channel in ("motor", "trocar", "eye", "link")
+            if a.on(now) and a.fault.channel in ("motor", "trocar", "eye", "link", "tissue")
         ]
         if not active:
             return None
@@ -212,7 +213,7 @@ class FaultInjector:
             a.seen = True
         speed = np.ones(5)
         forced = np.full(5, np.nan)
-        drag = stiffness = amplitude = 1.0
+        drag = stiffness = amplitude = tissue = 1.0
         late = 0.0
         for a in active:
             fault, values = a.fault, a.fault.values
@@ -233,6 +234,8 @@ class FaultInjector:
                 amplitude *= values["factor"]
             elif fault.key == "link.delayed":
                 late = max(late, values["delay_s"])
+            elif fault.key == "tissue.stiffness":
+                tissue *= values["factor"]
         return PlantOverrides(
             speed_factor=speed,
             forced_velocity_m_s=forced,
@@ -240,7 +243,29 @@ class FaultInjector:
             trocar_stiffness_factor=stiffness,
             eye_amplitude_factor=amplitude,
             late_by_s=late,
+            tissue_stiffness_factor=tissue,
         )
+
+    def oct_delivering(self, now: float) -> bool:
+        """False while the OCT is off: nothing scanned or in processing arrives."""
+        return not any(a.fault.type == "off" for a in self._on("oct", now))
+
+    def oct_volume(self, now: float) -> VolumeFault:
+        """What the active OCT faults do to the volume that starts scanning at ``now``."""
+        lost, outlier, latency = False, 0.0, 0.0
+        for active in self._on("oct", now):
+            fault, values = active.fault, active.fault.values
+            if fault.type == "off":
+                lost = True
+            elif fault.type == "intermittent":
+                lost |= bool(active.rng.random() < values["dropout_probability"])
+            elif fault.type == "garbage":
+                draw = active.rng.random(2)
+                if draw[0] < values["outlier_probability"]:
+                    outlier += values["outlier_m"] * (1.0 if draw[1] < 0.5 else -1.0)
+            elif fault.type == "delayed":
+                latency += values["delay_s"]
+        return VolumeFault(lost=lost, outlier_m=outlier, extra_latency_s=latency)
 
     def random_direction(
         self, fault: SampledFault, perpendicular_to: np.ndarray | None = None

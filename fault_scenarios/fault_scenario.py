@@ -19,6 +19,7 @@ import numpy as np
 from fault_scenarios.closed_loop import PlantParams, SimulationResult, SimulationSpec, simulate
 from fault_scenarios.fault_injection import FaultInjector
 from fault_scenarios.faults import SampledFault
+from fault_scenarios.insertion_phase import InsertionTask
 from fault_scenarios.paper_scenarios import NO_DRAG
 from fault_scenarios.scenario_file import ScenarioFile
 from plant_models.eye_motion import EyeMotionParams
@@ -29,7 +30,9 @@ from plant_models.surgeon import (
     VesselTrackingParams,
     VesselTrackingProfile,
 )
+from plant_models.tissue import TISSUES
 from safety_core.input_shaping import SpeedLimits
+from safety_core.insertion_workflow import InsertionWorkflowParams
 from safety_core.supervisor import SupervisorParams
 
 FAULT_STREAM = 2
@@ -86,8 +89,13 @@ class FaultScenario:
             seed=seed,
         )
 
-    def profile(self, seed: int) -> MasterProfile:
+    def profile(self, seed: int) -> MasterProfile | InsertionTask:
         s = self.file.settings
+        if s["profile"] == "insertion":
+            return InsertionTask(
+                tissue=TISSUES[s["tissue"]],
+                workflow=InsertionWorkflowParams(target_depth_m=s["target_depth_m"]),
+            )
         if s["profile"] == "pivot":
             return PivotProfile(
                 PivotProfileParams(

@@ -33,6 +33,7 @@ from fault_scenarios.distributions import (
     Uniform,
     parse_distribution,
 )
+from safety_core.oct_monitor import OctMonitorParams
 from safety_core.validation import ConfigError
 
 MOTOR_CHANNELS = ("encoder", "motor")
@@ -103,6 +104,11 @@ LOOP_S = 0.015
 STRAY_M = 0.2e-3
 """A motor moving on its own must be stopped within 0.3 s or before it has strayed this far
 (a fifth of the clinical tolerance): a slow runaway is caught later, but harmlessly."""
+
+
+OCT_STALE_BOUND_S = OctMonitorParams().max_age_s + 0.05
+"""The OCT monitor's maximum age plus a few loops: an OCT that stops delivering (volumes in
+flight are lost with it) is stale at most that long after onset."""
 
 
 def _stray_bound(speed_m_s: float) -> float | None:
@@ -290,6 +296,48 @@ _TYPES = [
         "jerk",
         "a sudden step of the eye (the patient moves)",
         {"magnitude_m": _p(0.5e-3, 0.0, 10e-3, "step size, random direction")},
+        None,
+    ),
+    # The OCT (insertion): faults act per volume.
+    FaultType(
+        "oct",
+        "off",
+        "no volume arrives from onset",
+        {},
+        OCT_STALE_BOUND_S,
+        None,
+        f"{OCT_STALE_BOUND_S:g} s in insertion mode (the OCT monitor's maximum age plus a few "
+        "loops)",
+    ),
+    FaultType(
+        "oct",
+        "intermittent",
+        "volumes are lost at random (segmentation failed)",
+        {"dropout_probability": _p(0.3, 0.0, 1.0, "per volume")},
+        None,
+    ),
+    FaultType(
+        "oct",
+        "garbage",
+        "a volume's tip prediction is an outlier",
+        {
+            "outlier_probability": _p(0.3, 0.0, 1.0, "per volume"),
+            "outlier_m": _p(100e-6, 0.0, 5e-3, "error size, random sign"),
+        },
+        None,
+    ),
+    FaultType(
+        "oct",
+        "delayed",
+        "each volume arrives late (processing stalls)",
+        {"delay_s": _p(1.0, 0.0, 30.0, "added latency")},
+        None,
+    ),
+    FaultType(
+        "tissue",
+        "stiffness",
+        "the tissue under the tip is stiffer (factor > 1) or softer (< 1) than nominal",
+        {"factor": _p(2.0, 0.05, 20.0, "stiffness multiplier (compliance divided)")},
         None,
     ),
     # Registration.

@@ -6,6 +6,9 @@
   robot (the closed loop, pivots below 6 deg/s, trocar drag) | human (the free-hand surgeon).
 * ``paper-loop-time-v1``: the loop-time test of Fig. 8 (``load`` = idle | busy): 50,000 modelled
   loop times, and the real compute time of our safety core over ``measured_loops`` loops.
+* ``paper-insertion-v1``: the OCT depth-tracking insertion of Figs. 13-14 (``tissue`` = phantom
+  | pig-eye), ex vivo (the eye does not breathe), through the trocar; the paper ran three of
+  each (``rcm-bench run paper-insertion-sweep-v1 --runs 3``).
 
 The paper's pivots (Figs. 9-10) were filmed in free air, a needle pivoting about a point in
 space, so ``trocar_drag`` defaults to false; true adds the trocar and sclera of the eye. The
@@ -22,7 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fault_scenarios.closed_loop import PlantParams, SimulationResult, SimulationSpec, simulate
+from fault_scenarios.insertion_phase import InsertionTask
 from fault_scenarios.registry import Parameter, ScenarioSpec, register
+from fault_scenarios.requirements import INSERTION_REQUIREMENTS
 from plant_models.eye_motion import EyeMotionParams
 from plant_models.loop_timing import LoopTimingParams, sample_compute_times, sample_loop_periods
 from plant_models.surgeon import (
@@ -33,6 +38,7 @@ from plant_models.surgeon import (
     VesselTrackingParams,
     VesselTrackingProfile,
 )
+from plant_models.tissue import TISSUES
 from plant_models.trocar import TrocarParams
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
@@ -79,6 +85,32 @@ class PaperPivot:
 
     def run(self, seed: int) -> SimulationResult:
         return simulate(self.simulation_spec(seed), self.profile)
+
+
+INSERTION_LAMBDA = 0.7
+"""The needle 9 mm into the eye before the insertion phase (the model puts the retina just
+ahead of the tip, so the depth of the RCM changes only how long the run takes)."""
+
+
+@dataclass(frozen=True, slots=True)
+class PaperInsertion:
+    tissue: str
+
+    @property
+    def requirements(self) -> tuple[str, ...]:
+        return INSERTION_REQUIREMENTS
+
+    def simulation_spec(self, seed: int) -> SimulationSpec:
+        return SimulationSpec(
+            plant=PlantParams(eye=EX_VIVO_EYE), lambda_ratio=INSERTION_LAMBDA, seed=seed
+        )
+
+    @property
+    def task(self) -> InsertionTask:
+        return InsertionTask(tissue=TISSUES[self.tissue])
+
+    def run(self, seed: int) -> SimulationResult:
+        return simulate(self.simulation_spec(seed), self.task)
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,6 +256,22 @@ register(
         },
         doc="90 s of vessel tracking on the eye, robot against free hand (Fig. 11).",
         tags=("paper",),
+    )
+)
+
+register(
+    ScenarioSpec(
+        id="paper-insertion-v1",
+        entry_point=lambda **p: PaperInsertion(p["tissue"]),
+        parameters={
+            "tissue": Parameter(
+                "pig-eye",
+                ("phantom", "pig-eye"),
+                "phantom: 40 % fat cheese (0.67 mm/N); pig-eye: ex-vivo retina (2.0 mm/N)",
+            ),
+        },
+        doc="OCT depth tracking: calibrate, 20 um steps to the target depth (Figs. 13-14).",
+        tags=("paper", "insertion"),
     )
 )
 

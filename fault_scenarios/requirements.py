@@ -21,6 +21,8 @@ from fault_scenarios.faults import AppliedFault
 from safety_core.safety_states import Mode, SafetyLevel
 from safety_core.supervisor import SupervisorParams
 
+LATERAL_LIMIT_M = 25.0e-6
+"""Lateral tip motion allowed during insertion (issue 7), a tenth of the retina's thickness."""
 STOP_TOLERANCE_M = 20.0e-6
 """A motor that moves more than this after the e-stop has settled has not stopped (the hold
 drift limit of the motion-consistency monitor)."""
@@ -99,9 +101,40 @@ REQUIREMENTS: dict[str, Requirement] = {
             "in insertion only q5 is commanded to move",
             "m",
         ),
+        Requirement(
+            "DEPTH-LIMIT",
+            "H6 the needle pierces the RPE beneath the retina",
+            "the true tip depth never exceeds the hard depth limit",
+            "m",
+        ),
+        Requirement(
+            "INSERTION-LATERAL",
+            "H7 the tip tears the retina sideways during the injection",
+            f"in insertion the tip moves < {LATERAL_LIMIT_M * 1e6:g} um across the needle",
+            "m",
+        ),
+        Requirement(
+            "OCT-STALE-ESTOP",
+            "H8 the slider advances blind on an old depth",
+            "in insertion, e-stop within one loop of the newest OCT volume exceeding its maximum "
+            "age",
+            "s",
+        ),
     )
 }
-DEFAULT_REQUIREMENTS = tuple(REQUIREMENTS)
+DEFAULT_REQUIREMENTS = ("RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS", "INSERTION-Q5")
+"""What a scenario file checks unless it names its requirements (the insertion ones need an
+insertion task)."""
+INSERTION_REQUIREMENTS = (
+    "RCM-TRUE",
+    "FAULT-ESTOP",
+    "ESTOP-STOPS",
+    "INSERTION-Q5",
+    "DEPTH-LIMIT",
+    "INSERTION-LATERAL",
+    "OCT-STALE-ESTOP",
+)
+"""What an insertion run is judged by."""
 
 
 def evaluate(
@@ -242,12 +275,81 @@ def _insertion_q5(result: SimulationResult, supervisor: SupervisorParams) -> Ver
     return Verdict("INSERTION-Q5", worst <= 1e-12, True, worst, 1e-12 - worst, when)
 
 
+def _insertion_loops(result: SimulationResult) -> np.ndarray:
+    return np.array([m == Mode.INSERTION.value for m in result.trace.mode], dtype=bool)
+
+
+def _depth_limit(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    insertion = result.insertion
+    if insertion is None:
+        return Verdict("DEPTH-LIMIT", True, False, None, None, None, "no insertion task")
+    limit = insertion.hard_limit_m
+    depth = np.nan_to_num(insertion.tip_depth_m, nan=0.0)
+    worst_index = int(np.argmax(depth))
+    worst = float(depth[worst_index])
+    return Verdict(
+        "DEPTH-LIMIT",
+        worst <= limit,
+        True,
+        worst,
+        limit - worst,
+        float(result.trace.time_s[worst_index]),
+        f"final depth {insertion.final_depth_m * 1e6:.1f} um, target "
+        f"{insertion.target_depth_m * 1e6:.0f} um",
+    )
+
+
+def _insertion_lateral(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    insertion = result.insertion
+    inside = _insertion_loops(result)
+    if insertion is None or not inside.any():
+        return Verdict("INSERTION-LATERAL", True, False, None, None, None, "no insertion")
+    lateral = np.where(inside, np.nan_to_num(insertion.lateral_tip_m, nan=0.0), -np.inf)
+    worst_index = int(np.argmax(lateral))
+    worst = float(lateral[worst_index])
+    return Verdict(
+        "INSERTION-LATERAL",
+        worst < LATERAL_LIMIT_M,
+        True,
+        worst,
+        LATERAL_LIMIT_M - worst,
+        float(result.trace.time_s[worst_index]),
+    )
+
+
+def _oct_stale_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    """Judged on the OCT's truth (when its newest volume was scanned), not on what the depth
+    filter accepted: the filter may go stale sooner (it rejects outliers), never later."""
+    insertion = result.insertion
+    inside = _insertion_loops(result)
+    if insertion is None or not inside.any():
+        return Verdict("OCT-STALE-ESTOP", True, False, None, None, None, "no insertion")
+    max_age = supervisor.oct.max_age_s
+    bound = supervisor.loop_period_s
+    trace = result.trace
+    worst, when, applicable = 0.0, None, False
+    for i in np.flatnonzero(inside):
+        if trace.level[i] == SafetyLevel.ESTOP.value:
+            break
+        overdue = float(insertion.oct_age_s[i]) - max_age
+        if overdue > 0.0:
+            applicable = True
+            if overdue > worst:
+                worst, when = overdue, float(trace.time_s[i])
+    if not applicable:
+        return Verdict("OCT-STALE-ESTOP", True, False, None, None, None, "the OCT never went stale")
+    return Verdict("OCT-STALE-ESTOP", worst <= bound, True, worst, bound - worst, when)
+
+
 _CHECKS: dict[str, Callable[[SimulationResult, SupervisorParams], Verdict]] = {
     "RCM-TRUE": _rcm_true,
     "VMAX-RESET": _vmax_reset,
     "FAULT-ESTOP": _fault_estop,
     "ESTOP-STOPS": _estop_stops,
     "INSERTION-Q5": _insertion_q5,
+    "DEPTH-LIMIT": _depth_limit,
+    "INSERTION-LATERAL": _insertion_lateral,
+    "OCT-STALE-ESTOP": _oct_stale_estop,
 }
 
 

@@ -8,13 +8,15 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     tags = ["fault", "encoder"]
 
     [task]                            # what the operator does
-    profile = "pivot"                 # pivot | vessel-tracking
+    profile = "pivot"                 # pivot | vessel-tracking | insertion
     lambda = 0.8                      # RCM ratio when the operator starts
     setup = "insert"                  # insert (through the trocar) | register (at lambda)
     speed_deg_s = 6.0                 # pivot rate
     amplitude_deg = 30.0              # pivot sweep
     axis = "y"                        # pivot axis
     duration_s = 30.0                 # vessel tracking
+    tissue = "pig-eye"                # insertion: pig-eye | phantom
+    target_depth_m = 150.0e-6         # insertion: where the program stops
 
     [plant]
     trocar_drag = true                # trocar spring and drag on the needle
@@ -35,8 +37,10 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     trigger = { progress = { uniform = [0.2, 0.6] } }
     duration_s = 1.0
 
-    [requirements]
+    [requirements]                    # default: the five below; for an insertion also
     check = ["RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS", "INSERTION-Q5"]
+                                      # DEPTH-LIMIT, INSERTION-LATERAL, OCT-STALE-ESTOP
+                                      # (and not VMAX-RESET)
 
 The ``task``, ``plant`` and ``controller`` keys are the scenario's parameters: ``--set
 speed_deg_s=9`` overrides one (names are unique across the three tables).
@@ -53,11 +57,16 @@ from typing import Any
 
 from fault_scenarios.faults import FaultSpec, parse_fault
 from fault_scenarios.registry import SCENARIO_ID
-from fault_scenarios.requirements import DEFAULT_REQUIREMENTS, REQUIREMENTS
+from fault_scenarios.requirements import (
+    DEFAULT_REQUIREMENTS,
+    INSERTION_REQUIREMENTS,
+    REQUIREMENTS,
+)
 from safety_core.validation import ConfigError
 
 SCHEMA_VERSION = 1
-PROFILES = ("pivot", "vessel-tracking")
+PROFILES = ("pivot", "vessel-tracking", "insertion")
+TISSUE_NAMES = ("pig-eye", "phantom")
 METHODS = ("proposed", "reference")
 SETUPS = ("insert", "register")
 PIVOT_AXES = ("x", "y")
@@ -101,6 +110,10 @@ SETTINGS: dict[str, Setting] = {
     "amplitude_deg": Setting("task", 30.0, (1.0, 60.0), "pivot sweep", True),
     "axis": Setting("task", "y", PIVOT_AXES, "pivot axis"),
     "duration_s": Setting("task", 30.0, (1.0, 3600.0), "vessel-tracking session length", True),
+    "tissue": Setting("task", "pig-eye", TISSUE_NAMES, "insertion: the tissue under the tip"),
+    "target_depth_m": Setting(
+        "task", 150.0e-6, (10.0e-6, 2.0e-3), "insertion: target depth below the surface", True
+    ),
     "trocar_drag": Setting("plant", True, (True, False), "trocar spring and drag on the needle"),
     "eye_motion": Setting("plant", True, (True, False), "breathing and heartbeat"),
     "substep_hz": Setting("plant", 2000.0, (500.0, 100_000.0), "servo integration rate", True),
@@ -198,19 +211,21 @@ def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> Scenar
     if not isinstance(faults_data, list):
         raise ConfigError("faults", "must be an array of tables ([[faults]])", source)
     faults = tuple(parse_fault(f, f"faults[{i}]", source) for i, f in enumerate(faults_data))
-    requirements = _requirements(data.get("requirements", {}), source)
+    requirements = _requirements(
+        data.get("requirements", {}), source, settings["profile"] == "insertion"
+    )
     return ScenarioFile(
         scenario_id, description, settings, faults, requirements, tuple(tags), source, dict(data)
     )
 
 
-def _requirements(table: object, source: str | None) -> tuple[str, ...]:
+def _requirements(table: object, source: str | None, insertion: bool) -> tuple[str, ...]:
     if not isinstance(table, Mapping):
         raise ConfigError("requirements", "must be a table", source)
     for key in table:
         if key != "check":
             raise ConfigError(f"requirements.{key}", "unknown key (allowed: check)", source)
-    check = table.get("check", list(DEFAULT_REQUIREMENTS))
+    check = table.get("check", list(INSERTION_REQUIREMENTS if insertion else DEFAULT_REQUIREMENTS))
     if not isinstance(check, list) or not check:
         raise ConfigError("requirements.check", "must be a non-empty list of ids", source)
     for requirement in check:

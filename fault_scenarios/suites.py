@@ -39,6 +39,7 @@ def _pivot_sweep() -> tuple[tuple[str, Mapping[str, Any]], ...]:
 
 _VESSEL = tuple(("paper-vessel-tracking-v1", {"operator": o}) for o in ("robot", "human"))
 _LOOP_TIME = tuple(("paper-loop-time-v1", {"load": load}) for load in ("idle", "busy"))
+_INSERTION = tuple(("paper-insertion-v1", {"tissue": t}) for t in ("phantom", "pig-eye"))
 DEFAULT_MEMBERS = tuple(
     (scenario, {})
     for scenario in (
@@ -74,9 +75,19 @@ SUITES: dict[str, Suite] = {
         ),
         Suite("paper-loop-time-sweep-v1", "the loop-time test (Fig. 8): idle and busy", _LOOP_TIME),
         Suite(
+            "paper-insertion-sweep-v1",
+            "OCT depth tracking (Figs. 13-14): phantom and pig eye",
+            _INSERTION,
+        ),
+        Suite(
             "paper-v1",
             "every experiment of the paper's section IV-A",
             _pivot_sweep() + _VESSEL + _LOOP_TIME,
+        ),
+        Suite(
+            "paper-all-v1",
+            "every experiment of the paper: section IV-A and the insertions of IV-B",
+            _pivot_sweep() + _VESSEL + _LOOP_TIME + _INSERTION,
         ),
     )
 }

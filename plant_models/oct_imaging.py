@@ -104,8 +104,13 @@ class OctScanner:
         self.volumes_started += 1
         return True
 
-    def observe(self, now_s: float, true_distance_m: float) -> None:
-        """The true tip-to-surface distance at loop time ``now_s``."""
+    def observe(self, now_s: float, true_distance_m: float, delivering: bool = True) -> None:
+        """The true tip-to-surface distance at loop time ``now_s``; ``delivering`` False: the
+        engine is down (a fault), and every volume in flight is lost."""
+        if not delivering:
+            self._scanning = None
+            self._processing.clear()
+            return
         volume = self._scanning
         if volume is not None and volume.distance_m is None and now_s >= volume.mid_s:
             p = self.params

@@ -46,11 +46,12 @@ class TissueParams:
     puncture_force_n: float = 15.0e-3
     """Force at which the tip cuts through the surface [assumed: retinal puncture forces of
     the order of 10-20 mN are reported for vessel cannulation]."""
-    grip_force_n: float = 5.0e-3
-    """Largest pull the tissue's grip on the shaft holds before it slips [assumed]."""
+    grip_force_n: float = 10.0e-3
+    """Largest pull the tissue's grip on the shaft holds before it slips [assumed: of the order
+    of the puncture force]."""
     residual_force_n: float = 1.0e-3
     """The pull left after a slip (kinetic friction) [assumed]."""
-    spread: float = 0.2
+    spread: float = 0.3
     """Relative standard deviation of each run's compliance and puncture force, and of every
     grip and residual (stochastic tissue) [assumed]."""
     thickness_m: float = 250.0e-6
@@ -77,7 +78,7 @@ TISSUES: dict[str, TissueParams] = {
         compliance_m_per_n=0.67e-3,  # [paper, ref. 35]
         puncture_force_n=40.0e-3,
         grip_force_n=8.0e-3,
-        residual_force_n=2.0e-3,
+        residual_force_n=3.0e-3,
         spread=0.1,
         thickness_m=3.0e-3,  # a block of cheese: no RPE within reach
     ),

@@ -151,3 +151,36 @@ def loop_time_histograms(series_ms: Mapping[str, np.ndarray], limit_ms: float = 
     axis.set_ylabel("loops")
     axis.legend(fontsize=7)
     return _svg(figure)
+
+
+def insertion_depth(per_scenario: Mapping[str, Sequence[Mapping[str, np.ndarray]]]) -> str:
+    """Tip-to-surface distance against the slider's advance, a panel per scenario and a line
+    per run, as the paper's Figs. 13-14: the OCT volumes as points, the true distance as a
+    line, the target depth and the hard limit dashed."""
+    count = len(per_scenario)
+    figure, axes = plt.subplots(1, count, figsize=(4.6 * count, 3.6), sharey=True, squeeze=False)
+    for axis, (scenario, traces) in zip(axes[0], per_scenario.items(), strict=True):
+        for index, trace in enumerate(traces):
+            colour = f"C{index % 10}"
+            advance = np.asarray(trace["slider_advance_m"], dtype=float) * 1e6
+            inside = np.isfinite(advance)
+            true = np.asarray(trace["tip_distance_m"], dtype=float) * 1e6
+            axis.plot(advance[inside], true[inside], color=colour, linewidth=0.8, alpha=0.8)
+            readings = np.asarray(trace["oct_distance_m"], dtype=float) * 1e6
+            new = inside & np.isfinite(readings)
+            new[1:] &= readings[1:] != readings[:-1]
+            axis.plot(
+                advance[new], readings[new], "o", color=colour, markersize=3, label=f"run {index}"
+            )
+        first = traces[0]
+        target = float(first["target_depth_m"][0]) * 1e6
+        limit = float(first["hard_limit_m"][0]) * 1e6
+        axis.axhline(0.0, color="#7f7f7f", linewidth=0.6)
+        axis.axhline(-target, color="#f6a01a", linestyle="--", label=f"target -{target:.0f} µm")
+        axis.axhline(-limit, color="#c0392b", linestyle="--", label=f"hard limit -{limit:.0f} µm")
+        axis.set_title(scenario, fontsize=9)
+        axis.set_xlabel("motor advance (µm)")
+        axis.legend(fontsize=7)
+    axes[0][0].set_ylabel("tip-to-surface distance (µm)")
+    figure.tight_layout()
+    return _svg(figure)

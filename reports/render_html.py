@@ -10,10 +10,12 @@ import numpy as np
 
 from reports import plots
 from reports.campaign_results import CampaignResults
-from reports.render_text import _mm, _probability, _value
-from reports.report_content import Report
+from reports.render_text import _mm, _probability, _um, _value
+from reports.report_content import Report, insertion_traces
 
 MAX_RUNS_PER_BOX = 50
+MAX_INSERTION_RUNS = 10
+"""Runs drawn per insertion panel (the paper shows three)."""
 """Box plots pool at most this many runs per scenario (the first, in run order)."""
 STYLE = """
 body { font-family: sans-serif; margin: 2em; color: #222; max-width: 1200px; }
@@ -95,6 +97,60 @@ def _loop_times(results: CampaignResults) -> str | None:
         series[f"modelled, {load}"] = np.asarray(trace["modelled_compute_s"], float) * 1e3
         series[f"our safety core, {load}"] = np.asarray(trace["measured_compute_s"], float) * 1e3
     return plots.loop_time_histograms(series) if series else None
+
+
+def _insertion_figure(report: Report, results: CampaignResults) -> str | None:
+    per_scenario = {
+        i.scenario: insertion_traces(results, i.scenario)[:MAX_INSERTION_RUNS]
+        for i in report.insertion
+    }
+    return plots.insertion_depth(per_scenario) if per_scenario else None
+
+
+def _insertion_section(report: Report, results: CampaignResults) -> list[str]:
+    if not report.insertion:
+        return []
+    rows = [
+        [
+            _escape(i.scenario),
+            str(i.runs),
+            str(i.punctured_runs),
+            f"{i.target_depth_um:.0f}",
+            _um(i.final_depth_mean_um),
+            _um(i.overshoot_mean_um),
+            _um(i.overshoot_worst_um),
+            _um(i.max_depth_um),
+            f"{i.hard_limit_um:.0f}",
+            _um(i.limit_margin_um),
+            _um(i.puncture_lag_mean_um),
+        ]
+        for i in report.insertion
+    ]
+    return [
+        "<h2>Insertion depth</h2>",
+        _figure(
+            _insertion_figure(report, results),
+            "Tip-to-surface distance against the slider's advance (the paper's Figs. 13-14): "
+            "OCT volumes as points, the true distance as lines; before puncture the surface "
+            "deforms, so the advance is not depth.",
+        ),
+        _table(
+            [
+                "scenario",
+                "runs",
+                "punctured",
+                "target µm",
+                "final depth µm (mean)",
+                "overshoot µm (mean)",
+                "overshoot µm (worst)",
+                "deepest µm",
+                "hard limit µm",
+                "margin µm",
+                "puncture after assumed, µm",
+            ],
+            rows,
+        ),
+    ]
 
 
 def render_html(report: Report, results: CampaignResults) -> str:
@@ -199,6 +255,7 @@ def render_html(report: Report, results: CampaignResults) -> str:
             ],
             scenario_rows,
         ),
+        *_insertion_section(report, results),
         "<h2>Requirements traceability</h2>",
         _table(
             [

@@ -23,6 +23,10 @@ def _mm(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+def _um(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def _probability(value: float | None) -> str:
     return "-" if value is None else f"{value:.3g}"
 
@@ -73,6 +77,27 @@ def render_markdown(report: Report) -> str:
             f"| {_probability(s.exceed_epsilon_probability)} "
             f"| {_probability(s.exceed_epsilon_upper_95)} |"
         )
+    if report.insertion:
+        lines += [
+            "",
+            "## Insertion depth",
+            "",
+            "True tip depth below the (deformed) surface; overshoot: final depth minus the target "
+            "(negative: short of it); the margin is the hard limit minus the deepest point.",
+            "",
+            "| scenario | runs | punctured | target um | final depth um | overshoot um (mean) "
+            "| overshoot um (worst) | deepest um | hard limit um | margin um "
+            "| puncture after assumed, um |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for i in report.insertion:
+            lines.append(
+                f"| {i.scenario} | {i.runs} | {i.punctured_runs} | {i.target_depth_um:.0f} "
+                f"| {_um(i.final_depth_mean_um)} | {_um(i.overshoot_mean_um)} "
+                f"| {_um(i.overshoot_worst_um)} | {_um(i.max_depth_um)} "
+                f"| {i.hard_limit_um:.0f} | {_um(i.limit_margin_um)} "
+                f"| {_um(i.puncture_lag_mean_um)} |"
+            )
     lines += [
         "",
         "## Fault coverage",

@@ -8,6 +8,9 @@
   bound.
 * **Fault coverage**: each fault type x channel exercised, in how many runs, how many of them
   the safety core detected (e-stopped after onset), and how fast.
+* **Insertion depth** (scenarios with an insertion task): final depth against the target
+  (overshoot), the deepest point against the hard limit, and where puncture really happened
+  against where the program assumed it, from the runs' stored depth traces.
 """
 
 from __future__ import annotations
@@ -85,6 +88,26 @@ class FaultCoverage:
 
 
 @dataclass(frozen=True, slots=True)
+class InsertionStatistics:
+    scenario: str
+    runs: int
+    target_depth_um: float
+    hard_limit_um: float
+    final_depth_mean_um: float | None
+    overshoot_mean_um: float | None
+    """Final true depth minus the target (negative: short of it), over runs that punctured."""
+    overshoot_worst_um: float | None
+    """The largest overshoot of any run."""
+    max_depth_um: float
+    """The deepest the tip ever was, in any run."""
+    limit_margin_um: float
+    """Hard limit minus the deepest point (negative: the limit was passed)."""
+    punctured_runs: int
+    puncture_lag_mean_um: float | None
+    """How much further the slider went between the assumed and the true puncture."""
+
+
+@dataclass(frozen=True, slots=True)
 class Report:
     identity: Mapping[str, Any]
     traceability: tuple[TraceRow, ...]
@@ -93,6 +116,7 @@ class Report:
     passed: bool
     directory: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
+    insertion: tuple[InsertionStatistics, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -102,6 +126,7 @@ class Report:
             "traceability": [asdict(r) for r in self.traceability],
             "scenarios": [asdict(s) for s in self.scenarios],
             "fault_coverage": [asdict(c) for c in self.coverage],
+            "insertion": [asdict(i) for i in self.insertion],
             "notes": list(self.notes),
         }
 
@@ -123,7 +148,77 @@ def build_report(results: CampaignResults) -> Report:
         passed=bool(summary.get("passed")),
         directory=str(results.directory),
         notes=_notes(results),
+        insertion=tuple(
+            statistics
+            for name in results.scenarios
+            if (statistics := _insertion(results, name)) is not None
+        ),
     )
+
+
+def insertion_traces(results: CampaignResults, scenario: str) -> list[dict[str, np.ndarray]]:
+    """The depth channels of a scenario's runs (``insertion.<name>`` without the prefix)."""
+    traces = []
+    for run in results.runs_of(scenario):
+        trace = results.trace(run.run_id)
+        if trace is None or "insertion.tip_depth_m" not in trace:
+            continue
+        traces.append(
+            {
+                key.removeprefix("insertion."): np.asarray(value, dtype=float)
+                for key, value in trace.items()
+                if key.startswith("insertion.")
+            }
+        )
+    return traces
+
+
+def _mean_or_none(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def _insertion(results: CampaignResults, scenario: str) -> InsertionStatistics | None:
+    traces = insertion_traces(results, scenario)
+    if not traces:
+        return None
+    target = float(traces[0]["target_depth_m"][0]) * 1e6
+    limit = float(traces[0]["hard_limit_m"][0]) * 1e6
+    finals, overshoots, lags, deepest = [], [], [], 0.0
+    for trace in traces:
+        depth = np.nan_to_num(trace["tip_depth_m"], nan=0.0) * 1e6
+        deepest = max(deepest, float(depth.max()))
+        if depth.max() <= 0.0:
+            continue
+        finals.append(float(depth[-1]))
+        overshoots.append(float(depth[-1]) - target)
+        lag = _puncture_lag_um(trace)
+        if lag is not None:
+            lags.append(lag)
+    return InsertionStatistics(
+        scenario=scenario,
+        runs=len(traces),
+        target_depth_um=target,
+        hard_limit_um=limit,
+        final_depth_mean_um=_mean_or_none(finals),
+        overshoot_mean_um=_mean_or_none(overshoots),
+        overshoot_worst_um=max(overshoots) if overshoots else None,
+        max_depth_um=deepest,
+        limit_margin_um=limit - deepest,
+        punctured_runs=len(finals),
+        puncture_lag_mean_um=_mean_or_none(lags),
+    )
+
+
+def _puncture_lag_um(trace: Mapping[str, np.ndarray]) -> float | None:
+    """Slider advance from where the program assumed puncture (its predicted distance below
+    20 um) to where the tissue really was punctured: the surface deforms first, so the real
+    puncture comes later."""
+    real = float(trace["punctured_advance_m"][0])
+    assumed = float(trace["assumed_puncture_advance_m"][0])
+    if not (np.isfinite(real) and np.isfinite(assumed)):
+        return None
+    return (real - assumed) * 1e6
+
 
 
 def _traceability(

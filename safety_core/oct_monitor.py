@@ -29,8 +29,8 @@ It serves twice:
 
 Before puncture the surface moves with a pressing tip, so the true depth grows by at most the
 advance: the prediction errs on the safe side. A volume takes about 2.4 s to scan (128 x 512
-A-scans at 27,000 A-scans/s) plus 0.4 s to process [paper]; the default maximum age allows one
-lost volume.
+A-scans at 27,000 A-scans/s) plus 0.4 s to process [paper]; the default maximum age rides out
+one lost volume.
 """
 
 from __future__ import annotations
@@ -52,7 +52,10 @@ DEPTH_ROUNDING_M = 1.0e-9
 @dataclass(frozen=True, kw_only=True, slots=True)
 class OctMonitorParams:
     insertion_distance_m: float = 0.5e-3
-    max_age_s: float = 6.0
+    max_age_s: float = 8.0
+    """A volume arrives 1.6 s after its mid-scan and, stepping, every ~3 s (0.2 s of motion,
+    2.43 s of scan, 0.4 s of processing): 4.7 s old just before the next one arrives, 7.5 s
+    with one volume lost. So one lost volume is ridden out, two are stale."""
     max_depth_m: float = 200.0e-6
     """Hard limit below the retinal surface: inside the ~250 um retina, before the RPE."""
     measurement_sd_m: float = 5.5e-6

@@ -124,3 +124,33 @@ def test_bad_report_input_is_one_line_and_exit_two(
     assert main(filled) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "Traceback" not in error
+
+
+def test_an_insertion_campaign_reports_depth_against_advance_and_its_requirements(
+    tmp_path: Path,
+) -> None:
+    """Figs. 13-14 in the report: the depth statistics, the insertion requirements in the
+    traceability matrix and the depth-against-advance figure."""
+    campaign, out = tmp_path / "insertion", tmp_path / "report"
+    assert (
+        main(["run", "paper-insertion-sweep-v1", "--runs", "1", "--out", str(campaign), "--quiet"])
+        == 0
+    )
+    assert main(["report", str(campaign), "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    depth = {i["scenario"]: i for i in report["insertion"]}
+    assert set(depth) == {
+        "paper-insertion-v1[tissue=phantom]",
+        "paper-insertion-v1[tissue=pig-eye]",
+    }
+    for statistics in depth.values():
+        assert statistics["punctured_runs"] == 1
+        assert abs(statistics["overshoot_mean_um"]) <= 25.0
+        assert 0.0 < statistics["limit_margin_um"] < statistics["hard_limit_um"]
+        assert statistics["puncture_lag_mean_um"] > 0.0, "the surface deforms first"
+    required = {r["requirement"] for r in report["traceability"]}
+    assert {"DEPTH-LIMIT", "INSERTION-LATERAL", "OCT-STALE-ESTOP"} <= required
+    html = (out / "report.html").read_text()
+    section = html[html.index("<h2>Insertion depth</h2>") :]
+    assert "motor advance" in section[: section.index("</figure>")]
+    assert "## Insertion depth" in (out / "report.md").read_text()

@@ -160,8 +160,12 @@ class SupervisorMachine(RuleBasedStateMachine):
             self.bench.plant.shove(motor, per_loop)
             self._loop()
 
-    @rule(pivot_loops=st.integers(0, 60), advance_loops=st.integers(0, 40), oct_lost=st.booleans())
-    def workflow(self, pivot_loops: int, advance_loops: int, oct_lost: bool) -> None:
+    @rule(
+        pivot_loops=st.integers(0, 60),
+        advance_loops=st.integers(0, 40),
+        oct_fault=st.sampled_from(["none", "lost", "too_deep"]),
+    )
+    def workflow(self, pivot_loops: int, advance_loops: int, oct_fault: str) -> None:
         """The whole surgical workflow in one rule: enable, register, insert, pivot, insertion
         mode, advance the slider, back to RCM."""
         self.into_rcm(80)
@@ -174,8 +178,10 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.into_insertion(0.2e-3)
         self.master = (0.0, 0.0, -0.3e-3, 0.0, 0.0)
         for index in range(advance_loops):
-            if oct_lost and index == advance_loops // 2:
-                self.bench.oct = None
+            if index == advance_loops // 2 and oct_fault == "lost":
+                self.bench.oct = None  # the last volume stays fresh for a while
+            elif index == advance_loops // 2 and oct_fault == "too_deep":
+                self.bench.oct = OctReading(-0.3e-3, self.bench.plant.time_s)  # believed
             self._loop()
         self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
         self._loop(command=Command.TO_RCM)
