@@ -220,7 +220,6 @@ def _puncture_lag_um(trace: Mapping[str, np.ndarray]) -> float | None:
     return (real - assumed) * 1e6
 
 
-
 def _traceability(
     results: CampaignResults, catalogue: Mapping[str, Mapping[str, str]]
 ) -> tuple[TraceRow, ...]:

@@ -2,7 +2,10 @@
 
 Motors 1-4 keep the targets latched on entering insertion, at zero speed, exactly; the slider
 advances the needle along its own axis, so the needle keeps passing through ``x_rcm`` and lambda
-falls by the advance over the operative length (eq. 8 along the needle). A step past the
+falls by the advance over the operative length (eq. 8 along the needle). Each step's target is
+the measured slider plus the step, and lambda follows that *target* from where insertion began
+(``entry_lambda`` at the latched slider target): a slider that lags its targets does not make
+lambda run ahead of the needle loop by loop. A step past the
 slider's stroke or past the end of the operative segment is refused; one faster than the slider
 motor, or deeper than the depth budget left before the hard limit, is shortened to fit.
 """
@@ -27,13 +30,16 @@ def insertion_step(
     q: np.ndarray,
     latched_motors_m: np.ndarray,
     advance_m: float,
+    entry_lambda: float,
     lambda_ratio: float,
     loop_period_s: float,
     params: RcmControllerParams,
     max_advance_m: float = math.inf,
 ) -> StepResult:
     """Advance the slider by ``advance_m`` (positive = deeper) from measured joints ``q``, by
-    at most ``max_advance_m`` deeper (the depth budget left before the hard limit)."""
+    at most ``max_advance_m`` deeper (the depth budget left before the hard limit); lambda is
+    ``entry_lambda`` less the target's advance beyond the latched slider target over the
+    needle's length."""
     if not (
         math.isfinite(advance_m)
         and abs(advance_m) <= 1.0
@@ -41,6 +47,7 @@ def insertion_step(
         and loop_period_s >= params.min_loop_period_s
         and bool(np.isfinite(q).all())
         and bool(np.isfinite(latched_motors_m).all())
+        and math.isfinite(entry_lambda)
     ):
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_BAD_INPUT)
     if advance_m == 0.0:
@@ -53,13 +60,14 @@ def insertion_step(
         reach = min(reach, max_advance_m)
     fraction = min(1.0, reach / abs(advance_m))
     advance = advance_m * fraction
-    new_lambda = lambda_ratio - advance / model.needle_length_m
+    slider_now = float(model.transmission.motors_from_joints(q)[SLIDER])
+    slider_target = slider_now + advance
+    travelled = slider_target - float(latched_motors_m[SLIDER])
+    new_lambda = entry_lambda - travelled / model.needle_length_m
     if new_lambda < params.min_lambda:
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_BEYOND_OPERATIVE_SEGMENT)
     if new_lambda > 1.0:
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_TIP_LEAVES_TROCAR)
-    slider_now = float(model.transmission.motors_from_joints(q)[SLIDER])
-    slider_target = slider_now + advance
     joint = model.description.joints[SLIDER]
     if not (joint.lower <= slider_target <= joint.upper):
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_JOINT_LIMIT)

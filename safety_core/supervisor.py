@@ -206,6 +206,8 @@ class SafetySupervisor:
         self._command_origin = self._targets.copy()
         """The measured motor positions the last command was computed from."""
         self._latched: np.ndarray | None = None
+        self._entry_lambda = 1.0
+        """Lambda when insertion began: insertion's lambda follows the slider's target from it."""
         self._active: set[EStopCause] = set()
         self._present_before: frozenset[EStopCause] = frozenset()
         self._ik_streak = 0
@@ -465,6 +467,7 @@ class SafetySupervisor:
             self._latched = None
         elif command is Command.TO_INSERTION:
             self._latched = self._targets.copy()
+            self._entry_lambda = self._lambda
         elif command is Command.TO_RCM:
             self._latched = None
         elif command is Command.RESET:
@@ -498,6 +501,7 @@ class SafetySupervisor:
                 q,
                 self._latched,
                 advance,
+                self._entry_lambda,
                 self._lambda,
                 dt,
                 self.params.controller,

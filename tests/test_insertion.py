@@ -259,3 +259,14 @@ def test_eye_motion_during_insertion_is_a_hazard_the_monitors_cannot_see() -> No
     result = scenario.run(seed=1)
     (verdict,) = evaluate(["INSERTION-LATERAL"], result, result.spec.supervisor)
     assert verdict.applicable and not verdict.passed
+
+
+@pytest.mark.parametrize("tissue", ["phantom", "pig-eye"])
+def test_lambda_follows_the_slider_so_the_measured_deviation_stays_put(
+    insertions: dict[str, SimulationResult], tissue: str
+) -> None:
+    """Hundreds of small steps of a slider that lags its targets: lambda follows the slider's
+    target from where insertion began, so d_rcm does not creep (it once grew 37 um)."""
+    trace = insertions[tissue].trace
+    inside = np.array([m == Mode.INSERTION.value for m in trace.mode])
+    assert np.nanmax(trace.measured_deviation_m[inside]) < 5e-6
