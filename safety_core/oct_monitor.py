@@ -14,9 +14,10 @@ slider still (the workflow's calibration) average to a fifth of a volume's varia
 
 Outliers are judged asymmetrically, on the safe side: a reading that puts the tip *shallower*
 than the filter's gate allows (and beyond the OCT's own error bound) would loosen the depth
-limit and is rejected (after ``max_rejections`` in a row the readings are believed: the filter
-re-anchors on the latest); a reading that puts the tip *deeper* than expected tightens it and
-re-anchors the filter at once.
+limit and is rejected, unless the next volume confirms it (agrees with it within the gate:
+tissue that deforms with a pressing tip does so; independent outliers rarely agree), when the
+filter re-anchors on it; a reading that puts the tip *deeper* than expected tightens the limit
+and re-anchors the filter at once.
 Only accepted readings keep the depth fresh.
 
 It serves twice:
@@ -25,7 +26,11 @@ It serves twice:
   retina allows the switch to insertion mode;
 * in insertion, e-stop causes: no accepted reading for ``max_age_s`` is stale, and a depth beyond
   ``max_depth_m`` is past the hard limit before the RPE. The insertion step may advance only up
-  to the hard limit (:meth:`DepthEstimator.depth_budget_m`).
+  to the hard limit (:meth:`DepthEstimator.depth_budget_m`), judged by the filtered depth and
+  by a bound: the depth below the least-deformed surface seen since insertion began. A tip
+  pressing a soft tissue stores deformation that puncture releases in one jump (the surface
+  springs back around the tip); the bound counts it before it happens, so that a tissue four
+  times softer than expected is held at the limit instead of punctured past it.
 
 Before puncture the surface moves with a pressing tip, so the true depth grows by at most the
 advance: the prediction errs on the safe side. A volume takes about 2.4 s to scan (128 x 512
@@ -44,7 +49,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from safety_core.safety_states import EStopCause
-from safety_core.validation import require_int_in_range, require_non_negative, require_positive
+from safety_core.validation import require_non_negative, require_positive
 
 DEPTH_ROUNDING_M = 1.0e-9
 
@@ -67,8 +72,6 @@ class OctMonitorParams:
     min_gate_m: float = 35.0e-6
     """... and never one within this of the estimate: two readings within the OCT's 16.5 um
     error bound differ by up to 33 um."""
-    max_rejections: int = 2
-    """Shallow outliers rejected in a row before the filter believes them."""
 
     def __post_init__(self) -> None:
         require_positive("insertion_distance_m", self.insertion_distance_m)
@@ -78,7 +81,6 @@ class OctMonitorParams:
         require_non_negative("deformation_fraction", self.deformation_fraction)
         require_positive("gate_sigmas", self.gate_sigmas)
         require_non_negative("min_gate_m", self.min_gate_m)
-        require_int_in_range("max_rejections", self.max_rejections, 0, 100)
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,11 +115,12 @@ class DepthEstimator:
         "_history",
         "_last_seen_stamp",
         "_last_travel_slider",
+        "_pending_shallow",
+        "_rest_surface",
         "accepted",
         "accepted_stamp_s",
         "params",
         "rejected",
-        "rejected_in_row",
     )
 
     def __init__(self, params: OctMonitorParams, history: int = 4096) -> None:
@@ -134,7 +137,10 @@ class DepthEstimator:
         """Scan time of the newest accepted reading (None: no estimate yet)."""
         self.accepted = 0
         self.rejected = 0
-        self.rejected_in_row = 0
+        self._pending_shallow: float | None = None
+        self._rest_surface: float | None = None
+        """The least-deformed surface estimate since insertion began (None outside it)."""
+        """The surface a rejected shallow reading put forward, awaiting confirmation."""
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -165,13 +171,17 @@ class DepthEstimator:
         innovation = surface - float(kf.x[0, 0])
         spread = math.sqrt(float(kf.P[0, 0]) + float(kf.R[0, 0]))
         gate = max(self.params.gate_sigmas * spread, self.params.min_gate_m)
-        if innovation > gate and self.rejected_in_row < self.params.max_rejections:
-            # Shallower than the filter allows: believing it would loosen the depth limit.
-            self.rejected += 1
-            self.rejected_in_row += 1
+        if innovation > gate:
+            pending = self._pending_shallow
+            if pending is None or abs(surface - pending) > gate:
+                # Shallower than the filter allows: believing it would loosen the depth limit.
+                self.rejected += 1
+                self._pending_shallow = surface
+                return
+            self._anchor(surface, stamp, slider_then)  # confirmed by the next volume
             return
-        if abs(innovation) > gate:
-            self._anchor(surface, stamp, slider_then)  # deeper (the safe side), or persistent
+        if innovation < -gate:
+            self._anchor(surface, stamp, slider_then)  # deeper: the safe side
             return
         kf.update(np.array([[surface]]))
         self._accept(stamp)
@@ -223,13 +233,31 @@ class DepthEstimator:
             return frozenset({EStopCause.OCT_DEPTH_LIMIT})
         return frozenset()
 
+    def begin_insertion(self) -> None:
+        """Insertion starts: remember the surface as it is now, before the tip presses it."""
+        self._rest_surface = (
+            None if self.accepted_stamp_s is None else float(self._filter.x[0, 0])
+        )
+
+    def depth_bound_m(self, now_s: float) -> float | None:
+        """The deepest the tip can be below the surface: its depth below the least-deformed
+        surface seen since insertion began. The needle only ever pushes the surface away, so
+        what pressing stores (and puncture releases at once) is inside this bound."""
+        if self._rest_surface is None or not self.fresh(now_s):
+            return None
+        return self._history[-1][1] - self._rest_surface
+
     def depth_budget_m(self, now_s: float) -> float:
-        """How much further the slider may advance before the predicted depth reaches the hard
-        limit (0 without a fresh estimate)."""
+        """How much further the slider may advance before the predicted depth, or the depth
+        bound, reaches the hard limit (0 without a fresh estimate)."""
         distance = self.predicted_distance_m(now_s)
         if distance is None:
             return 0.0
-        return max(0.0, distance + self.params.max_depth_m)
+        depth = -distance
+        bound = self.depth_bound_m(now_s)
+        if bound is not None:
+            depth = max(depth, bound)
+        return max(0.0, self.params.max_depth_m - depth)
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -257,6 +285,8 @@ class DepthEstimator:
         self._accept(stamp_s)
 
     def _accept(self, stamp_s: float) -> None:
+        if self._rest_surface is not None:
+            self._rest_surface = min(self._rest_surface, float(self._filter.x[0, 0]))
         self.accepted_stamp_s = stamp_s
         self.accepted += 1
-        self.rejected_in_row = 0
+        self._pending_shallow = None

@@ -468,6 +468,7 @@ class SafetySupervisor:
         elif command is Command.TO_INSERTION:
             self._latched = self._targets.copy()
             self._entry_lambda = self._lambda
+            self._depth.begin_insertion()
         elif command is Command.TO_RCM:
             self._latched = None
         elif command is Command.RESET:

@@ -270,3 +270,26 @@ def test_lambda_follows_the_slider_so_the_measured_deviation_stays_put(
     trace = insertions[tissue].trace
     inside = np.array([m == Mode.INSERTION.value for m in trace.mode])
     assert np.nanmax(trace.measured_deviation_m[inside]) < 5e-6
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_a_much_softer_tissue_is_held_at_the_limit_not_punctured_past_it(
+    tmp_path, seed: int
+) -> None:  # type: ignore[no-untyped-def]
+    """Ten times softer than the retina: the tip presses the surface a long way before it
+    punctures, and the surface then springs back around it. The depth bound counts what the
+    pressing stored, so the slider is held before the jump could pass the hard limit."""
+    from fault_scenarios.fault_scenario import FaultScenario
+    from fault_scenarios.scenario_file import load_scenario_file
+
+    path = tmp_path / "soft.toml"
+    path.write_text(
+        'id = "tissue-soft-v1"\n[task]\nprofile = "insertion"\nlambda = 0.7\n'
+        "[plant]\neye_motion = false\n"
+        '[[faults]]\nchannel = "tissue"\ntype = "stiffness"\ntrigger = { mode = "insertion" }\n'
+        "duration_s = 1000.0\nfactor = 0.1\n"
+    )
+    scenario = FaultScenario(load_scenario_file(path))
+    result = scenario.run(seed=seed)
+    (verdict,) = evaluate(["DEPTH-LIMIT"], result, result.spec.supervisor)
+    assert verdict.applicable and verdict.passed, verdict

@@ -287,3 +287,36 @@ def test_slow_drift_while_holding_is_caught() -> None:
             break
     assert check.tripped_motors == (0,)
     assert loops * 0.3e-3 * DT <= 20e-6 + 2 * 0.3e-3 * DT  # the tolerance plus two loops
+
+
+def test_a_shallow_reading_is_believed_only_when_the_next_volume_confirms_it() -> None:
+    """Tissue pressed by the tip moves with it: two volumes agreeing on a shallower surface are
+    believed; an outlier that the next volume contradicts is not."""
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.1e-3, 0.0), 0.5)
+    for time_s, distance in ((3.0, 0.16e-3), (6.0, 0.22e-3)):
+        estimator.record_slider(time_s + 0.5, 0.010)
+        estimator.observe(OctReading(distance, time_s), time_s + 0.5)
+    assert estimator.predicted_distance_m(6.5) == pytest.approx(0.1e-3), "two different outliers"
+    estimator.record_slider(9.5, 0.010)
+    estimator.observe(OctReading(0.221e-3, 9.0), 9.5)
+    assert estimator.predicted_distance_m(9.5) == pytest.approx(0.221e-3), "confirmed"
+    assert estimator.rejected == 2
+
+
+def test_the_depth_budget_counts_the_deformation_a_pressing_tip_stores() -> None:
+    """The filter follows a surface that moves ahead of a pressing tip (distance stays 0); the
+    budget still shrinks with every micrometre the slider advances past the surface as it
+    was when insertion began."""
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.05e-3, 0.0), 0.5)
+    estimator.begin_insertion()
+    for index, slider in enumerate((0.01005, 0.01010, 0.01015)):
+        now = 3.0 * (index + 1)
+        estimator.record_slider(now, slider)
+        for repeat in (0.0, 0.1):  # each pressed surface confirmed by a second volume
+            estimator.observe(OctReading(0.0, now + repeat), now + repeat + 0.05)
+    assert estimator.predicted_distance_m(9.2) == pytest.approx(0.0, abs=1e-9)
+    # 0.15 mm of advance, 0.05 mm of it to the surface: 0.1 mm pressed into the tissue.
+    assert estimator.depth_bound_m(9.2) == pytest.approx(0.1e-3)
+    assert estimator.depth_budget_m(9.2) == pytest.approx(0.1e-3)
