@@ -31,6 +31,7 @@ from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
 from fault_scenarios.campaign_store import CampaignStore
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.registry import scenario_ids, spec
+from fault_scenarios.requirements import REQUIREMENTS
 from fault_scenarios.suites import DEFAULT_SUITE, SUITES
 from safety_core.validation import ConfigError
 
@@ -85,6 +86,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     search.add_argument("--workers", type=int, default=1)
     search.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     search.add_argument("--quiet", action="store_true", help="no progress bar")
+    search.add_argument(
+        "--objective",
+        default="deviation",
+        help="what to maximise: deviation (the worst true RCM deviation, default) or a "
+        "requirement the scenario checks, by its worst value (DEPTH-LIMIT: the deepest tip)",
+    )
 
     replay = commands.add_parser(
         "replay",
@@ -266,14 +273,22 @@ def _mm(value: float | None) -> str:
 
 
 def _search(args: argparse.Namespace) -> int:
-    from fault_scenarios.worst_case_search import run_search
+    from fault_scenarios.worst_case_search import run_search, score
 
     ref = resolve_scenario(args.scenario, parse_overrides(args.overrides))
     if args.workers < 1:
         raise ConfigError("--workers", f"must be at least 1, got {args.workers}")
     bar = _ProgressBar(args.budget, quiet=args.quiet)
     try:
-        outcome = run_search(ref, args.budget, args.seed, args.out, args.workers, progress=bar)
+        outcome = run_search(
+            ref,
+            args.budget,
+            args.seed,
+            args.out,
+            args.workers,
+            progress=bar,
+            objective=args.objective,
+        )
     except KeyboardInterrupt:
         bar.close()
         print(
@@ -290,11 +305,23 @@ def _search(args: argparse.Namespace) -> int:
         f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}"
         for k, v in best.parameters.get("search_point", {}).items()
     )
+    if outcome.objective == "deviation":
+        found = f"true deviation {best.worst_true_deviation_m * 1e3:.3f} mm"
+    else:
+        worst = _in_unit(score(best, outcome.objective), outcome.objective)
+        found = f"{outcome.objective} worst {worst}"
     print(
-        f"worst case: run {best.run_id}, true deviation {best.worst_true_deviation_m * 1e3:.3f} mm "
-        f"at {point}; replay: rcm-bench replay {args.out} {best.run_id}"
+        f"worst case: run {best.run_id}, {found} at {point}; replay: rcm-bench replay "
+        f"{args.out} {best.run_id}"
     )
     return EXIT_OK if outcome.summary["passed"] else EXIT_FAILED
+
+
+def _in_unit(value: float, requirement: str) -> str:
+    unit = REQUIREMENTS[requirement].unit
+    if unit == "m":
+        return f"{value * 1e6:.1f} um"
+    return f"{value:.4g} {unit}"
 
 
 # -- replay -----------------------------------------------------------------------------------

@@ -204,11 +204,16 @@ class CrossEntropyMethod:
         self.generation += 1
 
 
+DEVIATION = "deviation"
+"""The default objective: the run's worst true RCM deviation."""
+
+
 @dataclass(frozen=True, slots=True)
 class SearchOutcome:
     summary: dict[str, Any]
     best: RunRecord
     ran: int
+    objective: str = "deviation"
 
 
 def run_search(
@@ -219,13 +224,19 @@ def run_search(
     workers: int = 1,
     params: CrossEntropyParams | None = None,
     progress: Progress | None = None,
+    objective: str = DEVIATION,
 ) -> SearchOutcome:
-    """Spend ``budget`` runs maximising the worst true deviation of ``scenario``."""
+    """Spend ``budget`` runs maximising ``objective`` of ``scenario``: the worst true RCM
+    deviation (``deviation``), or the worst value of a requirement the scenario checks
+    (``DEPTH-LIMIT``: the deepest the tip went)."""
     if budget < 1:
         raise ConfigError("--budget", f"must be at least 1, got {budget}")
     built = scenario.build()
     if not isinstance(built, FaultScenario):
         raise ConfigError("SCENARIO", f"{scenario.key} has no fault distributions to search")
+    if objective != DEVIATION and objective not in built.requirements:
+        allowed = ", ".join((DEVIATION, *built.requirements))
+        raise ConfigError("--objective", f"must be one of {allowed}, got {objective!r}")
     dimensions = search_space(built)
     if not dimensions:
         raise ConfigError("SCENARIO", f"{scenario.key} leaves no fault value to chance")
@@ -249,6 +260,7 @@ def run_search(
                 "runs_per_scenario": budget,
                 "config_hash": config_hash((scenario,), budget, seed) + "-search",
                 "search": {
+                    "objective": objective,
                     "method": "cross-entropy",
                     "population": params.population,
                     "elite_fraction": params.elite_fraction,
@@ -270,14 +282,21 @@ def run_search(
                 records.append(record)
                 if progress is not None:
                     progress(record, len(records), budget)
-            scores = [
-                r.worst_true_deviation_m if math.isfinite(r.worst_true_deviation_m) else -1.0
-                for r in generation
-            ]
+            scores = [score(r, objective) for r in generation]
             if len(generation) == len(points):
                 method.tell(points, scores)
         store.write_identity({"wall_s": time.perf_counter() - started})
         summary = summarise(store)
     write_summary(directory, summary)
-    best = max(records, key=lambda r: r.worst_true_deviation_m)
-    return SearchOutcome(summary, best, len(records))
+    best = max(records, key=lambda r: score(r, objective))
+    return SearchOutcome(summary, best, len(records), objective)
+
+
+def score(record: RunRecord, objective: str) -> float:
+    """What the search maximises for one run (-1 when the run has no such value)."""
+    if objective == DEVIATION:
+        value: float | None = record.worst_true_deviation_m
+    else:
+        verdict = next((v for v in record.verdicts if v["requirement"] == objective), None)
+        value = None if verdict is None else verdict["worst"]
+    return value if value is not None and math.isfinite(value) else -1.0

@@ -83,3 +83,26 @@ def test_search_runs_replay_and_bad_input_is_refused(
     assert main(["search", NARROW, "--budget", "4", "--out", str(out)]) == 2, "exists"
     errors = capsys.readouterr().err.strip().splitlines()
     assert len(errors) == 3 and all("Traceback" not in e for e in errors)
+
+
+def test_the_search_can_maximise_a_requirements_worst_value(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--objective DEPTH-LIMIT: the insertion search looks for the deepest tip, and its best run
+    is the one whose DEPTH-LIMIT worst value is largest; an objective the scenario does not
+    check is bad input."""
+    from fault_scenarios.campaign import resolve_scenario
+    from fault_scenarios.worst_case_search import run_search, score
+
+    outcome = run_search(
+        resolve_scenario("tissue-stiffness-v1", {}),
+        4,
+        0,
+        tmp_path / "depth",
+        objective="DEPTH-LIMIT",
+    )
+    assert outcome.objective == "DEPTH-LIMIT" and outcome.ran == 4
+    assert score(outcome.best, "DEPTH-LIMIT") > 100e-6, "the deepest run punctured"
+    bad = ["search", "tissue-stiffness-v1", "--budget", "2", "--objective", "VMAX-RESET"]
+    assert main([*bad, "--out", str(tmp_path / "bad")]) == 2
+    assert "--objective: must be one of" in capsys.readouterr().err
