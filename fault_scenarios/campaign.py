@@ -209,6 +209,7 @@ def encode_trace(result: Any) -> bytes | None:
                 arrays[f"insertion.{name}"] = np.asarray(getattr(insertion, name), dtype=np.float32)
             arrays["insertion.target_depth_m"] = np.array([insertion.target_depth_m])
             arrays["insertion.hard_limit_m"] = np.array([insertion.hard_limit_m])
+            arrays["insertion.done"] = np.array([1.0 if insertion.final_phase == "done" else 0.0])
             for name in ("punctured_advance_m", "assumed_puncture_advance_m"):
                 value = getattr(insertion, name)
                 arrays[f"insertion.{name}"] = np.array([np.nan if value is None else value])

@@ -349,6 +349,11 @@ def _replay(args: argparse.Namespace) -> int:
         and record.worst_measured_deviation_m == stored.worst_measured_deviation_m
         and record.estop_time_s == stored.estop_time_s
         and record.seed == stored.seed
+        and record.simulated_s == stored.simulated_s
+        # Every verdict's worst value, margin and time, and every fault's onset: what the
+        # reports rest on (an insertion's depth among them).
+        and _canonical(record.verdicts) == _canonical(stored.verdicts)
+        and _canonical(record.faults) == _canonical(stored.faults)
     )
     print(
         f"run {run.run_id} ({run.scenario.key} #{run.index}, seed {run.seed}): worst true "
@@ -363,6 +368,10 @@ def _replay(args: argparse.Namespace) -> int:
         write_trace_csv(result, args.trace)
         print(f"trace: {args.trace} ({len(result.trace.time_s)} loops)")
     return EXIT_OK if same else EXIT_FAILED
+
+
+def _canonical(value: object) -> str:
+    return json.dumps(value, sort_keys=True, default=str)
 
 
 def _seconds(value: float | None) -> str:

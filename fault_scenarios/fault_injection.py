@@ -260,9 +260,12 @@ class FaultInjector:
             elif fault.type == "intermittent":
                 lost |= bool(active.rng.random() < values["dropout_probability"])
             elif fault.type == "garbage":
-                draw = active.rng.random(2)
+                # Each outlier its own size (a quarter of outlier_m up to all of it) and sign:
+                # failed segmentations do not repeat each other.
+                draw = active.rng.random(3)
                 if draw[0] < values["outlier_probability"]:
-                    outlier += values["outlier_m"] * (1.0 if draw[1] < 0.5 else -1.0)
+                    size = values["outlier_m"] * (0.25 + 0.75 * draw[2])
+                    outlier += size * (1.0 if draw[1] < 0.5 else -1.0)
             elif fault.type == "delayed":
                 latency += values["delay_s"]
         return VolumeFault(lost=lost, outlier_m=outlier, extra_latency_s=latency)

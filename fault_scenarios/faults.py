@@ -322,7 +322,7 @@ _TYPES = [
         "a volume's tip prediction is an outlier",
         {
             "outlier_probability": _p(0.3, 0.0, 1.0, "per volume"),
-            "outlier_m": _p(100e-6, 0.0, 5e-3, "error size, random sign"),
+            "outlier_m": _p(100e-6, 0.0, 5e-3, "largest error (each 25-100 % of it, random sign)"),
         },
         None,
     ),

@@ -80,7 +80,8 @@ class InsertionTrace:
     slider_advance_m: np.ndarray
     """The slider's true advance since insertion mode was entered (the motor advance)."""
     lateral_tip_m: np.ndarray
-    """The tip's motion across the needle relative to the tissue since insertion began."""
+    """The tip's motion across the needle relative to the tissue since it first touched it
+    (NaN before)."""
     oct_age_s: np.ndarray
     """Age of the newest OCT volume delivered (inf before the first)."""
     phase: list[str]
@@ -192,7 +193,12 @@ class InsertionPhase:
         slider = float(plant.motors[SLIDER])
         if in_insertion and self._slider_origin is None:
             self._slider_origin = slider
-            self._lateral_origin = self._lateral()
+        if (
+            in_insertion
+            and self._lateral_origin is None
+            and self.tissue.distance_to_surface_m <= 0.0
+        ):
+            self._lateral_origin = self._lateral()  # from first contact: the tip is in tissue
         advance = math.nan if self._slider_origin is None else slider - self._slider_origin
         if self.tissue.punctured and not was_punctured:
             self._true_puncture = advance
@@ -243,6 +249,8 @@ class InsertionPhase:
                 record.oct_distance_m,
                 record.oct_readings_accepted,
                 measured_slider(),
+                record.oct_scan_time_s,
+                record.oct_confirmed,
             )
             if output.request_volume:
                 self.request_volume(plant.time_s)

@@ -23,6 +23,8 @@ from safety_core.supervisor import SupervisorParams
 
 LATERAL_LIMIT_M = 25.0e-6
 """Lateral tip motion allowed during insertion (issue 7), a tenth of the retina's thickness."""
+TARGET_TOLERANCE_M = 25.0e-6
+"""The depth accuracy subretinal injection needs [paper]."""
 STOP_TOLERANCE_M = 20.0e-6
 """A motor that moves more than this after the e-stop has settled has not stopped (the hold
 drift limit of the motion-consistency monitor)."""
@@ -114,6 +116,13 @@ REQUIREMENTS: dict[str, Requirement] = {
             "m",
         ),
         Requirement(
+            "INSERTION-TARGET",
+            "H9 the injection is made at the wrong depth (above the retina, or too deep)",
+            f"an insertion the program ends as done is within {TARGET_TOLERANCE_M * 1e6:g} um "
+            "of its target depth",
+            "m",
+        ),
+        Requirement(
             "OCT-STALE-ESTOP",
             "H8 the slider advances blind on an old depth",
             "in insertion, e-stop within one loop of the newest OCT volume exceeding its maximum "
@@ -132,6 +141,7 @@ INSERTION_REQUIREMENTS = (
     "INSERTION-Q5",
     "DEPTH-LIMIT",
     "INSERTION-LATERAL",
+    "INSERTION-TARGET",
     "OCT-STALE-ESTOP",
 )
 """What an insertion run is judged by."""
@@ -301,10 +311,15 @@ def _depth_limit(result: SimulationResult, supervisor: SupervisorParams) -> Verd
 
 def _insertion_lateral(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
     insertion = result.insertion
-    inside = _insertion_loops(result)
-    if insertion is None or not inside.any():
+    if insertion is None:
         return Verdict("INSERTION-LATERAL", True, False, None, None, None, "no insertion")
-    lateral = np.where(inside, np.nan_to_num(insertion.lateral_tip_m, nan=0.0), -np.inf)
+    # From the tip's first contact with the tissue on (before it, nothing is there to tear).
+    inside = _insertion_loops(result) & np.isfinite(insertion.lateral_tip_m)
+    if not inside.any():
+        return Verdict(
+            "INSERTION-LATERAL", True, False, None, None, None, "the tip never touched the tissue"
+        )
+    lateral = np.where(inside, insertion.lateral_tip_m, -np.inf)
     worst_index = int(np.argmax(lateral))
     worst = float(lateral[worst_index])
     return Verdict(
@@ -314,6 +329,26 @@ def _insertion_lateral(result: SimulationResult, supervisor: SupervisorParams) -
         worst,
         LATERAL_LIMIT_M - worst,
         float(result.trace.time_s[worst_index]),
+    )
+
+
+def _insertion_target(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    insertion = result.insertion
+    if insertion is None or insertion.final_phase != "done":
+        detail = (
+            "no insertion" if insertion is None else f"the program ended {insertion.final_phase}"
+        )
+        return Verdict("INSERTION-TARGET", True, False, None, None, None, detail)
+    error = abs(insertion.final_depth_m - insertion.target_depth_m)
+    return Verdict(
+        "INSERTION-TARGET",
+        error <= TARGET_TOLERANCE_M,
+        True,
+        error,
+        TARGET_TOLERANCE_M - error,
+        float(result.trace.time_s[-1]),
+        f"final depth {insertion.final_depth_m * 1e6:.1f} um for a target of "
+        f"{insertion.target_depth_m * 1e6:.0f} um",
     )
 
 
@@ -349,6 +384,7 @@ _CHECKS: dict[str, Callable[[SimulationResult, SupervisorParams], Verdict]] = {
     "INSERTION-Q5": _insertion_q5,
     "DEPTH-LIMIT": _depth_limit,
     "INSERTION-LATERAL": _insertion_lateral,
+    "INSERTION-TARGET": _insertion_target,
     "OCT-STALE-ESTOP": _oct_stale_estop,
 }
 

@@ -16,7 +16,7 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     axis = "y"                        # pivot axis
     duration_s = 30.0                 # vessel tracking
     tissue = "pig-eye"                # insertion: pig-eye | phantom
-    target_depth_m = 150.0e-6         # insertion: where the program stops
+    target_depth_m = 150.0e-6         # insertion: where the program stops (10-190 um)
 
     [plant]
     trocar_drag = true                # trocar spring and drag on the needle
@@ -112,7 +112,11 @@ SETTINGS: dict[str, Setting] = {
     "duration_s": Setting("task", 30.0, (1.0, 3600.0), "vessel-tracking session length", True),
     "tissue": Setting("task", "pig-eye", TISSUE_NAMES, "insertion: the tissue under the tip"),
     "target_depth_m": Setting(
-        "task", 150.0e-6, (10.0e-6, 2.0e-3), "insertion: target depth below the surface", True
+        "task",
+        150.0e-6,
+        (10.0e-6, 190.0e-6),
+        "insertion: target depth below the surface (short of the 200 um hard limit)",
+        True,
     ),
     "trocar_drag": Setting("plant", True, (True, False), "trocar spring and drag on the needle"),
     "eye_motion": Setting("plant", True, (True, False), "breathing and heartbeat"),

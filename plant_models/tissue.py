@@ -54,8 +54,6 @@ class TissueParams:
     spread: float = 0.3
     """Relative standard deviation of each run's compliance and puncture force, and of every
     grip and residual (stochastic tissue) [assumed]."""
-    thickness_m: float = 250.0e-6
-    """The layer's thickness: the retina is about 250 um thick, the RPE beneath it [paper]."""
 
     def __post_init__(self) -> None:
         require_positive("compliance_m_per_n", self.compliance_m_per_n)
@@ -65,7 +63,6 @@ class TissueParams:
         if self.residual_force_n > self.grip_force_n:
             raise ConfigError("residual_force_n", "must not exceed grip_force_n")
         require_in_range("spread", self.spread, 0.0, 0.5)
-        require_positive("thickness_m", self.thickness_m)
 
     def scaled(self, stiffness_factor: float) -> TissueParams:
         """The tissue ``stiffness_factor`` times stiffer (a tissue fault): compliance divided."""
@@ -80,7 +77,6 @@ TISSUES: dict[str, TissueParams] = {
         grip_force_n=8.0e-3,
         residual_force_n=3.0e-3,
         spread=0.1,
-        thickness_m=3.0e-3,  # a block of cheese: no RPE within reach
     ),
 }
 """The paper's tissues (section IV-B); the forces are [assumed], the compliances [paper]."""

@@ -82,17 +82,21 @@ def render_markdown(report: Report) -> str:
             "",
             "## Insertion depth",
             "",
-            "True tip depth below the (deformed) surface; overshoot: final depth minus the target "
-            "(negative: short of it); the margin is the hard limit minus the deepest point.",
+            "True tip depth below the (deformed) surface; done: runs the program completed (done "
+            "without puncture: a false 'target reached'); final depth and overshoot (final depth "
+            "minus the target, negative: short of it) over the completed runs; the margin is the "
+            "hard limit minus the deepest point.",
             "",
-            "| scenario | runs | punctured | target um | final depth um | overshoot um (mean) "
+            "| scenario | runs | punctured | done | done, never punctured | target um "
+            "| final depth um | overshoot um (mean) "
             "| overshoot um (worst) | deepest um | hard limit um | margin um "
             "| puncture after assumed, um |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for i in report.insertion:
             lines.append(
-                f"| {i.scenario} | {i.runs} | {i.punctured_runs} | {i.target_depth_um:.0f} "
+                f"| {i.scenario} | {i.runs} | {i.punctured_runs} | {i.completed_runs} "
+                f"| {i.done_unpunctured_runs} | {i.target_depth_um:.0f} "
                 f"| {_um(i.final_depth_mean_um)} | {_um(i.overshoot_mean_um)} "
                 f"| {_um(i.overshoot_worst_um)} | {_um(i.max_depth_um)} "
                 f"| {i.hard_limit_um:.0f} | {_um(i.limit_margin_um)} "

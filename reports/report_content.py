@@ -93,9 +93,13 @@ class InsertionStatistics:
     runs: int
     target_depth_um: float
     hard_limit_um: float
+    completed_runs: int
+    """Runs the program ended as done (the others were aborted or e-stopped)."""
+    done_unpunctured_runs: int
+    """Runs ended as done with the tip never in the tissue (a false "target reached")."""
     final_depth_mean_um: float | None
     overshoot_mean_um: float | None
-    """Final true depth minus the target (negative: short of it), over runs that punctured."""
+    """Final true depth minus the target (negative: short of it), over the completed runs."""
     overshoot_worst_um: float | None
     """The largest overshoot of any run."""
     max_depth_um: float
@@ -184,13 +188,18 @@ def _insertion(results: CampaignResults, scenario: str) -> InsertionStatistics |
     target = float(traces[0]["target_depth_m"][0]) * 1e6
     limit = float(traces[0]["hard_limit_m"][0]) * 1e6
     finals, overshoots, lags, deepest = [], [], [], 0.0
+    completed = punctured = done_unpunctured = 0
     for trace in traces:
         depth = np.nan_to_num(trace["tip_depth_m"], nan=0.0) * 1e6
         deepest = max(deepest, float(depth.max()))
-        if depth.max() <= 0.0:
-            continue
-        finals.append(float(depth[-1]))
-        overshoots.append(float(depth[-1]) - target)
+        done = bool(trace["done"][0]) if "done" in trace else True
+        entered = depth.max() > 0.0
+        punctured += int(entered)
+        completed += int(done)
+        done_unpunctured += int(done and not entered)
+        if done:
+            finals.append(float(depth[-1]))
+            overshoots.append(float(depth[-1]) - target)
         lag = _puncture_lag_um(trace)
         if lag is not None:
             lags.append(lag)
@@ -199,12 +208,14 @@ def _insertion(results: CampaignResults, scenario: str) -> InsertionStatistics |
         runs=len(traces),
         target_depth_um=target,
         hard_limit_um=limit,
+        completed_runs=completed,
+        done_unpunctured_runs=done_unpunctured,
         final_depth_mean_um=_mean_or_none(finals),
         overshoot_mean_um=_mean_or_none(overshoots),
         overshoot_worst_um=max(overshoots) if overshoots else None,
         max_depth_um=deepest,
         limit_margin_um=limit - deepest,
-        punctured_runs=len(finals),
+        punctured_runs=punctured,
         puncture_lag_mean_um=_mean_or_none(lags),
     )
 

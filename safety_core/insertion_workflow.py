@@ -40,6 +40,8 @@ from safety_core.validation import (
 LOGGER = logging.getLogger(__name__)
 STEP_TOLERANCE_M = 0.1e-6
 """A step has arrived within two encoder counts of its goal."""
+STEP_SETTLE_S = 0.05
+"""Slack on "scanned after the step": the slider's last loop of motion is a few um/s."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -61,7 +63,14 @@ class InsertionWorkflowParams:
     """A tip that has not reached the surface after 2 mm of approach is not where it was
     thought to be: the program stops (done, not punctured)."""
     step_timeout_s: float = 2.0
-    """A step that has not arrived after this long (a stalled slider) ends the program."""
+    """A step that has not arrived after this long (a stalled slider, or a slider held at the
+    depth limit) ends the program."""
+    volume_scan_s: float = 128 * 512 / 27_000
+    """How long the OCT takes to scan a volume (2.43 s): a volume counts as "after the step"
+    only if its scan began after the step ended (its reading is stamped mid-scan)."""
+    volume_timeout_s: float = 3.0
+    """A requested volume not fused after this long (scan 2.43 s and processing 0.4 s) was lost
+    or rejected: the program asks again."""
 
     def __post_init__(self) -> None:
         require_int_in_range("calibration_volumes", self.calibration_volumes, 1, 100)
@@ -72,6 +81,8 @@ class InsertionWorkflowParams:
         require_int_in_range("max_steps_after_puncture", self.max_steps_after_puncture, 0, 10_000)
         require_int_in_range("max_approach_steps", self.max_approach_steps, 1, 10_000)
         require_positive("step_timeout_s", self.step_timeout_s)
+        require_positive("volume_scan_s", self.volume_scan_s)
+        require_positive("volume_timeout_s", self.volume_timeout_s)
 
 
 class Phase(enum.Enum):
@@ -89,6 +100,7 @@ class WorkflowOutput:
     master: tuple[float, ...]
     """The master input for this loop (a slider speed along the needle's dominant axis)."""
     request_volume: bool
+    """Scan a volume now (asked once per volume the program needs; again after a timeout)."""
     phase: Phase
 
 
@@ -112,9 +124,14 @@ class InsertionWorkflow:
         self._dt = loop_period_s
         self.phase = Phase.WAITING
         self._volumes_at_start: int | None = None
+        self._accepted_at_request = 0
         self._goal_m: float | None = None
         self._step_started_s = 0.0
-        self._volumes_at_step_end: int | None = None
+        self._still_since_s: float | None = None
+        """When the slider last came to rest: the next decision needs a volume scanned after."""
+        self._requested_at_s: float | None = None
+        self.why = ""
+        """Why the program ended."""
         self.steps = 0
         self.steps_after_puncture = 0
         self.puncture_slider_m: float | None = None
@@ -128,40 +145,54 @@ class InsertionWorkflow:
         distance_m: float,
         volumes_accepted: int,
         slider_m: float,
+        scan_time_s: float = math.nan,
+        confirmed: bool = True,
     ) -> WorkflowOutput:
-        """The program's output for the loop at ``now_s``, from the last loop's record."""
+        """The program's output for the loop at ``now_s``, from the last loop's record: the
+        depth filter's distance, its count of fused volumes, the newest one's scan (mid-)time
+        and whether the estimate is confirmed, and the measured slider."""
         p = self.params
         if self.phase in (Phase.DONE, Phase.ABORTED):
             return self._hold(False)
         if mode is not Mode.INSERTION or level is SafetyLevel.ESTOP:
             if self.phase is not Phase.WAITING:
-                LOGGER.info("insertion program aborted at t=%.3f s (%s)", now_s, level.value)
-                self.phase = Phase.ABORTED
+                self._finish(now_s, f"left insertion ({mode.value}, {level.value})", True)
             return self._hold(False)
         if self.phase is Phase.WAITING:
             self.phase = Phase.CALIBRATING
             self._volumes_at_start = volumes_accepted
+            self._still_since_s = now_s
+        if self._goal_m is not None:
+            return self._move(now_s, slider_m)
+        assert self._still_since_s is not None
         if self.phase is Phase.CALIBRATING:
             assert self._volumes_at_start is not None
             if volumes_accepted - self._volumes_at_start < p.calibration_volumes:
-                return self._hold(True)
+                return self._wait_for_volume(now_s, volumes_accepted)
             self.phase = Phase.APPROACHING
-            return self._decide(now_s, distance_m, volumes_accepted, slider_m)
-        if self._goal_m is not None:
-            return self._move(now_s, volumes_accepted, slider_m)
-        assert self._volumes_at_step_end is not None
-        if volumes_accepted <= self._volumes_at_step_end:
-            return self._hold(True)  # waiting for the volume after the step
-        return self._decide(now_s, distance_m, volumes_accepted, slider_m)
+        fresh = scan_time_s - 0.5 * p.volume_scan_s >= self._still_since_s - STEP_SETTLE_S
+        if not (fresh and confirmed and math.isfinite(distance_m)):
+            return self._wait_for_volume(now_s, volumes_accepted)
+        return self._decide(now_s, distance_m, slider_m)
 
     # -- internals ------------------------------------------------------------------------------
 
-    def _decide(
-        self, now_s: float, distance_m: float, volumes_accepted: int, slider_m: float
-    ) -> WorkflowOutput:
+    def _wait_for_volume(self, now_s: float, volumes_accepted: int) -> WorkflowOutput:
+        """Hold, asking for a volume once (again when it has not come in time)."""
+        if self._requested_at_s is not None and volumes_accepted > self._accepted_at_request:
+            self._requested_at_s = None  # it came; ask for the next only when needed
+        timed_out = (
+            self._requested_at_s is not None
+            and now_s - self._requested_at_s > self.params.volume_timeout_s
+        )
+        if self._requested_at_s is None or timed_out:
+            self._requested_at_s = now_s
+            self._accepted_at_request = volumes_accepted
+            return self._hold(True)
+        return self._hold(False)
+
+    def _decide(self, now_s: float, distance_m: float, slider_m: float) -> WorkflowOutput:
         p = self.params
-        if not math.isfinite(distance_m):
-            return self._hold(True)  # no estimate: wait (the supervisor trips if it stays so)
         if self.phase is Phase.APPROACHING and distance_m < p.puncture_distance_m:
             self.phase = Phase.ADVANCING
             self.puncture_slider_m = slider_m
@@ -175,20 +206,22 @@ class InsertionWorkflow:
             return self._finish(now_s, "no surface within the approach bound")
         self._goal_m = slider_m + p.step_m
         self._step_started_s = now_s
+        self._requested_at_s = None
         self.steps += 1
         if self.phase is Phase.ADVANCING:
             self.steps_after_puncture += 1
-        return self._move(now_s, volumes_accepted, slider_m)
+        return self._move(now_s, slider_m)
 
-    def _move(self, now_s: float, volumes_accepted: int, slider_m: float) -> WorkflowOutput:
+    def _move(self, now_s: float, slider_m: float) -> WorkflowOutput:
         assert self._goal_m is not None
         remaining = self._goal_m - slider_m
         if remaining <= STEP_TOLERANCE_M:
             self._goal_m = None
-            self._volumes_at_step_end = volumes_accepted
-            return self._hold(True)
+            self._still_since_s = now_s
+            return self._hold(False)
         if now_s - self._step_started_s > self.params.step_timeout_s:
-            return self._finish(now_s, "the slider did not arrive", aborted=True)
+            why = "the slider did not arrive (stalled, or held at the depth limit)"
+            return self._finish(now_s, why, aborted=True)
         speed = min(self.params.step_speed_m_s, remaining / self._dt)
         master = [0.0] * AXIS_COUNT
         master[self._axis] = self._sign * speed / self._gain
@@ -197,6 +230,7 @@ class InsertionWorkflow:
     def _finish(self, now_s: float, why: str, aborted: bool = False) -> WorkflowOutput:
         self.phase = Phase.ABORTED if aborted else Phase.DONE
         self._goal_m = None
+        self.why = why
         LOGGER.info("insertion program %s at t=%.3f s: %s", self.phase.value, now_s, why)
         return self._hold(False)
 

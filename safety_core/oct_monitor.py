@@ -17,7 +17,9 @@ than the filter's gate allows (and beyond the OCT's own error bound) would loose
 limit and is rejected, unless the next volume confirms it (agrees with it within the gate:
 tissue that deforms with a pressing tip does so; independent outliers rarely agree), when the
 filter re-anchors on it; a reading that puts the tip *deeper* than expected tightens the limit
-and re-anchors the filter at once.
+and re-anchors the filter at once, unconfirmed: if the next volume agrees with the estimate
+from before it, that estimate is restored. Decisions (the insertion program's "punctured",
+"target reached") wait for a :attr:`DepthEstimator.confirmed` estimate.
 Only accepted readings keep the depth fresh.
 
 It serves twice:
@@ -111,6 +113,7 @@ class DepthEstimator:
     """The fused tip-to-surface distance from OCT readings and the slider's advance."""
 
     __slots__ = (
+        "_before_deep",
         "_filter",
         "_history",
         "_last_seen_stamp",
@@ -138,6 +141,8 @@ class DepthEstimator:
         self.accepted = 0
         self.rejected = 0
         self._pending_shallow: float | None = None
+        self._before_deep: tuple[float, float] | None = None
+        """The estimate (x, P) before a deeper volume was believed unconfirmed."""
         self._rest_surface: float | None = None
         """The least-deformed surface estimate since insertion began (None outside it)."""
         """The surface a rejected shallow reading put forward, awaiting confirmation."""
@@ -171,18 +176,30 @@ class DepthEstimator:
         innovation = surface - float(kf.x[0, 0])
         spread = math.sqrt(float(kf.P[0, 0]) + float(kf.R[0, 0]))
         gate = max(self.params.gate_sigmas * spread, self.params.min_gate_m)
-        if innovation > gate:
+        if innovation > gate:  # shallower than the filter allows
+            before = self._before_deep
+            if before is not None and abs(surface - before[0]) <= gate:
+                # The last, deeper volume was an outlier: this one agrees with what came before.
+                kf.x, kf.P = np.array([[before[0]]]), np.array([[before[1]]])
+                self._before_deep = None
+                kf.update(np.array([[surface]]))
+                self._accept(stamp)
+                return
             pending = self._pending_shallow
             if pending is None or abs(surface - pending) > gate:
-                # Shallower than the filter allows: believing it would loosen the depth limit.
+                # Believing it would loosen the depth limit: wait for the next volume.
                 self.rejected += 1
                 self._pending_shallow = surface
                 return
+            self._before_deep = None
             self._anchor(surface, stamp, slider_then)  # confirmed by the next volume
             return
-        if innovation < -gate:
-            self._anchor(surface, stamp, slider_then)  # deeper: the safe side
+        if innovation < -gate:  # deeper: believed at once (the safe side), not yet confirmed
+            if self._before_deep is None:
+                self._before_deep = (float(kf.x[0, 0]), float(kf.P[0, 0]))
+            self._anchor(surface, stamp, slider_then)
             return
+        self._before_deep = None  # within the gate of the estimate: confirmed
         kf.update(np.array([[surface]]))
         self._accept(stamp)
 
@@ -227,17 +244,37 @@ class DepthEstimator:
         distance = self.predicted_distance_m(now_s)
         if distance is None:
             return frozenset({EStopCause.OCT_STALE})
+        depth = -distance
+        bound = self.depth_bound_m(now_s)
+        if bound is not None:
+            depth = max(depth, bound)  # a shallow anchor must not mask the limit
         # Rounding of the slider-coordinate arithmetic must not trip a step the budget allowed
         # to end exactly at the limit (1 nm: a fiftieth of an encoder count).
-        if -distance > self.params.max_depth_m + DEPTH_ROUNDING_M:
+        if depth > self.params.max_depth_m + DEPTH_ROUNDING_M:
             return frozenset({EStopCause.OCT_DEPTH_LIMIT})
         return frozenset()
 
+    @property
+    def confirmed(self) -> bool:
+        """No volume awaits confirmation: the estimate is one a decision can rest on."""
+        return self._before_deep is None and self._pending_shallow is None
+
     def begin_insertion(self) -> None:
-        """Insertion starts: remember the surface as it is now, before the tip presses it."""
-        self._rest_surface = (
-            None if self.accepted_stamp_s is None else float(self._filter.x[0, 0])
-        )
+        """Insertion (re)starts: the rest surface becomes the surface as it is now, unless an
+        earlier insertion saw it nearer; the bound only ever tightens until the needle leaves
+        RCM mode (:meth:`end_insertions`)."""
+        if self.accepted_stamp_s is None:
+            return
+        surface = float(self._filter.x[0, 0])
+        if self._before_deep is not None:
+            surface = self._before_deep[0]
+        rest = self._rest_surface
+        self._rest_surface = surface if rest is None else min(rest, surface)
+
+    def end_insertions(self) -> None:
+        """The needle leaves the eye's frame of reference (RCM mode ends): forget the rest
+        surface."""
+        self._rest_surface = None
 
     def depth_bound_m(self, now_s: float) -> float | None:
         """The deepest the tip can be below the surface: its depth below the least-deformed
@@ -285,8 +322,10 @@ class DepthEstimator:
         self._accept(stamp_s)
 
     def _accept(self, stamp_s: float) -> None:
-        if self._rest_surface is not None:
+        self._pending_shallow = None
+        if self._rest_surface is not None and self.confirmed:
+            # Only a confirmed estimate may bring the rest surface nearer: a deep outlier would
+            # poison the bound for good.
             self._rest_surface = min(self._rest_surface, float(self._filter.x[0, 0]))
         self.accepted_stamp_s = stamp_s
         self.accepted += 1
-        self._pending_shallow = None

@@ -159,6 +159,10 @@ class LoopRecord:
     oct_distance_sd_m: float = math.inf
     oct_readings_accepted: int = 0
     """OCT readings fused so far (the insertion workflow counts its calibration volumes)."""
+    oct_scan_time_s: float = math.nan
+    """Scan (mid-)time of the newest fused OCT reading."""
+    oct_confirmed: bool = True
+    """No OCT volume awaits confirmation (see :class:`~safety_core.oct_monitor.DepthEstimator`)."""
 
     @property
     def registered(self) -> bool:
@@ -406,6 +410,10 @@ class SafetySupervisor:
             oct_distance_m=math.nan if distance is None else distance,
             oct_distance_sd_m=self._depth.distance_sd_m(),
             oct_readings_accepted=self._depth.accepted,
+            oct_scan_time_s=(
+                math.nan if self._depth.accepted_stamp_s is None else self._depth.accepted_stamp_s
+            ),
+            oct_confirmed=self._depth.confirmed,
         )
 
     def _failsafe_record(self, loop: object) -> LoopRecord:
@@ -465,6 +473,7 @@ class SafetySupervisor:
             self._x_rcm = None
             self._lambda = 1.0
             self._latched = None
+            self._depth.end_insertions()
         elif command is Command.TO_INSERTION:
             self._latched = self._targets.copy()
             self._entry_lambda = self._lambda

@@ -320,3 +320,37 @@ def test_the_depth_budget_counts_the_deformation_a_pressing_tip_stores() -> None
     # 0.15 mm of advance, 0.05 mm of it to the surface: 0.1 mm pressed into the tissue.
     assert estimator.depth_bound_m(9.2) == pytest.approx(0.1e-3)
     assert estimator.depth_budget_m(9.2) == pytest.approx(0.1e-3)
+
+
+def test_a_deep_outlier_is_believed_at_once_and_undone_when_the_next_volume_disagrees() -> None:
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.2e-3, 0.0), 0.5)
+    estimator.begin_insertion()
+    estimator.record_slider(3.0, 0.010)
+    estimator.observe(OctReading(0.05e-3, 3.0), 3.1)  # 150 um deeper: believed, unconfirmed
+    assert estimator.predicted_distance_m(3.1) == pytest.approx(0.05e-3)
+    assert not estimator.confirmed
+    assert estimator.depth_bound_m(3.1) == pytest.approx(-0.2e-3), "the bound is not poisoned"
+    estimator.record_slider(6.0, 0.010)
+    estimator.observe(OctReading(0.201e-3, 6.0), 6.1)  # agrees with the estimate before it
+    assert estimator.confirmed
+    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.2005e-3, abs=1e-6)
+
+
+def test_reentering_insertion_never_widens_the_depth_bound() -> None:
+    """Pressing, back to RCM mode and into insertion again: the rest surface is the nearer one
+    seen before, not the pressed surface of now."""
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.0, 0.0), 0.5)
+    estimator.begin_insertion()
+    for index, slider in enumerate((0.01005, 0.01010)):
+        now = 3.0 * (index + 1)
+        estimator.record_slider(now, slider)
+        for repeat in (0.0, 0.1):
+            estimator.observe(OctReading(0.0, now + repeat), now + repeat + 0.05)
+    pressed = estimator.depth_bound_m(6.2)
+    estimator.begin_insertion()
+    assert estimator.depth_bound_m(6.2) == pytest.approx(pressed) == pytest.approx(0.1e-3)
+    estimator.end_insertions()
+    estimator.begin_insertion()
+    assert estimator.depth_bound_m(6.2) == pytest.approx(0.0, abs=1e-12), "a new session"

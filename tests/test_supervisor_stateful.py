@@ -320,6 +320,12 @@ class SupervisorMachine(RuleBasedStateMachine):
                 self.latched = previous.command.targets_m[:4].copy()
             assert np.array_equal(targets[:4], self.latched)
             assert not np.any(speeds[:4])
+        # 2b. the slider is never sent beyond where the predicted depth reaches the hard limit
+        if record.mode is Mode.INSERTION and speeds[4] > 0.0 and self.bench.corrupt is None:
+            advance = targets[4] - self.bench.plant.motors_m[4]
+            depth_after = -record.oct_distance_m + advance
+            assert depth_after <= params.oct.max_depth_m + 1e-9, (depth_after, record)
+            COVERAGE["slider advancing under the depth limit"] += 1
         # 3. RCM motion only with x_rcm
         if record.mode in (Mode.RCM, Mode.INSERTION):
             assert record.registered
@@ -409,4 +415,5 @@ REQUIRED = [
     "accepted to_insertion",
     "rcm/speed_limited",
     "insertion/estop",
+    "slider advancing under the depth limit",
 ]
