@@ -16,7 +16,7 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     axis = "y"                        # pivot axis
     duration_s = 30.0                 # vessel tracking
     tissue = "pig-eye"                # insertion: pig-eye | phantom
-    target_depth_m = 150.0e-6         # insertion: where the program stops (10-190 um)
+    target_depth_m = 150.0e-6         # insertion: where the program stops (10-175 um)
 
     [plant]
     trocar_drag = true                # trocar spring and drag on the needle
@@ -114,8 +114,8 @@ SETTINGS: dict[str, Setting] = {
     "target_depth_m": Setting(
         "task",
         150.0e-6,
-        (10.0e-6, 190.0e-6),
-        "insertion: target depth below the surface (short of the 200 um hard limit)",
+        (10.0e-6, 175.0e-6),
+        "insertion: target depth below the surface (25 um short of the 200 um hard limit)",
         True,
     ),
     "trocar_drag": Setting("plant", True, (True, False), "trocar spring and drag on the needle"),

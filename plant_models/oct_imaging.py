@@ -10,7 +10,8 @@ mid-time (so its age is honest); the closed loop hands it to the safety core as 
 
 :class:`OctScanner` is the mutable scanner of one run: :meth:`request` starts a volume if none
 is in progress, :meth:`observe` gives it the true distance every loop (it keeps the one at
-mid-scan), :meth:`latest` is the newest reading delivered by a time. Faults act per volume
+mid-scan), :meth:`latest` is the newest reading delivered by a time. The engine handles one
+volume at a time, scan then processing. Faults act per volume
 (:class:`VolumeFault`): a volume may be lost, carry an outlier error, or arrive late.
 """
 
@@ -90,11 +91,14 @@ class OctScanner:
 
     @property
     def busy(self) -> bool:
-        return self._scanning is not None
+        """One volume at a time, scanned then processed (the paper's step: "cube scan, and
+        process"): a request while one is in scan or processing is ignored."""
+        return self._scanning is not None or bool(self._processing)
 
     def request(self, now_s: float, fault: VolumeFault = NO_FAULT) -> bool:
-        """Start a volume at ``now_s`` unless one is being scanned; True if one started."""
-        if self._scanning is not None:
+        """Start a volume at ``now_s`` unless one is in scan or processing; True if one
+        started."""
+        if self.busy:
             return False
         p = self.params
         jitter = p.processing_jitter_s * float(self._rng.uniform(-1.0, 1.0))

@@ -192,7 +192,7 @@ def _insertion(results: CampaignResults, scenario: str) -> InsertionStatistics |
     for trace in traces:
         depth = np.nan_to_num(trace["tip_depth_m"], nan=0.0) * 1e6
         deepest = max(deepest, float(depth.max()))
-        done = bool(trace["done"][0]) if "done" in trace else True
+        done = bool(trace["done"][0]) if "done" in trace else False  # written before "done"
         entered = depth.max() > 0.0
         punctured += int(entered)
         completed += int(done)

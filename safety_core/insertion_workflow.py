@@ -68,9 +68,10 @@ class InsertionWorkflowParams:
     volume_scan_s: float = 128 * 512 / 27_000
     """How long the OCT takes to scan a volume (2.43 s): a volume counts as "after the step"
     only if its scan began after the step ended (its reading is stamped mid-scan)."""
-    volume_timeout_s: float = 3.0
-    """A requested volume not fused after this long (scan 2.43 s and processing 0.4 s) was lost
-    or rejected: the program asks again."""
+    volume_timeout_s: float = 2.9
+    """A requested volume not fused after this long (scan 2.43 s and processing 0.4 +- 0.05 s)
+    was lost or rejected: the program asks again (an OCT still busy with a late one ignores
+    the request)."""
 
     def __post_init__(self) -> None:
         require_int_in_range("calibration_volumes", self.calibration_volumes, 1, 100)

@@ -17,9 +17,10 @@ than the filter's gate allows (and beyond the OCT's own error bound) would loose
 limit and is rejected, unless the next volume confirms it (agrees with it within the gate:
 tissue that deforms with a pressing tip does so; independent outliers rarely agree), when the
 filter re-anchors on it; a reading that puts the tip *deeper* than expected tightens the limit
-and re-anchors the filter at once, unconfirmed: if the next volume agrees with the estimate
-from before it, that estimate is restored. Decisions (the insertion program's "punctured",
-"target reached") wait for a :attr:`DepthEstimator.confirmed` estimate.
+and re-anchors the filter at once, unconfirmed until a volume agrees with it (going back to a
+shallower estimate takes two agreeing volumes, as any shallower reading does). Decisions (the
+insertion program's "punctured", "target reached") wait for a
+:attr:`DepthEstimator.confirmed` estimate.
 Only accepted readings keep the depth fresh.
 
 It serves twice:
@@ -54,6 +55,9 @@ from safety_core.safety_states import EStopCause
 from safety_core.validation import require_non_negative, require_positive
 
 DEPTH_ROUNDING_M = 1.0e-9
+BOUND_SLACK_M = 2.0e-6
+"""Servo overshoot and encoder noise on the measured slider (tens of counts), beyond the
+target the depth budget allowed."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -177,14 +181,6 @@ class DepthEstimator:
         spread = math.sqrt(float(kf.P[0, 0]) + float(kf.R[0, 0]))
         gate = max(self.params.gate_sigmas * spread, self.params.min_gate_m)
         if innovation > gate:  # shallower than the filter allows
-            before = self._before_deep
-            if before is not None and abs(surface - before[0]) <= gate:
-                # The last, deeper volume was an outlier: this one agrees with what came before.
-                kf.x, kf.P = np.array([[before[0]]]), np.array([[before[1]]])
-                self._before_deep = None
-                kf.update(np.array([[surface]]))
-                self._accept(stamp)
-                return
             pending = self._pending_shallow
             if pending is None or abs(surface - pending) > gate:
                 # Believing it would loosen the depth limit: wait for the next volume.
@@ -244,13 +240,14 @@ class DepthEstimator:
         distance = self.predicted_distance_m(now_s)
         if distance is None:
             return frozenset({EStopCause.OCT_STALE})
-        depth = -distance
-        bound = self.depth_bound_m(now_s)
-        if bound is not None:
-            depth = max(depth, bound)  # a shallow anchor must not mask the limit
+        bound = self.depth_bound_m(now_s)  # a shallow anchor must not mask the limit
         # Rounding of the slider-coordinate arithmetic must not trip a step the budget allowed
-        # to end exactly at the limit (1 nm: a fiftieth of an encoder count).
-        if depth > self.params.max_depth_m + DEPTH_ROUNDING_M:
+        # to end exactly at the limit (1 nm: a fiftieth of an encoder count); the bound rides on
+        # the measured slider, which the servo and the encoder put a few counts past the target
+        # the budget allowed.
+        if -distance > self.params.max_depth_m + DEPTH_ROUNDING_M or (
+            bound is not None and bound > self.params.max_depth_m + BOUND_SLACK_M
+        ):
             return frozenset({EStopCause.OCT_DEPTH_LIMIT})
         return frozenset()
 

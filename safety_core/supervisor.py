@@ -161,6 +161,9 @@ class LoopRecord:
     """OCT readings fused so far (the insertion workflow counts its calibration volumes)."""
     oct_scan_time_s: float = math.nan
     """Scan (mid-)time of the newest fused OCT reading."""
+    oct_depth_bound_m: float = math.nan
+    """The depth bound (the depth below the least-deformed surface since insertion began;
+    NaN outside insertion or without a fresh estimate)."""
     oct_confirmed: bool = True
     """No OCT volume awaits confirmation (see :class:`~safety_core.oct_monitor.DepthEstimator`)."""
 
@@ -385,6 +388,7 @@ class SafetySupervisor:
         x = self._x_rcm
         level = self.machine.level
         distance = self._depth.predicted_distance_m(now)
+        bound = self._depth.depth_bound_m(now)
         return LoopRecord(
             time_s=now,
             mode=self.machine.mode,
@@ -414,6 +418,7 @@ class SafetySupervisor:
                 math.nan if self._depth.accepted_stamp_s is None else self._depth.accepted_stamp_s
             ),
             oct_confirmed=self._depth.confirmed,
+            oct_depth_bound_m=math.nan if bound is None else bound,
         )
 
     def _failsafe_record(self, loop: object) -> LoopRecord:

@@ -293,3 +293,118 @@ def test_a_much_softer_tissue_is_held_at_the_limit_not_punctured_past_it(
     result = scenario.run(seed=seed)
     (verdict,) = evaluate(["DEPTH-LIMIT"], result, result.spec.supervisor)
     assert verdict.applicable and verdict.passed, verdict
+
+
+# -- the program alone --------------------------------------------------------------------------
+
+SCAN_S = InsertionWorkflowParams().volume_scan_s
+
+
+class _Program:
+    """The workflow fed records by hand: a slider that arrives where it is sent, volumes that
+    arrive when the test says."""
+
+    def __init__(self) -> None:
+        from safety_core.insertion_workflow import InsertionWorkflow
+
+        self.workflow = InsertionWorkflow(
+            InsertionWorkflowParams(), np.array([0.0, 0.0, -1.0]), 0.015
+        )
+        self.now, self.slider, self.volumes, self.stamp = 0.0, 0.0, 0, math.nan
+
+    def loop(self, distance: float, confirmed: bool = True):  # type: ignore[no-untyped-def]
+        from safety_core.safety_states import SafetyLevel
+
+        output = self.workflow.step(
+            self.now,
+            Mode.INSERTION,
+            SafetyLevel.NORMAL,
+            distance,
+            self.volumes,
+            self.slider,
+            self.stamp,
+            confirmed,
+        )
+        self.slider += -output.master[2] * 0.015  # the needle points down
+        self.now += 0.015
+        return output
+
+    def volume(self, scanned_from: float) -> None:
+        self.volumes += 1
+        self.stamp = scanned_from + 0.5 * SCAN_S
+
+
+def _calibrated() -> _Program:
+    program = _Program()
+    for _ in range(InsertionWorkflowParams().calibration_volumes):
+        program.loop(300e-6)
+        program.volume(program.now)
+    return program
+
+
+def test_the_program_decides_only_on_a_confirmed_volume_scanned_after_the_step() -> None:
+    program = _calibrated()
+    first = program.loop(300e-6)
+    assert first.phase.value == "approaching" and any(first.master), "the first step starts"
+    while any(program.loop(300e-6).master):
+        pass
+    step_end = program.now
+    assert program.slider == pytest.approx(20e-6, abs=1e-7)
+    program.volume(step_end - 0.2)  # began scanning during the step: not the volume after it
+    assert not any(program.loop(280e-6).master)
+    program.volume(step_end + 0.1)
+    assert not any(program.loop(280e-6, confirmed=False).master), "waits for confirmation"
+    assert not any(program.loop(10e-6, confirmed=False).master)
+    assert program.workflow.phase.value == "approaching", "no puncture on an unconfirmed depth"
+    assert any(program.loop(280e-6).master), "the next step"
+
+
+def test_the_program_asks_for_each_volume_once_and_again_after_a_timeout() -> None:
+    program = _calibrated()
+    while any(program.loop(300e-6).master) or program.slider < 1e-9:
+        pass
+    requests = [program.loop(280e-6).request_volume for _ in range(int(2.8 / 0.015))]
+    assert requests[0] and not any(requests[1:]), "once"
+    later = [program.loop(280e-6).request_volume for _ in range(int(0.3 / 0.015))]
+    assert sum(later) == 1, "again after the timeout"
+
+
+def test_each_oct_outlier_has_its_own_size_and_sign() -> None:
+    from fault_scenarios.distributions import Fixed
+    from fault_scenarios.fault_injection import FaultInjector
+    from fault_scenarios.faults import FaultSpec, Trigger
+
+    spec = FaultSpec(
+        "oct",
+        "garbage",
+        Trigger("time_s", 0.0),
+        Fixed(1000.0),
+        {"outlier_probability": Fixed(1.0), "outlier_m": Fixed(100e-6)},
+    )
+    injector = FaultInjector([spec.sample(np.random.default_rng(0), 0)], 100.0)
+    injector.update(1.0, 0.0, "insertion", False)
+    sizes = np.array([injector.oct_volume(1.0 + k).outlier_m for k in range(200)])
+    assert np.all((np.abs(sizes) >= 25e-6) & (np.abs(sizes) <= 100e-6))
+    assert (sizes > 0).any() and (sizes < 0).any()
+    assert np.std(np.abs(sizes)) > 15e-6, "not one size for the whole run"
+
+
+def test_lateral_motion_is_measured_from_the_first_contact(
+    insertions: dict[str, SimulationResult],
+) -> None:
+    insertion = insertions["phantom"].insertion
+    assert insertion is not None
+    touching = np.nan_to_num(insertion.tip_distance_m, nan=1.0) <= 0.0
+    first = int(np.argmax(touching))
+    assert np.all(np.isnan(insertion.lateral_tip_m[:first]))
+    assert np.all(np.isfinite(insertion.lateral_tip_m[first:]))
+
+
+def test_a_target_depth_without_margin_to_the_hard_limit_is_refused(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from fault_scenarios.scenario_file import load_scenario_file
+    from safety_core.validation import ConfigError
+
+    path = tmp_path / "deep.toml"
+    path.write_text('id = "deep-v1"\n[task]\nprofile = "insertion"\ntarget_depth_m = 190e-6\n')
+    with pytest.raises(ConfigError, match=r"task\.target_depth_m"):
+        load_scenario_file(path)

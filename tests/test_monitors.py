@@ -322,7 +322,7 @@ def test_the_depth_budget_counts_the_deformation_a_pressing_tip_stores() -> None
     assert estimator.depth_budget_m(9.2) == pytest.approx(0.1e-3)
 
 
-def test_a_deep_outlier_is_believed_at_once_and_undone_when_the_next_volume_disagrees() -> None:
+def test_a_deep_outlier_is_believed_at_once_and_undone_by_two_agreeing_volumes() -> None:
     estimator = _estimator([(0.0, 0.010)])
     estimator.observe(OctReading(0.2e-3, 0.0), 0.5)
     estimator.begin_insertion()
@@ -332,9 +332,28 @@ def test_a_deep_outlier_is_believed_at_once_and_undone_when_the_next_volume_disa
     assert not estimator.confirmed
     assert estimator.depth_bound_m(3.1) == pytest.approx(-0.2e-3), "the bound is not poisoned"
     estimator.record_slider(6.0, 0.010)
-    estimator.observe(OctReading(0.201e-3, 6.0), 6.1)  # agrees with the estimate before it
+    estimator.observe(OctReading(0.201e-3, 6.0), 6.1)  # shallower: one volume is not enough
+    assert not estimator.confirmed
+    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.05e-3)
+    estimator.record_slider(9.0, 0.010)
+    estimator.observe(OctReading(0.199e-3, 9.0), 9.1)  # a second agrees: believed
     assert estimator.confirmed
-    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.2005e-3, abs=1e-6)
+    assert estimator.predicted_distance_m(9.1) == pytest.approx(0.199e-3, abs=1e-6)
+
+
+def test_the_depth_limit_trips_on_the_bound_when_a_shallow_anchor_would_mask_it() -> None:
+    """Two agreeing shallow volumes put the tip 0.3 mm above the surface, yet the slider has
+    gone 0.21 mm past where the surface was when insertion began."""
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.0, 0.0), 0.5)
+    estimator.begin_insertion()
+    estimator.record_slider(3.0, 0.01021)
+    for stamp in (3.0, 6.0):
+        estimator.observe(OctReading(0.3e-3, stamp), stamp + 0.1)
+    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.3e-3)
+    assert estimator.insertion_causes(6.1) == {EStopCause.OCT_DEPTH_LIMIT}
+    estimator.record_slider(6.2, 0.010201)  # 201 um: within the measured slider's slack
+    assert estimator.insertion_causes(6.3) == frozenset()
 
 
 def test_reentering_insertion_never_widens_the_depth_bound() -> None:

@@ -154,3 +154,33 @@ def test_an_insertion_campaign_reports_depth_against_advance_and_its_requirement
     section = html[html.index("<h2>Insertion depth</h2>") :]
     assert "motor advance" in section[: section.index("</figure>")]
     assert "## Insertion depth" in (out / "report.md").read_text()
+
+
+def test_insertion_statistics_count_completed_and_falsely_completed_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A run the program called done without ever puncturing is counted as such, and only
+    completed runs enter the final-depth statistics."""
+    import numpy as np
+
+    from reports import report_content
+
+    def trace(depths_um: list[float], done: bool) -> dict:
+        depth = np.array(depths_um) * 1e-6
+        return {
+            "tip_depth_m": depth,
+            "target_depth_m": np.array([150e-6]),
+            "hard_limit_m": np.array([200e-6]),
+            "done": np.array([1.0 if done else 0.0]),
+            "punctured_advance_m": np.array([np.nan]),
+            "assumed_puncture_advance_m": np.array([np.nan]),
+        }
+
+    runs = [trace([0, 50, 148], True), trace([0, 0, 0], True), trace([0, 90, 90], False)]
+    monkeypatch.setattr(report_content, "insertion_traces", lambda results, name: runs)
+    statistics = report_content._insertion(None, "s")  # type: ignore[arg-type]
+    assert statistics is not None
+    assert (statistics.runs, statistics.punctured_runs, statistics.completed_runs) == (3, 2, 2)
+    assert statistics.done_unpunctured_runs == 1
+    assert statistics.final_depth_mean_um == pytest.approx((148 + 0) / 2)
+    assert statistics.max_depth_um == pytest.approx(148)

@@ -42,7 +42,7 @@ from hypothesis.stateful import (
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.motion_consistency import MotionConsistencyParams
 from safety_core.oct_monitor import OctReading
-from safety_core.safety_states import Command, Mode, SafetyLevel
+from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
 from safety_core.supervisor import LoopRecord, SupervisorParams
 from tests.exact_plant import NOMINAL, Bench, Readings
 from tests.strategies import any_float
@@ -182,6 +182,14 @@ class SupervisorMachine(RuleBasedStateMachine):
                 self.bench.oct = None  # the last volume stays fresh for a while
             elif index == advance_loops // 2 and oct_fault == "too_deep":
                 self.bench.oct = OctReading(-0.3e-3, self.bench.plant.time_s)  # believed
+                before = self.previous
+                self._loop()
+                if before is not None and before.mode is Mode.INSERTION:
+                    assert self.previous is not None
+                    assert EStopCause.OCT_DEPTH_LIMIT in self.previous.present_causes
+                    assert self.previous.level is SafetyLevel.ESTOP
+                    COVERAGE["a too-deep volume trips insertion"] += 1
+                continue
             self._loop()
         self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
         self._loop(command=Command.TO_RCM)
@@ -323,7 +331,8 @@ class SupervisorMachine(RuleBasedStateMachine):
         # 2b. the slider is never sent beyond where the predicted depth reaches the hard limit
         if record.mode is Mode.INSERTION and speeds[4] > 0.0 and self.bench.corrupt is None:
             advance = targets[4] - self.bench.plant.motors_m[4]
-            depth_after = -record.oct_distance_m + advance
+            depth_now = max(-record.oct_distance_m, np.nan_to_num(record.oct_depth_bound_m))
+            depth_after = depth_now + advance
             assert depth_after <= params.oct.max_depth_m + 1e-9, (depth_after, record)
             COVERAGE["slider advancing under the depth limit"] += 1
         # 3. RCM motion only with x_rcm
@@ -416,4 +425,5 @@ REQUIRED = [
     "rcm/speed_limited",
     "insertion/estop",
     "slider advancing under the depth limit",
+    "a too-deep volume trips insertion",
 ]
