@@ -153,13 +153,23 @@ def loop_time_histograms(series_ms: Mapping[str, np.ndarray], limit_ms: float = 
     return _svg(figure)
 
 
+INSERTION_COLUMNS = 3
+"""Panels per row of the insertion figure."""
+
+
 def insertion_depth(per_scenario: Mapping[str, Sequence[Mapping[str, np.ndarray]]]) -> str:
     """Tip-to-surface distance against the slider's advance, a panel per scenario and a line
     per run, as the paper's Figs. 13-14: the OCT volumes as points, the true distance as a
     line, the target depth and the hard limit dashed."""
     count = len(per_scenario)
-    figure, axes = plt.subplots(1, count, figsize=(4.6 * count, 3.6), sharey=True, squeeze=False)
-    for axis, (scenario, traces) in zip(axes[0], per_scenario.items(), strict=True):
+    columns = min(count, INSERTION_COLUMNS)
+    rows = -(-count // columns)
+    figure, axes = plt.subplots(
+        rows, columns, figsize=(4.6 * columns, 3.4 * rows), sharey=True, squeeze=False
+    )
+    for axis in axes.flat[count:]:
+        axis.set_visible(False)
+    for axis, (scenario, traces) in zip(axes.flat, per_scenario.items(), strict=False):
         for index, trace in enumerate(traces):
             colour = f"C{index % 10}"
             advance = np.asarray(trace["slider_advance_m"], dtype=float) * 1e6
@@ -181,6 +191,7 @@ def insertion_depth(per_scenario: Mapping[str, Sequence[Mapping[str, np.ndarray]
         axis.set_title(scenario, fontsize=9)
         axis.set_xlabel("motor advance (µm)")
         axis.legend(fontsize=7)
-    axes[0][0].set_ylabel("tip-to-surface distance (µm)")
+    for row in axes:
+        row[0].set_ylabel("tip-to-surface distance (µm)")
     figure.tight_layout()
     return _svg(figure)
