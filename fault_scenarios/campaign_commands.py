@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from fault_scenarios.campaign import (
+    INSERTION_CHANNELS,
     RunRecord,
     RunSpec,
     ScenarioRef,
@@ -378,16 +379,6 @@ def _seconds(value: float | None) -> str:
     return "none" if value is None else f"{value:.4f} s"
 
 
-INSERTION_CSV = (
-    "slider_advance_m",
-    "tip_depth_m",
-    "tip_distance_m",
-    "estimated_distance_m",
-    "oct_distance_m",
-    "lateral_tip_m",
-)
-
-
 def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
     """The per-loop trace in mm (deviations, motors) and, for an insertion, its depth channels
     in um."""
@@ -407,7 +398,7 @@ def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
     ]
     insertion = result.insertion
     if insertion is not None:
-        header += [f"{name.removesuffix('_m')}_um" for name in INSERTION_CSV] + [
+        header += [f"{name.removesuffix('_m')}_um" for name in INSERTION_CHANNELS] + [
             "oct_age_s",
             "insertion_phase",
         ]
@@ -433,7 +424,10 @@ def write_trace_csv(result: SimulationResult, path: str | Path) -> None:
                         []
                         if insertion is None
                         else [
-                            *(repr(float(getattr(insertion, n)[i]) * 1e6) for n in INSERTION_CSV),
+                            *(
+                                repr(float(getattr(insertion, name)[i]) * 1e6)
+                                for name in INSERTION_CHANNELS
+                            ),
                             repr(float(insertion.oct_age_s[i])),
                             insertion.phase[i],
                         ]

@@ -219,8 +219,7 @@ class InsertionPhase:
         rows["phase"].append(self.workflow.phase.value)  # type: ignore[arg-type]
 
     def _lateral(self) -> np.ndarray:
-        along = float(self._relative @ self.inward)
-        return self._relative - along * self.inward
+        return self._relative - self._tip_z() * self.inward
 
     def run(
         self,
