@@ -7,16 +7,19 @@ Each loop brings one reading per motor with the time it was sampled. A reading i
 * **frozen** when its sample time lags the loop time by more than ``max_age_s`` (the encoder or
   its link stopped delivering new samples);
 * **implausible** when it moved further since the last accepted sample than the motor can have
-  moved: ``speed_margin`` x its commanded speed over the elapsed time, plus ``slip_allowance_m``
-  (servo overshoot, a stick-slip step) and ``jump_allowance_m`` (quantisation and noise). A
-  motor commanded to hold may therefore move by at most those allowances however long the gap
-  since its last good sample (after a fault every motor holds), so an offset that appears while
-  the e-stop holds stays implausible instead of becoming "possible" as time passes. Without
-  commanded speeds the unloaded speed is the bound. Also implausible: a timestamp that runs
-  backwards or lies in the future, a reading outside the motor's stroke by more than
+  moved: the motion its commands allowed since then (``speed_margin`` x each loop's commanded
+  speed x that loop's duration, summed), plus ``slip_allowance_m`` (servo overshoot, a
+  stick-slip step) and ``jump_allowance_m`` (quantisation and noise). A loop commanded to hold
+  adds nothing, so an offset that appears while the motor moves, or while the e-stop holds,
+  stays implausible however long it lasts, instead of becoming "possible" as the gap grows.
+  Without commanded speeds the unloaded speed is the bound. Also implausible: a timestamp that
+  runs backwards or lies in the future, a reading outside the motor's stroke by more than
   ``stroke_margin_m``.
 
-Only readings that pass every check become the reference for the next jump check.
+Only readings that pass every check become the reference (the *baseline*) for the next jump
+check. :meth:`EncoderMonitor.rebaseline` replaces the baselines with the current readings, as
+the operator's explicit act in idle with the motors unpowered (SPEC §5): the only way a reading
+that jumped becomes the motor's position.
 """
 
 from __future__ import annotations
@@ -80,11 +83,12 @@ class EncoderMonitor:
     """Checks each loop's readings against the previous accepted ones."""
 
     __slots__ = (
-        "_gap_speeds",
+        "_last_check_s",
         "_last_positions",
         "_last_times",
         "_lower",
         "_max_speeds",
+        "_reach",
         "_upper",
         "params",
     )
@@ -97,7 +101,9 @@ class EncoderMonitor:
         self._upper = [m.upper_m + self.params.stroke_margin_m for m in motors]
         self._last_positions: list[float | None] = [None] * len(motors)
         self._last_times: list[float | None] = [None] * len(motors)
-        self._gap_speeds: list[float] = [0.0] * len(motors)
+        self._reach: list[float] = [0.0] * len(motors)
+        """How far each motor's commands allowed it to move since its last accepted sample."""
+        self._last_check_s: float | None = None
 
     def check(
         self,
@@ -115,10 +121,14 @@ class EncoderMonitor:
                 min(float(v) * self.params.speed_margin, cap)
                 for v, cap in zip(commanded_speeds_m_s, self._max_speeds, strict=True)
             ]
-        # A motor may have moved at the fastest speed it was commanded since its last good
-        # sample (the gap covers loops whose readings were rejected).
-        self._gap_speeds = [max(gap, v) for gap, v in zip(self._gap_speeds, commanded, strict=True)]
-        speeds = self._gap_speeds
+        # Each motor may have moved as far as its commands allowed over the loop just ended;
+        # the allowance sums over the loops since its last good sample.
+        elapsed = 0.0
+        if self._last_check_s is not None and math.isfinite(now_s):
+            elapsed = max(0.0, now_s - self._last_check_s)
+        if math.isfinite(now_s):
+            self._last_check_s = now_s
+        self._reach = [r + v * elapsed for r, v in zip(self._reach, commanded, strict=True)]
         if (
             not isinstance(readings, Sequence)
             or isinstance(readings, str | bytes)
@@ -129,7 +139,7 @@ class EncoderMonitor:
         faulty: list[int] = []
         accepted: list[tuple[float, float]] = []
         for index, reading in enumerate(readings):
-            verdict = self._check_one(index, reading, now_s, speeds[index])
+            verdict = self._check_one(index, reading, now_s, self._reach[index])
             if isinstance(verdict, EStopCause):
                 causes.add(verdict)
                 faulty.append(index)
@@ -148,7 +158,32 @@ class EncoderMonitor:
     def _accept(self, index: int, position: float, stamp: float) -> None:
         self._last_positions[index] = position
         self._last_times[index] = stamp
-        self._gap_speeds[index] = 0.0
+        self._reach[index] = 0.0
+
+    def readable(self, readings: object, now_s: float) -> bool:
+        """Every reading present, finite, fresh and within its stroke: what a baseline needs."""
+        if (
+            not isinstance(readings, Sequence)
+            or isinstance(readings, str | bytes)
+            or len(readings) != len(self._max_speeds)
+        ):
+            return False
+        return all(
+            not isinstance(self._check_one(i, r, now_s, math.inf, baseline=False), EStopCause)
+            for i, r in enumerate(readings)
+        )
+
+    def rebaseline(self, readings: Sequence[EncoderReading], now_s: float) -> np.ndarray:
+        """Take the current readings as every channel's baseline (they must be
+        :meth:`readable`): the operator's explicit act, in idle with the motors unpowered.
+        Returns the new baseline positions."""
+        positions = []
+        for index, reading in enumerate(readings):
+            values = self._values(reading)
+            assert values is not None
+            self._accept(index, *values)
+            positions.append(values[0])
+        return np.array(positions)
 
     @staticmethod
     def _values(reading: object) -> tuple[float, float] | None:
@@ -167,7 +202,7 @@ class EncoderMonitor:
             return math.inf, math.inf
 
     def _check_one(
-        self, index: int, reading: object, now_s: float, speed_m_s: float
+        self, index: int, reading: object, now_s: float, reach_m: float, baseline: bool = True
     ) -> EStopCause | tuple[float, float]:
         values = self._values(reading)
         if values is None:
@@ -182,13 +217,10 @@ class EncoderMonitor:
         if not self._lower[index] <= position <= self._upper[index]:
             return EStopCause.ENCODER_IMPLAUSIBLE
         last_position, last_time = self._last_positions[index], self._last_times[index]
-        if last_position is not None and last_time is not None:
-            elapsed = stamp - last_time
-            if elapsed < 0.0:
+        if baseline and last_position is not None and last_time is not None:
+            if stamp < last_time:
                 return EStopCause.ENCODER_IMPLAUSIBLE
-            reach = (
-                speed_m_s * elapsed + self.params.slip_allowance_m + self.params.jump_allowance_m
-            )
+            reach = reach_m + self.params.slip_allowance_m + self.params.jump_allowance_m
             if abs(position - last_position) > reach:
                 return EStopCause.ENCODER_IMPLAUSIBLE
         return position, stamp

@@ -39,8 +39,15 @@ class FreeMotionController:
         self._workspace = model.create_workspace()
         self._max_speeds = max_motor_speeds(model, self.params.motor_speed_fraction)
 
-    def step(self, q: np.ndarray, motion: NeedleMotion, loop_period_s: float) -> StepResult:
-        """One free step from measured joints ``q``; never raises."""
+    def step(
+        self,
+        q: np.ndarray,
+        motion: NeedleMotion,
+        loop_period_s: float,
+        speed_scale: float = 1.0,
+    ) -> StepResult:
+        """One free step from measured joints ``q``, asking no motor for more than
+        ``speed_scale`` of its speed limit (the online Vmax reset's scale); never raises."""
         params = self.params
         valid = (
             isinstance(q, np.ndarray)
@@ -50,6 +57,7 @@ class FreeMotionController:
             and motion.is_valid
             and math.isfinite(loop_period_s)
             and loop_period_s >= params.min_loop_period_s
+            and 0.0 < speed_scale <= 1.0
         )
         if not valid:
             bad_q = q if isinstance(q, np.ndarray) and q.shape == (5,) else np.full(5, math.nan)
@@ -86,7 +94,9 @@ class FreeMotionController:
                     iterations=iterations,
                     target_error=solved.error,
                 )
-            move = check_move(self.model, q, solved.dq, motors_now, loop_period_s, self._max_speeds)
+            move = check_move(
+                self.model, q, solved.dq, motors_now, loop_period_s, self._max_speeds * speed_scale
+            )
             if move.limit is not None:
                 return hold_result(self.model, q, 1.0, move.limit, iterations=iterations)
             if move.overspeed <= 1.0:

@@ -100,6 +100,14 @@ def _is_real(value: object) -> bool:
     return isinstance(value, numbers.Real) and kind is not bool
 
 
+def _to_float(value: float) -> float:
+    """A real number as a float; one too large for a float (a huge int) is infinite."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 def _as_floats(values: Sequence[float] | np.ndarray) -> tuple[float, ...] | None:
     """Five real numbers as floats (numpy scalars welcome); None for anything else."""
     if type(values) is np.ndarray:
@@ -111,7 +119,7 @@ def _as_floats(values: Sequence[float] | np.ndarray) -> tuple[float, ...] | None
     try:
         if len(values) != AXIS_COUNT or not all(_is_real(v) for v in values):
             return None
-        return tuple(float(v) for v in values)
+        return tuple(_to_float(v) for v in values)
     except (TypeError, ValueError):
         return None
 
@@ -127,7 +135,9 @@ def shape_master_input(
 
     ``vmax_scale`` in [0, 1] is the online Vmax reset's factor on both full-scale speeds.
     """
-    if not (_is_real(loop_period_s) and math.isfinite(loop_period_s) and loop_period_s > 0.0):
+    if not (
+        _is_real(loop_period_s) and math.isfinite(_to_float(loop_period_s)) and loop_period_s > 0.0
+    ):
         return _stopped(ShapingReason.BAD_LOOP_PERIOD)
     if not (_is_real(vmax_scale) and 0.0 <= vmax_scale <= 1.0):
         return _stopped(ShapingReason.BAD_VMAX_SCALE)

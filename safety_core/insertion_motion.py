@@ -35,11 +35,13 @@ def insertion_step(
     loop_period_s: float,
     params: RcmControllerParams,
     max_advance_m: float = math.inf,
+    speed_scale: float = 1.0,
 ) -> StepResult:
     """Advance the slider by ``advance_m`` (positive = deeper) from measured joints ``q``, by
     at most ``max_advance_m`` deeper (the depth budget left before the hard limit); lambda is
     ``entry_lambda`` less the target's advance beyond the latched slider target over the
-    needle's length."""
+    needle's length. The slider moves at most ``speed_scale`` of its speed limit (the online
+    Vmax reset's scale)."""
     if not (
         math.isfinite(advance_m)
         and abs(advance_m) <= 1.0
@@ -48,6 +50,7 @@ def insertion_step(
         and bool(np.isfinite(q).all())
         and bool(np.isfinite(latched_motors_m).all())
         and math.isfinite(entry_lambda)
+        and 0.0 < speed_scale <= 1.0
     ):
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_BAD_INPUT)
     if advance_m == 0.0:
@@ -55,7 +58,7 @@ def insertion_step(
     if advance_m > 0.0 and max_advance_m <= MIN_ADVANCE_M:
         return hold_result(model, q, lambda_ratio, StepOutcome.HOLD_DEPTH_LIMIT)
     slider = model.description.motors[SLIDER]
-    reach = slider.unloaded_speed_m_s * params.motor_speed_fraction * loop_period_s
+    reach = slider.unloaded_speed_m_s * params.motor_speed_fraction * speed_scale * loop_period_s
     if advance_m > 0.0:
         reach = min(reach, max_advance_m)
     fraction = min(1.0, reach / abs(advance_m))

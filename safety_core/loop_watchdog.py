@@ -12,6 +12,10 @@ which jitters around 15 ms on a healthy system (about half of all periods are a 
   single period is far off, while jitter of a few tenths of a millisecond never trips.
 
 A period that is not a finite positive number trips as well: the clock itself is broken.
+
+The period judged is the larger of the one the host reports and the one the loop's own clock
+measured between loop starts: a host that under-reports its period (22 ms reported as 15 ms)
+is late all the same.
 """
 
 from __future__ import annotations
@@ -51,25 +55,38 @@ def finite_real(value: object) -> float | None:
 class LoopWatchdog:
     """Counts late loops; :meth:`check` says whether this loop's period trips the e-stop."""
 
-    __slots__ = ("_late", "params")
+    __slots__ = ("_late", "_on_time", "params")
 
     def __init__(self, params: WatchdogParams | None = None) -> None:
         self.params = params or WatchdogParams()
         self._late = 0
+        self._on_time = 0
 
     @property
     def late_loops(self) -> int:
         return self._late
 
-    def check(self, loop_time_s: object) -> bool:
+    @property
+    def on_time_loops(self) -> int:
+        """Consecutive periods on time (within the late threshold), the last one included."""
+        return self._on_time
+
+    def check(self, loop_time_s: object, clock_period_s: float | None = None) -> bool:
+        """Whether this loop's period trips: the reported ``loop_time_s`` or, if longer, the
+        ``clock_period_s`` the loop's own clock measured."""
         params = self.params
         period = finite_real(loop_time_s)
         if period is None or period <= 0.0:
+            self._on_time = 0
             return True
+        if clock_period_s is not None and math.isfinite(clock_period_s):
+            period = max(period, clock_period_s)
+        late = period > params.period_s * params.late_factor
+        self._on_time = 0 if late else self._on_time + 1
         if period > params.period_s * params.overrun_factor:
             self._late += 1
             return True
-        self._late = self._late + 1 if period > params.period_s * params.late_factor else 0
+        self._late = self._late + 1 if late else 0
         return self._late >= params.late_streak
 
     def reset(self) -> None:

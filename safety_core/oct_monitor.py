@@ -12,16 +12,31 @@ tissue deforms as the tip presses and drags it, ``deformation_fraction`` of the 
 each volume corrects it with the OCT's error (``measurement_sd_m``). Five volumes with the
 slider still (the workflow's calibration) average to a fifth of a volume's variance.
 
-Outliers are judged asymmetrically, on the safe side: a reading that puts the tip *shallower*
-than the filter's gate allows (and beyond the OCT's own error bound) would loosen the depth
-limit and is rejected, unless the next volume confirms it (agrees with it within the gate:
-tissue that deforms with a pressing tip does so; independent outliers rarely agree), when the
-filter re-anchors on it; a reading that puts the tip *deeper* than expected tightens the limit
-and re-anchors the filter at once, unconfirmed until a volume agrees with it (going back to a
-shallower estimate takes two agreeing volumes, as any shallower reading does). Decisions (the
-insertion program's "punctured", "target reached") wait for a
-:attr:`DepthEstimator.confirmed` estimate.
-Only accepted readings keep the depth fresh.
+Outliers (a failed segmentation puts the tip tens to hundreds of um off) are kept out of the
+estimate by a vote, and judged on the safe side:
+
+* a volume within the gate of the filter's prediction (the OCT's 16.5 um error bound plus
+  ``gate_sigmas`` of the prediction's own spread: an honest volume never falls outside) is
+  fused;
+* one beyond it is a *candidate* for a shift of the surface. It is fused only when
+  ``confirm_volumes`` consecutive volumes (three: one and two more) agree with each other
+  beyond the gate on the same side, within twice the OCT's error bound plus the slider's
+  travel between them (a pressed surface follows the tip by at most its travel), when the
+  filter re-anchors on the newest. Independent outliers do not agree three times in a row;
+  a surface pressed by the tip, or springing back at puncture, does. A volume that agrees
+  with the prediction again ends the candidacy;
+* while a *deeper* candidate waits, the depth limits believe it at once (the safe side: in
+  vivo the retina may really have moved towards the tip): the predicted distance is the
+  deeper of the estimate and the candidate; a *shallower* candidate would loosen the limits
+  and changes nothing until confirmed;
+* ``inconsistent_volumes`` volumes in a row that each disagree with the estimate and with the
+  candidate before them (three: a surface that breathes by more than the OCT's error between
+  volumes, or an OCT that fails most of the time) mean the depth cannot be tracked: in
+  insertion, an e-stop cause until a volume agrees with the estimate again.
+
+Decisions (the insertion program's "punctured", "target reached") wait for a
+:attr:`DepthEstimator.confirmed` estimate: no candidate waiting. Every well-formed volume keeps
+the depth fresh (the OCT is delivering; whether a volume is believed is the vote's business).
 
 It serves twice:
 
@@ -52,7 +67,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from safety_core.safety_states import EStopCause
-from safety_core.validation import require_non_negative, require_positive
+from safety_core.validation import require_int_in_range, require_non_negative, require_positive
 
 DEPTH_ROUNDING_M = 1.0e-9
 BOUND_SLACK_M = 2.0e-6
@@ -73,11 +88,18 @@ class OctMonitorParams:
     """The OCT tip prediction's error (a third of the paper's 16.5 um maximum)."""
     deformation_fraction: float = 0.1
     """How far the surface may move, per metre of slider travel, between two volumes."""
-    gate_sigmas: float = 4.0
-    """A reading this many standard deviations shallower than expected is an outlier..."""
-    min_gate_m: float = 35.0e-6
-    """... and never one within this of the estimate: two readings within the OCT's 16.5 um
-    error bound differ by up to 33 um."""
+    max_error_m: float = 16.5e-6
+    """The OCT tip prediction's largest error [paper]."""
+    gate_sigmas: float = 3.0
+    """A reading further off the prediction than the OCT's largest error plus this many of the
+    prediction's standard deviations is a candidate, not fused."""
+    agree_m: float = 33.0e-6
+    """Two candidates agree within twice the OCT's error bound (plus the slider's travel)."""
+    confirm_volumes: int = 3
+    """Consecutive agreeing candidates that confirm a shift of the surface."""
+    inconsistent_volumes: int = 3
+    """Consecutive volumes disagreeing with the estimate and with each other that mean the
+    depth cannot be tracked."""
 
     def __post_init__(self) -> None:
         require_positive("insertion_distance_m", self.insertion_distance_m)
@@ -86,7 +108,10 @@ class OctMonitorParams:
         require_positive("measurement_sd_m", self.measurement_sd_m)
         require_non_negative("deformation_fraction", self.deformation_fraction)
         require_positive("gate_sigmas", self.gate_sigmas)
-        require_non_negative("min_gate_m", self.min_gate_m)
+        require_positive("max_error_m", self.max_error_m)
+        require_positive("agree_m", self.agree_m)
+        require_int_in_range("confirm_volumes", self.confirm_volumes, 1, 100)
+        require_int_in_range("inconsistent_volumes", self.inconsistent_volumes, 1, 100)
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,17 +142,17 @@ class DepthEstimator:
     """The fused tip-to-surface distance from OCT readings and the slider's advance."""
 
     __slots__ = (
-        "_before_deep",
+        "_candidates",
+        "_disagreeing",
         "_filter",
         "_history",
         "_last_seen_stamp",
         "_last_travel_slider",
-        "_pending_shallow",
         "_rest_surface",
         "accepted",
         "accepted_stamp_s",
+        "candidates",
         "params",
-        "rejected",
     )
 
     def __init__(self, params: OctMonitorParams, history: int = 4096) -> None:
@@ -143,13 +168,15 @@ class DepthEstimator:
         self.accepted_stamp_s: float | None = None
         """Scan time of the newest accepted reading (None: no estimate yet)."""
         self.accepted = 0
-        self.rejected = 0
-        self._pending_shallow: float | None = None
-        self._before_deep: tuple[float, float] | None = None
-        """The estimate (x, P) before a deeper volume was believed unconfirmed."""
+        """Volumes taken: fused, or candidates for a shift."""
+        self.candidates = 0
+        """Volumes that were candidates (beyond the gate) when they came."""
+        self._candidates: list[tuple[float, float]] = []
+        """Consecutive agreeing volumes beyond the gate, as (surface, slider at scan)."""
+        self._disagreeing = 0
+        """Consecutive volumes that agreed neither with the estimate nor with a candidate."""
         self._rest_surface: float | None = None
         """The least-deformed surface estimate since insertion began (None outside it)."""
-        """The surface a rejected shallow reading put forward, awaiting confirmation."""
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -172,31 +199,35 @@ class DepthEstimator:
             return
         self._last_seen_stamp = stamp
         surface = slider_then + distance
-        kf = self._filter
         if self.accepted_stamp_s is None:
             self._anchor(surface, stamp, slider_then)
             return
         self._predict(slider_then)
+        kf = self._filter
         innovation = surface - float(kf.x[0, 0])
-        spread = math.sqrt(float(kf.P[0, 0]) + float(kf.R[0, 0]))
-        gate = max(self.params.gate_sigmas * spread, self.params.min_gate_m)
-        if innovation > gate:  # shallower than the filter allows
-            pending = self._pending_shallow
-            if pending is None or abs(surface - pending) > gate:
-                # Believing it would loosen the depth limit: wait for the next volume.
-                self.rejected += 1
-                self._pending_shallow = surface
-                return
-            self._before_deep = None
-            self._anchor(surface, stamp, slider_then)  # confirmed by the next volume
+        gate = self.params.max_error_m + self.params.gate_sigmas * math.sqrt(float(kf.P[0, 0]))
+        gate += DEPTH_ROUNDING_M  # an honest pair at the error bound lies exactly on it
+        if abs(innovation) <= gate:
+            self._candidates.clear()
+            self._disagreeing = 0
+            kf.update(np.array([[surface]]))
+            self._accept(stamp)
             return
-        if innovation < -gate:  # deeper: believed at once (the safe side), not yet confirmed
-            if self._before_deep is None:
-                self._before_deep = (float(kf.x[0, 0]), float(kf.P[0, 0]))
-            self._anchor(surface, stamp, slider_then)
+        if self._candidates:
+            last_surface, last_slider = self._candidates[-1]
+            same_side = (surface > float(kf.x[0, 0])) == (last_surface > float(kf.x[0, 0]))
+            reach = self.params.agree_m + abs(slider_then - last_slider)
+            if not (same_side and abs(surface - last_surface) <= reach):
+                self._candidates.clear()
+        if not self._candidates:
+            self._disagreeing += 1  # agrees with nothing seen so far
+        self._candidates.append((surface, slider_then))
+        self.candidates += 1
+        if len(self._candidates) >= self.params.confirm_volumes:
+            self._candidates.clear()
+            self._disagreeing = 0
+            self._anchor(surface, stamp, slider_then)  # a shift, confirmed by the vote
             return
-        self._before_deep = None  # within the gate of the estimate: confirmed
-        kf.update(np.array([[surface]]))
         self._accept(stamp)
 
     # -- the estimate ---------------------------------------------------------------------------
@@ -211,10 +242,16 @@ class DepthEstimator:
         )
 
     def predicted_distance_m(self, now_s: float) -> float | None:
-        """Distance to the surface now (negative below it), or None without a fresh estimate."""
+        """Distance to the surface now (negative below it), or None without a fresh estimate:
+        the estimate's, or a deeper candidate's while it waits for its vote (the safe side)."""
         if not self.fresh(now_s):
             return None
-        return float(self._filter.x[0, 0]) - self._history[-1][1]
+        return self._believed_surface() - self._history[-1][1]
+
+    def _believed_surface(self) -> float:
+        surface = float(self._filter.x[0, 0])
+        deeper = [s for s, _ in self._candidates if s < surface]
+        return min(deeper, default=surface)
 
     def distance_sd_m(self) -> float:
         """The estimate's standard deviation (inf before the first reading)."""
@@ -240,6 +277,7 @@ class DepthEstimator:
         distance = self.predicted_distance_m(now_s)
         if distance is None:
             return frozenset({EStopCause.OCT_STALE})
+        causes = set() if self.consistent else {EStopCause.OCT_INCONSISTENT}
         bound = self.depth_bound_m(now_s)  # a shallow anchor must not mask the limit
         # Rounding of the slider-coordinate arithmetic must not trip a step the budget allowed
         # to end exactly at the limit (1 nm: a fiftieth of an encoder count); the bound rides on
@@ -248,13 +286,18 @@ class DepthEstimator:
         if -distance > self.params.max_depth_m + DEPTH_ROUNDING_M or (
             bound is not None and bound > self.params.max_depth_m + BOUND_SLACK_M
         ):
-            return frozenset({EStopCause.OCT_DEPTH_LIMIT})
-        return frozenset()
+            causes.add(EStopCause.OCT_DEPTH_LIMIT)
+        return frozenset(causes)
 
     @property
     def confirmed(self) -> bool:
-        """No volume awaits confirmation: the estimate is one a decision can rest on."""
-        return self._before_deep is None and self._pending_shallow is None
+        """No candidate awaits its vote: the estimate is one a decision can rest on."""
+        return not self._candidates
+
+    @property
+    def consistent(self) -> bool:
+        """Fewer than ``inconsistent_volumes`` volumes in a row agreed with nothing."""
+        return self._disagreeing < self.params.inconsistent_volumes
 
     def begin_insertion(self) -> None:
         """Insertion (re)starts: the rest surface becomes the surface as it is now, unless an
@@ -263,8 +306,6 @@ class DepthEstimator:
         if self.accepted_stamp_s is None:
             return
         surface = float(self._filter.x[0, 0])
-        if self._before_deep is not None:
-            surface = self._before_deep[0]
         rest = self._rest_surface
         self._rest_surface = surface if rest is None else min(rest, surface)
 
@@ -319,7 +360,6 @@ class DepthEstimator:
         self._accept(stamp_s)
 
     def _accept(self, stamp_s: float) -> None:
-        self._pending_shallow = None
         if self._rest_surface is not None and self.confirmed:
             # Only a confirmed estimate may bring the rest surface nearer: a deep outlier would
             # poison the bound for good.

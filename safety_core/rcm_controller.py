@@ -16,7 +16,8 @@ Interpretations (the printed algorithm is ambiguous; SPEC §3):
 2. **Measured deviation is corrected, gradually.** The motion is applied to the *ideal* needle
    (measured direction, through ``x_rcm`` at the tracked lambda), i.e. the measured needle
    shifted by the d_rcm vector ``t = x_rcm - p_rcm``. Of ``t``, at most ``max_correction_m``
-   is corrected per loop; the rest shifts both targets back. So residuals (the Newton tolerance,
+   (times the Vmax reset's scale, which bounds every commanded speed) is corrected per loop;
+   the rest shifts both targets back. So residuals (the Newton tolerance,
    a lagging plant) neither accumulate, as they would under a rigid rotation of the measured
    pose (7 um over the paper's pivot on an exact plant), nor are corrected in one jump (a
    lambda that disagrees with the pose by 6 mm moves the needle by at most 10 um).
@@ -166,13 +167,20 @@ class RcmController:
         x_rcm: np.ndarray,
         lambda_ratio: float,
         loop_period_s: float,
+        speed_scale: float = 1.0,
     ) -> StepResult:
-        """One RCM step from measured joints ``q`` for the requested ``motion``. Never raises."""
+        """One RCM step from measured joints ``q`` for the requested ``motion``, asking no
+        motor for more than ``speed_scale`` of its speed limit (the online Vmax reset's
+        scale: it bounds the motor speeds commanded, the correction included). Never
+        raises."""
         params = self.params
         q_vec, x_rcm_vec = _vector(q, 5), _vector(x_rcm, 3)
         lam, dt = _real(lambda_ratio), _real(loop_period_s)
+        fraction_of_limit = _real(speed_scale)
         if (
-            q_vec is None
+            fraction_of_limit is None
+            or not 0.0 < fraction_of_limit <= 1.0
+            or q_vec is None
             or x_rcm_vec is None
             or lam is None
             or dt is None
@@ -185,6 +193,7 @@ class RcmController:
             bad_lambda = lam if lam is not None else math.nan
             return hold_result(self.model, bad_q, bad_lambda, StepOutcome.HOLD_BAD_INPUT)
         q, x_rcm = q_vec, x_rcm_vec
+        max_speeds = self._max_motor_speeds * fraction_of_limit
         tip, base = self._workspace.needle_points(q)
         e_now = rcm_line_error(x_rcm, tip, base)
         if motion.is_zero:
@@ -192,7 +201,7 @@ class RcmController:
 
         length = self.model.needle_length_m
         direction_now = (base - tip) / length
-        remainder = self._uncorrected_deviation(x_rcm, lam, tip, base)
+        remainder = self._uncorrected_deviation(x_rcm, lam, tip, base, fraction_of_limit)
         motors_now = self.model.transmission.motors_from_joints(q)
         min_cos_tilt = math.cos(params.max_step_tilt_rad)
         fraction = 1.0
@@ -238,7 +247,7 @@ class RcmController:
                         halvings=reductions,
                         target_error=solved.error,
                     )
-                move = check_move(self.model, q, solved.dq, motors_now, dt, self._max_motor_speeds)
+                move = check_move(self.model, q, solved.dq, motors_now, dt, max_speeds)
                 if move.limit is not None:
                     return hold_result(
                         self.model,
@@ -267,9 +276,7 @@ class RcmController:
                         outcome=StepOutcome.MOVED if reductions == 0 else StepOutcome.MOVED_REDUCED,
                         joint_targets=q_new,
                         motor_targets_m=motors_new,
-                        motor_speeds_m_s=(
-                            np.minimum(speeds, self._max_motor_speeds) if saturated else speeds
-                        ),
+                        motor_speeds_m_s=(np.minimum(speeds, max_speeds) if saturated else speeds),
                         lambda_ratio=new_lambda,
                         applied_fraction=fraction,
                         newton_iterations=iterations,
@@ -305,17 +312,18 @@ class RcmController:
     # -- internals ----------------------------------------------------------------------------
 
     def _uncorrected_deviation(
-        self, x_rcm: np.ndarray, lam: float, tip: np.ndarray, base: np.ndarray
+        self, x_rcm: np.ndarray, lam: float, tip: np.ndarray, base: np.ndarray, speed_scale: float
     ) -> np.ndarray:
         """The part of the measured deviation this loop leaves for later loops.
 
         The measured needle shifted by ``t = x_rcm - p_rcm`` (the d_rcm vector) is the ideal
-        needle through ``x_rcm``; this loop corrects at most ``max_correction_m`` of ``t`` and
-        returns the rest, a rigid shift of both targets.
+        needle through ``x_rcm``; this loop corrects at most ``max_correction_m`` of ``t``,
+        scaled like every commanded speed by the Vmax reset's ``speed_scale``, and returns the
+        rest, a rigid shift of both targets.
         """
         shift = x_rcm - np.array(rcm_point(lam, tip, base))
         distance = math.sqrt(float(shift @ shift))
-        limit = self.params.max_correction_m
+        limit = self.params.max_correction_m * speed_scale
         if distance <= limit:
             return np.zeros(3)
         return shift * (1.0 - limit / distance)

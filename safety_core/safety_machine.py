@@ -1,11 +1,11 @@
 """The mode and safety-level state machines, built once with ``transitions``.
 
-Two machines share one model object: the *mode* machine (idle, unconstrained, RCM, insertion),
-whose transitions are generated from :data:`safety_core.command_table.COMMAND_TABLE`, and the
-*safety-level* machine (normal, speed-limited, latched e-stop). :class:`SafetyStateMachine`
-checks each command against the table (modes, levels, guard) before firing anything, so a refused
-command changes nothing and says why. Transitions fire only on change; reading the state is an
-attribute access.
+Two machines: the *mode* machine (idle, unconstrained, RCM, insertion), whose transitions are
+generated from :data:`safety_core.command_table.COMMAND_TABLE`, and the *safety-level* machine
+(normal, speed-limited, latched e-stop). :class:`SafetyStateMachine` checks each command against
+the table (the clause for this mode, level and registration, and its guards) before firing
+anything, so a refused command changes nothing and says why. Transitions fire only on change;
+reading the state is an attribute access.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 
 from transitions import Machine
 
-from safety_core.command_table import COMMAND_TABLE, Guard
+from safety_core.command_table import COMMAND_TABLE, Guard, LevelEffect
 from safety_core.safety_states import Command, Mode, SafetyLevel
 
 LOGGER = logging.getLogger(__name__)
@@ -48,17 +48,26 @@ LEVEL_TRANSITIONS: tuple[dict[str, Any], ...] = (
 
 
 def mode_transitions() -> tuple[dict[str, Any], ...]:
-    """The mode machine's transitions, one per mode-changing command of the table."""
+    """The mode machine's transitions, one per mode-changing clause of the table. A command
+    with clauses for a registered and an unregistered x_rcm (``enable``) gets a condition on
+    each, so the machine itself picks the clause's destination."""
     order = list(Mode)
-    return tuple(
-        {
-            "trigger": command.value,
-            "source": [m.value for m in order if m in rule.source_modes],
-            "dest": rule.dest_mode.value,
-        }
-        for command, rule in COMMAND_TABLE.items()
-        if rule.dest_mode is not None
-    )
+    transitions = []
+    for command, rule in COMMAND_TABLE.items():
+        for clause in rule.clauses:
+            if clause.dest_mode is None:
+                continue
+            transition: dict[str, Any] = {
+                "trigger": command.value,
+                "source": [m.value for m in order if m in clause.modes],
+                "dest": clause.dest_mode.value,
+            }
+            if clause.registered is not None:
+                transition["conditions"] = (
+                    "x_rcm_registered" if clause.registered else "x_rcm_unregistered"
+                )
+            transitions.append(transition)
+    return tuple(transitions)
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,6 +84,14 @@ class _ModeState:
     """The model the mode machine writes its state into (and binds its triggers to)."""
 
     mode: str
+    registered = False
+    """Whether x_rcm is registered, for the transitions' conditions (set before each fire)."""
+
+    def x_rcm_registered(self) -> bool:
+        return self.registered
+
+    def x_rcm_unregistered(self) -> bool:
+        return not self.registered
 
 
 class _LevelState:
@@ -121,39 +138,53 @@ class SafetyStateMachine:
     def level(self) -> SafetyLevel:
         return SafetyLevel(self._level.level)
 
-    def check(self, command: Command, facts: Mapping[Guard, bool]) -> CommandResult:
-        """Whether ``command`` would be accepted now, without changing anything."""
+    def check(
+        self,
+        command: Command,
+        facts: Mapping[Guard, bool],
+        registered: bool = False,
+        explanations: Mapping[Guard, str] | None = None,
+    ) -> CommandResult:
+        """Whether ``command`` would be accepted now (x_rcm ``registered`` or not), without
+        changing anything. ``explanations`` say why a guard does not hold, for the reason."""
         rule = COMMAND_TABLE[command]
         mode, level = self.mode, self.level
-        if not rule.valid_in(mode, level):
-            modes = ", ".join(m.value for m in Mode if m in rule.modes)
-            levels = ", ".join(s.value for s in SafetyLevel if s in rule.levels)
-            where = f"mode {modes} at level {levels}"
-            if rule.estop_modes:
-                where += " (or " + ", ".join(m.value for m in Mode if m in rule.estop_modes)
-                where += " at estop)"
+        clause = rule.clause_for(mode, level, registered)
+        if clause is None:
+            where = " or ".join(c.where() for c in rule.clauses)
+            state = f"{mode.value} at {level.value}"
+            if any(c.registered is not None for c in rule.clauses):
+                state += " with x_rcm registered" if registered else " without x_rcm"
             return CommandResult(
-                command,
-                False,
-                f"{command.value} is valid only in {where}, not in {mode.value} at {level.value}",
+                command, False, f"{command.value} is valid only in {where}, not in {state}"
             )
-        if rule.guard is not None and not facts.get(rule.guard, False):
-            return CommandResult(
-                command, False, f"{command.value} refused: guard {rule.guard.value} does not hold"
-            )
+        for guard in clause.guards:
+            if not facts.get(guard, False):
+                why = (explanations or {}).get(guard)
+                reason = f"{command.value} refused: guard {guard.value} does not hold"
+                return CommandResult(command, False, f"{reason}: {why}" if why else reason)
         return CommandResult(command, True, "accepted")
 
-    def apply(self, command: Command, facts: Mapping[Guard, bool]) -> CommandResult:
-        """Apply ``command`` if the table allows it in the current state and its guard holds."""
-        result = self.check(command, facts)
+    def apply(
+        self,
+        command: Command,
+        facts: Mapping[Guard, bool],
+        registered: bool = False,
+        explanations: Mapping[Guard, str] | None = None,
+    ) -> CommandResult:
+        """Apply ``command`` if a clause of the table allows it in the current state and its
+        guards hold."""
+        result = self.check(command, facts, registered, explanations)
         if not result.accepted:
             return result
         rule = COMMAND_TABLE[command]
-        if rule.dest_mode is not None:
+        clause = rule.clause_for(self.mode, self.level, registered)
+        if clause is not None and clause.dest_mode is not None:
+            self._mode.registered = registered
             getattr(self._mode, command.value)()
-        elif command is Command.ESTOP:
+        elif rule.level_effect is LevelEffect.TRIP:
             self.trip()
-        elif command is Command.RESET:
+        elif rule.level_effect is LevelEffect.RESET:
             getattr(self._level, LEVEL_RESET)()
         LOGGER.info(
             "command %s accepted: mode %s, level %s",

@@ -40,6 +40,8 @@ class Command(StrEnum):
     TO_INSERTION = "to_insertion"
     ESTOP = "estop"
     RESET = "reset"
+    REBASELINE = "rebaseline"
+    """Take every encoder's current reading as its baseline (in idle, at e-stop)."""
 
 
 class EStopCause(StrEnum):
@@ -55,9 +57,15 @@ class EStopCause(StrEnum):
     """A jump faster than any motor can move, or a reading outside the motor's stroke."""
     MOTION_INCONSISTENT = "motion_inconsistent"
     """Measured motion disagrees with commanded motion beyond a distance for a latency."""
+    FOLLOWING_ERROR = "following_error"
+    """A motor does not follow its commands, or its errors move the needle's guarded point
+    (the RCM point, or the tip) further than the hazard allows."""
     LOOP_OVERRUN = "loop_overrun"
     IK_FAILURE_STREAK = "ik_failure_streak"
     OCT_STALE = "oct_stale"
+    OCT_INCONSISTENT = "oct_inconsistent"
+    """Volumes in a row disagree with the depth estimate and with each other: the surface moves
+    (breathing, the patient) or the OCT fails faster than the depth can be tracked."""
     OCT_DEPTH_LIMIT = "oct_depth_limit"
     OPERATOR = "operator"
     CLOCK_INVALID = "clock_invalid"

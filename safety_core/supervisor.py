@@ -6,12 +6,14 @@ command) and returns a :class:`LoopRecord`: the motor command (targets and speed
 everything that decided it (mode, safety level, d_rcm, Vmax, causes, reasons). Each loop:
 
 1. **Monitors** on the measurements: encoder plausibility, motion consistency (Kalman filter),
-   the loop watchdog and the loop clock, d_rcm against ``eps`` (when registered) and, in
-   insertion (including the loop that enters it), the predicted OCT depth.
-   Any cause present trips the latched e-stop *in this loop*; causes are logged on their rising
-   edge only.
+   following errors sized by the hazard, the loop watchdog and the loop clock, d_rcm against
+   ``eps`` (when registered) and, in insertion (including the loop that enters it), the
+   predicted OCT depth. Any cause present trips the latched e-stop *in this loop*; causes are
+   logged on their rising edge only.
 2. **Command**: checked against the command-validity table with this loop's guard facts; a
-   refused command changes nothing and the record says why.
+   refused command changes nothing and the record says why. A latched cause clears only when
+   its measured condition holds (:mod:`safety_core.cause_clearing`): ``reset`` waits for every
+   latched cause, whatever mode changes, ``disable`` or registrations came between.
 3. **Vmax reset** from d_rcm (lowered in the same loop it crosses ``kappa * eps``), which also
    moves the safety level between normal and speed-limited.
 4. **Motion** for the mode, unless in e-stop or idle: shaping (eq. 11-12), then free motion,
@@ -21,7 +23,10 @@ everything that decided it (mode, safety level, d_rcm, Vmax, causes, reasons). E
    e-stop instead of an exception: :meth:`step` never raises.
 
 In e-stop and idle the command is a hold: the last targets at zero speed (stick-slip motors hold
-position unpowered). In insertion, motors 1-4 keep the targets latched on entry, exactly.
+position unpowered). In insertion, motors 1-4 keep the targets latched on entry, exactly. x_rcm,
+once registered, is kept until the needle is measured out of the eye and ``to_unconstrained``
+forgets it: powering down with the needle in the eye keeps it, and ``enable`` then resumes RCM
+motion about it.
 """
 
 from __future__ import annotations
@@ -33,9 +38,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from safety_core.cause_clearing import ClearingFacts, explain_waiting, waiting_causes
 from safety_core.command_table import Guard
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
 from safety_core.encoder_monitor import EncoderMonitor, EncoderMonitorParams, EncoderReading
+from safety_core.following_error import (
+    FollowingErrorMonitor,
+    FollowingErrorParams,
+    lateral_sensitivity,
+)
 from safety_core.free_motion import FreeMotionController
 from safety_core.input_shaping import (
     AXIS_COUNT,
@@ -72,12 +83,13 @@ class SupervisorParams:
     deviation: DeviationSafetyParams = field(default_factory=DeviationSafetyParams)
     encoders: EncoderMonitorParams = field(default_factory=EncoderMonitorParams)
     motion: MotionConsistencyParams = field(default_factory=MotionConsistencyParams)
+    following: FollowingErrorParams = field(default_factory=FollowingErrorParams)
     watchdog: WatchdogParams = field(default_factory=WatchdogParams)
     oct: OctMonitorParams = field(default_factory=OctMonitorParams)
     ik_failure_streak: int = 5
     """Consecutive loops in which Algorithm 1 could not find a step that trip the e-stop."""
     out_of_eye_depth_m: float = 50.0e-6
-    """A tip at most this far inside the trocar counts as out of the eye."""
+    """A tip measured at most this far past x_rcm along the needle counts as out of the eye."""
     registration_lambda: float = 1.0
     """The needle point ``register`` takes as x_rcm: 1 is the tip, as in surgery (SPEC §2).
     The paper's bench pivots (Figs. 9-10) registered points further up the needle."""
@@ -90,10 +102,12 @@ class SupervisorParams:
 
     @classmethod
     def reference_configuration(cls) -> SupervisorParams:
-        """The paper's reference: no step-size decrease, no Vmax reset, no d_rcm e-stop."""
+        """The paper's reference: no step-size decrease, no Vmax reset, no d_rcm e-stop (nor
+        the following-error budget at the RCM point, a deviation stop in all but name)."""
         return cls(
             controller=RcmControllerParams.reference_method(),
             deviation=DeviationSafetyParams.reference_configuration(),
+            following=FollowingErrorParams(guard_point=False),
         )
 
 
@@ -148,7 +162,7 @@ class LoopRecord:
     present_causes: frozenset[EStopCause]
     """E-stop causes detected this loop."""
     active_causes: frozenset[EStopCause]
-    """Causes latched since the e-stop tripped (empty outside e-stop)."""
+    """Causes latched since the e-stop tripped and not yet reset (empty outside e-stop)."""
     new_causes: frozenset[EStopCause]
     """Causes on their rising edge this loop (each logged once)."""
     max_innovation_m: float
@@ -166,6 +180,9 @@ class LoopRecord:
     NaN outside insertion or without a fresh estimate)."""
     oct_confirmed: bool = True
     """No OCT volume awaits confirmation (see :class:`~safety_core.oct_monitor.DepthEstimator`)."""
+    following_error_m: float = 0.0
+    """The guarded point's accumulated uncommanded lateral motion (the following-error
+    monitor's budget use)."""
 
     @property
     def registered(self) -> bool:
@@ -175,7 +192,19 @@ class LoopRecord:
 class _Monitors:
     """What the monitors found this loop (a scratch record, not kept across loops)."""
 
-    __slots__ = ("base", "d_rcm", "e_rcm", "motors", "new", "present", "q", "registered", "tip")
+    __slots__ = (
+        "base",
+        "d_rcm",
+        "e_rcm",
+        "jacobian",
+        "motors",
+        "new",
+        "present",
+        "q",
+        "readable",
+        "registered",
+        "tip",
+    )
 
     def __init__(self) -> None:
         self.present: set[EStopCause] = set()
@@ -184,9 +213,25 @@ class _Monitors:
         self.q: np.ndarray | None = None
         self.tip: np.ndarray | None = None
         self.base: np.ndarray | None = None
+        self.jacobian: np.ndarray | None = None
         self.d_rcm = math.nan
         self.e_rcm = math.nan
         self.registered = False
+        self.readable = False
+        """Every encoder reading present, finite, fresh and within its stroke."""
+
+
+class _GoodLoops:
+    """Consecutive loops each monitor found nothing: what the clearing conditions count."""
+
+    __slots__ = ("clock", "consistent", "encoders", "following", "readable")
+
+    def __init__(self) -> None:
+        self.encoders = self.consistent = self.following = self.clock = self.readable = 0
+
+    @staticmethod
+    def count(previous: int, good: bool) -> int:
+        return previous + 1 if good else 0
 
 
 class SafetySupervisor:
@@ -202,6 +247,7 @@ class SafetySupervisor:
         self._workspace = model.create_workspace()
         self._encoders = EncoderMonitor(model, p.encoders)
         self._consistency = MotionConsistencyMonitor(p.motion)
+        self._following = FollowingErrorMonitor(p.following)
         self._watchdog = LoopWatchdog(p.watchdog)
         self._depth = DepthEstimator(p.oct)
         self._x_rcm: np.ndarray | None = None
@@ -215,10 +261,14 @@ class SafetySupervisor:
         self._latched: np.ndarray | None = None
         self._entry_lambda = 1.0
         """Lambda when insertion began: insertion's lambda follows the slider's target from it."""
-        self._active: set[EStopCause] = set()
+        self._latched_causes: dict[EStopCause, float] = {}
+        """Each cause latched since the e-stop tripped, with the time of its last rising edge."""
         self._present_before: frozenset[EStopCause] = frozenset()
+        self._good = _GoodLoops()
+        self._reregistered_at: float | None = None
         self._ik_streak = 0
         self._last_now: float | None = None
+        self._readings: object = None
 
     # -- the loop -------------------------------------------------------------------------------
 
@@ -236,7 +286,7 @@ class SafetySupervisor:
         now = math.nan if now is None else now
         seen = self._monitor(loop, now)
         if seen.present:
-            self._trip(seen.present)
+            self._trip(seen.present, now)
 
         mode_before = self.machine.mode
         command_result = self._command(loop, now, seen)
@@ -246,7 +296,7 @@ class SafetySupervisor:
             depth_causes = self._depth.insertion_causes(now)
             if depth_causes:
                 seen.present |= depth_causes
-                self._trip(seen.present)
+                self._trip(seen.present, now)
         seen.new |= seen.present - self._present_before
 
         # Unregistered, nothing to deviate from; registered with invalid encoders, d_rcm is NaN
@@ -272,7 +322,10 @@ class SafetySupervisor:
             self._speeds = np.zeros(5)
             seen.present.add(EStopCause.COMMAND_NON_FINITE)
             seen.new.add(EStopCause.COMMAND_NON_FINITE)
-            self._trip(seen.present)
+            self._trip(seen.present, now)
+        self._good.readable = _GoodLoops.count(
+            self._good.readable, EStopCause.COMMAND_NON_FINITE not in seen.present
+        )
 
         for cause in sorted(seen.new):
             LOGGER.warning("e-stop cause %s at t=%.3f s", cause.value, now)
@@ -288,27 +341,49 @@ class SafetySupervisor:
     def _monitor(self, loop: LoopInput, now: float) -> _Monitors:
         p = self.params
         seen = _Monitors()
+        good = self._good
         loop_time = finite_real(loop.loop_time_s)
-        if math.isnan(now) or not self._clock_consistent(now, loop_time):
+        clock_period = self._clock_period(now)
+        clock_good = not math.isnan(now) and self._clock_consistent(clock_period, loop_time)
+        good.clock = _GoodLoops.count(good.clock, clock_good)
+        if not clock_good:
             seen.present.add(EStopCause.CLOCK_INVALID)
         if not math.isnan(now):
             self._last_now = now
 
+        self._readings = loop.encoders
+        seen.readable = self._encoders.readable(loop.encoders, now)
         encoders = self._encoders.check(loop.encoders, now, self._speeds)
         seen.present |= encoders.causes
         seen.motors = encoders.positions_m
+        good.encoders = _GoodLoops.count(good.encoders, encoders.valid)
         if seen.motors is not None:
             seen.q = self.model.transmission.joints_from_motors(seen.motors)
-            seen.tip, seen.base = self._workspace.needle_points(seen.q)
+            seen.tip, seen.base, seen.jacobian = self._workspace.needle_points_and_jacobian(seen.q)
             elapsed = loop_time if loop_time is not None and loop_time > 0.0 else p.loop_period_s
             reach = self._speeds * elapsed
             expected = np.clip(self._targets - self._command_origin, -reach, reach)
-            if self._consistency.update(seen.motors, expected, elapsed).tripped:
+            consistency = self._consistency.update(seen.motors, expected, elapsed)
+            if consistency.tripped:
                 seen.present.add(EStopCause.MOTION_INCONSISTENT)
+            good.consistent = _GoodLoops.count(
+                good.consistent,
+                not consistency.tripped
+                and self._consistency.worst_innovation_m <= p.motion.innovation_limit_m,
+            )
+            following = self._following.update(seen.motors, expected, *self._guarded_point(seen))
+            if following.tripped:
+                seen.present.add(EStopCause.FOLLOWING_ERROR)
+            good.following = _GoodLoops.count(
+                good.following, following.following and not following.tripped
+            )
             if not math.isnan(now):
                 self._depth.record_slider(now, float(seen.motors[4]))
+        else:
+            self._following.skip()
+            good.consistent = good.following = 0
         self._depth.observe(loop.oct, now)
-        if self._watchdog.check(loop.loop_time_s):
+        if self._watchdog.check(loop.loop_time_s, clock_period):
             seen.present.add(EStopCause.LOOP_OVERRUN)
 
         seen.registered = self._x_rcm is not None
@@ -321,15 +396,40 @@ class SafetySupervisor:
             seen.present |= self._depth.insertion_causes(now)
         return seen
 
-    def _clock_consistent(self, now: float, loop_time: float | None) -> bool:
+    def _guarded_point(self, seen: _Monitors) -> tuple[np.ndarray, float]:
+        """The point the following-error budget guards, as its lateral motion per metre of
+        each motor, and its budget: the RCM point against eps once registered, the tip in
+        insertion (against the retina's lateral tolerance) and in free motion."""
+        p = self.params
+        assert seen.jacobian is not None and seen.motors is not None
+        assert seen.tip is not None and seen.base is not None
+        joint_jacobian = self.model.transmission.joint_jacobian(seen.motors)
+        axis = (seen.base - seen.tip) / np.linalg.norm(seen.base - seen.tip)
+        tip_jacobian, base_jacobian = seen.jacobian[:3], seen.jacobian[3:]
+        budget = p.following.budget_fraction * p.deviation.tolerance_m
+        if self.machine.mode is Mode.INSERTION:
+            point, budget = tip_jacobian, p.following.insertion_budget_m
+        elif self._x_rcm is not None:
+            lam = self._lambda
+            point = lam * tip_jacobian + (1.0 - lam) * base_jacobian
+        else:
+            point = tip_jacobian
+        return lateral_sensitivity(point, joint_jacobian, axis), budget
+
+    def _clock_period(self, now: float) -> float | None:
+        """The period the loop's own clock measured since the previous loop (None: none yet)."""
+        if self._last_now is None or math.isnan(now):
+            return None
+        return now - self._last_now
+
+    def _clock_consistent(self, clock_period: float | None, loop_time: float | None) -> bool:
         """The loop clock must advance, and by about the measured loop time."""
-        if self._last_now is None:
+        if clock_period is None:
             return True
-        elapsed = now - self._last_now
-        if elapsed <= 0.0:
+        if clock_period <= 0.0:
             return False
         tolerance = 0.5 * self.params.loop_period_s
-        return loop_time is None or abs(elapsed - loop_time) <= tolerance
+        return loop_time is None or abs(clock_period - loop_time) <= tolerance
 
     def _command(self, loop: LoopInput, now: float, seen: _Monitors) -> CommandResult | None:
         command = _as_command(loop.command)
@@ -340,11 +440,11 @@ class SafetySupervisor:
             return None
         result = self._apply_command(command, loop, now, seen)
         if result.accepted and command is Command.ESTOP:
-            if EStopCause.OPERATOR not in self._active:
+            if EStopCause.OPERATOR not in self._latched_causes:
                 seen.new.add(EStopCause.OPERATOR)
-            self._active.add(EStopCause.OPERATOR)
+            self._latched_causes.setdefault(EStopCause.OPERATOR, now)
         if result.accepted and command is Command.REGISTER:
-            # x_rcm is the measured tip: no deviation by definition.
+            # x_rcm is the measured needle's point: no deviation by definition.
             seen.registered, seen.d_rcm, seen.e_rcm = True, 0.0, 0.0
         return result
 
@@ -368,7 +468,7 @@ class SafetySupervisor:
             if self._ik_streak >= p.ik_failure_streak:
                 seen.present.add(EStopCause.IK_FAILURE_STREAK)
                 seen.new.add(EStopCause.IK_FAILURE_STREAK)
-                self._trip(seen.present)
+                self._trip(seen.present, now)
                 self._speeds = np.zeros(5)
         else:
             self._ik_streak = 0
@@ -389,6 +489,7 @@ class SafetySupervisor:
         level = self.machine.level
         distance = self._depth.predicted_distance_m(now)
         bound = self._depth.depth_bound_m(now)
+        latched = frozenset(self._latched_causes) if level is SafetyLevel.ESTOP else frozenset()
         return LoopRecord(
             time_s=now,
             mode=self.machine.mode,
@@ -407,7 +508,7 @@ class SafetySupervisor:
             step_fraction=fraction,
             command_result=command_result,
             present_causes=frozenset(seen.present),
-            active_causes=frozenset(self._active) if level is SafetyLevel.ESTOP else frozenset(),
+            active_causes=latched,
             new_causes=frozenset(seen.new),
             max_innovation_m=self._consistency.worst_innovation_m,
             command=MotorCommand(self._targets.copy(), self._speeds.copy()),
@@ -419,6 +520,7 @@ class SafetySupervisor:
             ),
             oct_confirmed=self._depth.confirmed,
             oct_depth_bound_m=math.nan if bound is None else bound,
+            following_error_m=self._following.accumulated_m,
         )
 
     def _failsafe_record(self, loop: object) -> LoopRecord:
@@ -426,21 +528,29 @@ class SafetySupervisor:
         self._shaped = _ZEROS
         if not np.isfinite(self._targets).all():
             self._targets = self._fallback_targets(None)
+        now = finite_real(getattr(loop, "time_s", None))
+        now = math.nan if now is None else now
         new = (
-            set() if EStopCause.INPUT_UNREADABLE in self._active else {EStopCause.INPUT_UNREADABLE}
+            set()
+            if EStopCause.INPUT_UNREADABLE in self._latched_causes
+            else {EStopCause.INPUT_UNREADABLE}
         )
-        self._trip({EStopCause.INPUT_UNREADABLE})
+        self._good.readable = 0
+        self._following.skip()
+        self._trip({EStopCause.INPUT_UNREADABLE}, now)
         self._present_before = frozenset({EStopCause.INPUT_UNREADABLE})
         seen = _Monitors()
         seen.present = {EStopCause.INPUT_UNREADABLE}
         seen.new = new
-        now = finite_real(getattr(loop, "time_s", None))
-        return self._record(math.nan if now is None else now, seen, _ZEROS, None, None, 0.0, None)
+        return self._record(now, seen, _ZEROS, None, None, 0.0, None)
 
     # -- internals ------------------------------------------------------------------------------
 
-    def _trip(self, causes: set[EStopCause]) -> None:
-        self._active |= causes
+    def _trip(self, causes: set[EStopCause], now: float) -> None:
+        """Latch ``causes``; a cause on its rising edge (re)starts its clearing condition."""
+        for cause in causes:
+            if cause not in self._present_before or cause not in self._latched_causes:
+                self._latched_causes[cause] = now
         self.machine.trip()
 
     def _fallback_targets(self, motors: np.ndarray | None) -> np.ndarray:
@@ -448,22 +558,76 @@ class SafetySupervisor:
             return motors.copy()
         return self.model.transmission.motors_from_joints(self.model.home_q)
 
+    def _needle_out_of_eye(self, seen: _Monitors) -> bool:
+        """The measured tip at most ``out_of_eye_depth_m`` past x_rcm along the needle."""
+        if self._x_rcm is None:
+            return True
+        if seen.tip is None or seen.base is None:
+            return False
+        inward = (seen.tip - seen.base) / np.linalg.norm(seen.tip - seen.base)
+        depth = float((seen.tip - self._x_rcm) @ inward)
+        return depth <= self.params.out_of_eye_depth_m
+
+    def _clearing_facts(self, now: float, seen: _Monitors) -> ClearingFacts:
+        distance = self._depth.predicted_distance_m(now)
+        return ClearingFacts(
+            encoders_good_loops=self._good.encoders,
+            consistent_loops=self._good.consistent,
+            following_loops=self._good.following,
+            on_time_loops=self._watchdog.on_time_loops,
+            clock_good_loops=self._good.clock,
+            readable_loops=self._good.readable,
+            needle_out_of_eye=self._needle_out_of_eye(seen),
+            reregistered_at_s=self._reregistered_at,
+            solver_finds_a_step=(
+                EStopCause.IK_FAILURE_STREAK in self._latched_causes and self._probe_solver(seen)
+            ),
+            oct_fresh=self._depth.fresh(now),
+            oct_consistent=self._depth.consistent,
+            oct_tip_above_retina=(
+                distance is not None and distance >= 0.0 and self._depth.confirmed
+            ),
+        )
+
+    def _probe_solver(self, seen: _Monitors) -> bool:
+        """Whether Algorithm 1 (or free motion, unregistered) finds a small step from the
+        measured pose; the step is not commanded."""
+        if seen.q is None:
+            return False
+        dt = self.params.loop_period_s
+        probe = NeedleMotion((0.0, 0.0, 0.0), (0.0, 1.0e-4, 0.0))
+        if self._x_rcm is None:
+            return self._free.step(seen.q, probe, dt).moved
+        return self._rcm.step(seen.q, probe, self._x_rcm, self._lambda, dt).moved
+
+    def _reset_guard(self, now: float, seen: _Monitors) -> tuple[bool, str]:
+        """Whether every latched cause has cleared (and none is present), and if not, why."""
+        waiting = set(waiting_causes(self._latched_causes, self._clearing_facts(now, seen))) | (
+            seen.present - {EStopCause.OPERATOR}
+        )
+        if not waiting:
+            return True, ""
+        return False, explain_waiting(tuple(sorted(waiting)))
+
     def _apply_command(
         self, command: Command, loop: LoopInput, now: float, seen: _Monitors
     ) -> CommandResult:
         p = self.params
-        depth_inside = (1.0 - self._lambda) * self.model.needle_length_m
         facts = {
             Guard.ENCODERS_VALID: seen.motors is not None,
+            Guard.ENCODERS_READABLE: seen.readable,
             Guard.TIP_NEAR_RETINA: self._depth.tip_near_retina(now),
-            Guard.NEEDLE_OUT_OF_EYE: (
-                self._x_rcm is not None and depth_inside <= p.out_of_eye_depth_m
-            ),
-            # A reset also waits for the commanded and measured motion to agree again.
-            Guard.CAUSES_CLEARED: not (seen.present - {EStopCause.OPERATOR})
-            and self._consistency.worst_innovation_m <= p.motion.innovation_limit_m,
+            Guard.NEEDLE_OUT_OF_EYE: self._x_rcm is not None and self._needle_out_of_eye(seen),
+            Guard.CAUSES_CLEARED: False,
         }
-        result = self.machine.apply(command, facts)
+        explanations: dict[Guard, str] = {}
+        if command is Command.RESET:
+            cleared, why = self._reset_guard(now, seen)
+            facts[Guard.CAUSES_CLEARED] = cleared
+            explanations[Guard.CAUSES_CLEARED] = why
+        registered = self._x_rcm is not None
+        level_before = self.machine.level
+        result = self.machine.apply(command, facts, registered, explanations)
         if not result.accepted:
             LOGGER.info("command refused: %s", result.reason)
             return result
@@ -471,24 +635,41 @@ class SafetySupervisor:
         if command is Command.ENABLE and motors is not None:
             self._targets = motors.copy()
         elif command is Command.REGISTER and tip is not None:
-            lam = p.registration_lambda
-            self._x_rcm = np.array(rcm_point(lam, tip, seen.base))
-            self._lambda = lam
-        elif command in (Command.TO_UNCONSTRAINED, Command.DISABLE):
+            if level_before is SafetyLevel.ESTOP:
+                # Re-registration at the current pose, at the tracked lambda.
+                self._x_rcm = np.array(rcm_point(self._lambda, tip, seen.base))
+                self._reregistered_at = now
+            else:
+                lam = p.registration_lambda
+                self._x_rcm = np.array(rcm_point(lam, tip, seen.base))
+                self._lambda = lam
+        elif command is Command.TO_UNCONSTRAINED:
             self._x_rcm = None
             self._lambda = 1.0
             self._latched = None
             self._depth.end_insertions()
+        elif command is Command.DISABLE:
+            self._latched = None
         elif command is Command.TO_INSERTION:
             self._latched = self._targets.copy()
             self._entry_lambda = self._lambda
             self._depth.begin_insertion()
         elif command is Command.TO_RCM:
             self._latched = None
+        elif command is Command.REBASELINE:
+            readings = self._readings
+            assert isinstance(readings, Sequence)
+            baseline = self._encoders.rebaseline(readings, now)  # type: ignore[arg-type]
+            self._consistency.reset(baseline)
+            self._command_origin = baseline
+            self._targets = baseline.copy()
+            self._following.reset()
+            self._good.encoders = self._good.consistent = self._good.following = 0
         elif command is Command.RESET:
-            self._active.clear()
+            self._latched_causes.clear()
             self._ik_streak = 0
             self._watchdog.reset()
+            self._following.reset()
             if motors is not None:
                 self._consistency.reset(motors)
         return result
@@ -503,11 +684,12 @@ class SafetySupervisor:
         depth_budget_m: float,
     ) -> tuple[StepOutcome, float]:
         dt = self.params.loop_period_s
+        scale = self._vmax_scale
         motion = NeedleMotion.from_speeds(speeds, dt)
         if mode is Mode.UNCONSTRAINED:
-            result = self._free.step(q, motion, dt)
+            result = self._free.step(q, motion, dt, scale)
         elif mode is Mode.RCM:
-            result = self._rcm.step(q, motion, self._x_rcm, self._lambda, dt)
+            result = self._rcm.step(q, motion, self._x_rcm, self._lambda, dt, scale)
         else:
             inward = (tip - base) / self.model.needle_length_m
             advance = float(np.dot(speeds[:3], inward)) * dt
@@ -521,6 +703,7 @@ class SafetySupervisor:
                 dt,
                 self.params.controller,
                 max_advance_m=depth_budget_m,
+                speed_scale=scale,
             )
         if result.moved:
             self._targets = result.motor_targets_m

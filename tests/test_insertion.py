@@ -171,6 +171,9 @@ def test_the_workflow_calibrates_then_steps_20_um_with_a_volume_after_each(
     calibration = InsertionWorkflowParams().calibration_volumes
     assert np.all(np.abs(advances[:calibration]) < 1e-7), "the slider waits for five volumes"
     steps = np.diff(advances[calibration - 1 :])
+    # A volume that the vote has not confirmed yet (a candidate) is followed by another one at
+    # the same place before the next step.
+    steps = steps[np.abs(steps) > 1e-7]
     assert len(steps) >= 10
     assert np.all(np.abs(steps - STEP_M) < 1.5e-6), steps * 1e6
     trace = result.trace

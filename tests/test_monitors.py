@@ -289,19 +289,40 @@ def test_slow_drift_while_holding_is_caught() -> None:
     assert loops * 0.3e-3 * DT <= 20e-6 + 2 * 0.3e-3 * DT  # the tolerance plus two loops
 
 
-def test_a_shallow_reading_is_believed_only_when_the_next_volume_confirms_it() -> None:
-    """Tissue pressed by the tip moves with it: two volumes agreeing on a shallower surface are
-    believed; an outlier that the next volume contradicts is not."""
+def test_a_shallow_shift_is_believed_only_when_three_volumes_agree() -> None:
+    """Tissue pressed by the tip moves with it: three volumes agreeing on a shallower surface
+    are believed; outliers that disagree with each other, or two that agree, are not."""
     estimator = _estimator([(0.0, 0.010)])
     estimator.observe(OctReading(0.1e-3, 0.0), 0.5)
-    for time_s, distance in ((3.0, 0.16e-3), (6.0, 0.22e-3)):
+    for time_s, distance in ((3.0, 0.16e-3), (6.0, 0.22e-3), (9.0, 0.221e-3)):
         estimator.record_slider(time_s + 0.5, 0.010)
         estimator.observe(OctReading(distance, time_s), time_s + 0.5)
-    assert estimator.predicted_distance_m(6.5) == pytest.approx(0.1e-3), "two different outliers"
-    estimator.record_slider(9.5, 0.010)
-    estimator.observe(OctReading(0.221e-3, 9.0), 9.5)
-    assert estimator.predicted_distance_m(9.5) == pytest.approx(0.221e-3), "confirmed"
-    assert estimator.rejected == 2
+        assert estimator.predicted_distance_m(time_s + 0.5) == pytest.approx(0.1e-3)
+        assert not estimator.confirmed
+    estimator.record_slider(12.5, 0.010)
+    estimator.observe(OctReading(0.219e-3, 12.0), 12.5)
+    assert estimator.predicted_distance_m(12.5) == pytest.approx(0.219e-3), "confirmed"
+    assert estimator.confirmed
+    assert estimator.candidates == 4
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_two_agreeing_outliers_do_not_confirm_a_depth(sign: float) -> None:
+    """Issue 11: two same-sign outliers within the gate of each other confirmed each other (and
+    an insertion ended 'done' 29 um short). Two are only candidates; the next honest volume
+    ends them, and the estimate is where the honest volumes put it."""
+    estimator = _estimator([(0.0, 0.010)])
+    for index in range(5):
+        estimator.observe(OctReading(-80e-6, 3.0 * index), 3.0 * index + 0.1)
+    for index, outlier in enumerate((35e-6, 42e-6)):
+        now = 15.0 + 3.0 * index
+        estimator.record_slider(now, 0.010)
+        estimator.observe(OctReading(-80e-6 + sign * outlier, now), now + 0.1)
+        assert not estimator.confirmed
+    estimator.record_slider(21.0, 0.010)
+    estimator.observe(OctReading(-81e-6, 21.0), 21.1)
+    assert estimator.confirmed
+    assert estimator.predicted_distance_m(21.1) == pytest.approx(-80e-6, abs=2e-6)
 
 
 def test_the_depth_budget_counts_the_deformation_a_pressing_tip_stores() -> None:
@@ -314,15 +335,15 @@ def test_the_depth_budget_counts_the_deformation_a_pressing_tip_stores() -> None
     for index, slider in enumerate((0.01005, 0.01010, 0.01015)):
         now = 3.0 * (index + 1)
         estimator.record_slider(now, slider)
-        for repeat in (0.0, 0.1):  # each pressed surface confirmed by a second volume
+        for repeat in (0.0, 0.1, 0.2):  # each pressed surface confirmed by the vote
             estimator.observe(OctReading(0.0, now + repeat), now + repeat + 0.05)
-    assert estimator.predicted_distance_m(9.2) == pytest.approx(0.0, abs=1e-9)
+    assert estimator.predicted_distance_m(9.3) == pytest.approx(0.0, abs=1e-9)
     # 0.15 mm of advance, 0.05 mm of it to the surface: 0.1 mm pressed into the tissue.
-    assert estimator.depth_bound_m(9.2) == pytest.approx(0.1e-3)
-    assert estimator.depth_budget_m(9.2) == pytest.approx(0.1e-3)
+    assert estimator.depth_bound_m(9.3) == pytest.approx(0.1e-3)
+    assert estimator.depth_budget_m(9.3) == pytest.approx(0.1e-3)
 
 
-def test_a_deep_outlier_is_believed_at_once_and_undone_by_two_agreeing_volumes() -> None:
+def test_a_deep_outlier_is_believed_at_once_and_undone_by_an_agreeing_volume() -> None:
     estimator = _estimator([(0.0, 0.010)])
     estimator.observe(OctReading(0.2e-3, 0.0), 0.5)
     estimator.begin_insertion()
@@ -332,13 +353,22 @@ def test_a_deep_outlier_is_believed_at_once_and_undone_by_two_agreeing_volumes()
     assert not estimator.confirmed
     assert estimator.depth_bound_m(3.1) == pytest.approx(-0.2e-3), "the bound is not poisoned"
     estimator.record_slider(6.0, 0.010)
-    estimator.observe(OctReading(0.201e-3, 6.0), 6.1)  # shallower: one volume is not enough
-    assert not estimator.confirmed
-    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.05e-3)
-    estimator.record_slider(9.0, 0.010)
-    estimator.observe(OctReading(0.199e-3, 9.0), 9.1)  # a second agrees: believed
+    estimator.observe(OctReading(0.201e-3, 6.0), 6.1)  # agrees with the estimate: outlier undone
     assert estimator.confirmed
-    assert estimator.predicted_distance_m(9.1) == pytest.approx(0.199e-3, abs=1e-6)
+    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.2e-3, abs=2e-6)
+
+
+def test_a_deep_shift_is_confirmed_by_three_agreeing_volumes() -> None:
+    """Puncture: the surface springs back and the tip is suddenly deeper, in every volume."""
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.0, 0.0), 0.5)
+    for index, distance in enumerate((-60e-6, -62e-6, -59e-6)):
+        now = 3.0 * (index + 1)
+        estimator.record_slider(now, 0.010)
+        estimator.observe(OctReading(distance, now), now + 0.1)
+        assert estimator.predicted_distance_m(now + 0.1) <= distance + 1e-12, "believed at once"
+        assert estimator.confirmed is (index == 2)
+    assert estimator.predicted_distance_m(9.1) == pytest.approx(-59e-6)
 
 
 def test_the_depth_limit_trips_on_the_bound_when_a_shallow_anchor_would_mask_it() -> None:
@@ -348,12 +378,12 @@ def test_the_depth_limit_trips_on_the_bound_when_a_shallow_anchor_would_mask_it(
     estimator.observe(OctReading(0.0, 0.0), 0.5)
     estimator.begin_insertion()
     estimator.record_slider(3.0, 0.01021)
-    for stamp in (3.0, 6.0):
+    for stamp in (3.0, 6.0, 9.0):
         estimator.observe(OctReading(0.3e-3, stamp), stamp + 0.1)
-    assert estimator.predicted_distance_m(6.1) == pytest.approx(0.3e-3)
-    assert estimator.insertion_causes(6.1) == {EStopCause.OCT_DEPTH_LIMIT}
-    estimator.record_slider(6.2, 0.010201)  # 201 um: within the measured slider's slack
-    assert estimator.insertion_causes(6.3) == frozenset()
+    assert estimator.predicted_distance_m(9.1) == pytest.approx(0.3e-3)
+    assert estimator.insertion_causes(9.1) == {EStopCause.OCT_DEPTH_LIMIT}
+    estimator.record_slider(9.2, 0.010201)  # 201 um: within the measured slider's slack
+    assert estimator.insertion_causes(9.3) == frozenset()
 
 
 def test_reentering_insertion_never_widens_the_depth_bound() -> None:
@@ -365,11 +395,30 @@ def test_reentering_insertion_never_widens_the_depth_bound() -> None:
     for index, slider in enumerate((0.01005, 0.01010)):
         now = 3.0 * (index + 1)
         estimator.record_slider(now, slider)
-        for repeat in (0.0, 0.1):
+        for repeat in (0.0, 0.1, 0.2):
             estimator.observe(OctReading(0.0, now + repeat), now + repeat + 0.05)
-    pressed = estimator.depth_bound_m(6.2)
+    pressed = estimator.depth_bound_m(6.3)
     estimator.begin_insertion()
-    assert estimator.depth_bound_m(6.2) == pytest.approx(pressed) == pytest.approx(0.1e-3)
+    assert estimator.depth_bound_m(6.3) == pytest.approx(pressed) == pytest.approx(0.1e-3)
     estimator.end_insertions()
     estimator.begin_insertion()
-    assert estimator.depth_bound_m(6.2) == pytest.approx(0.0, abs=1e-12), "a new session"
+    assert estimator.depth_bound_m(6.3) == pytest.approx(0.0, abs=1e-12), "a new session"
+
+
+def test_volumes_that_agree_with_nothing_make_the_depth_untrackable() -> None:
+    """A surface breathing by +-80 um between volumes: three volumes in a row that disagree
+    with the estimate and with each other are an e-stop cause in insertion, until a volume
+    agrees with the estimate again."""
+    estimator = _estimator([(0.0, 0.010)])
+    for index in range(5):
+        estimator.observe(OctReading(0.2e-3, 3.0 * index), 3.0 * index + 0.1)
+    for index, offset in enumerate((80e-6, -80e-6, 75e-6)):
+        now = 15.0 + 3.0 * index
+        estimator.record_slider(now, 0.010)
+        estimator.observe(OctReading(0.2e-3 + offset, now), now + 0.1)
+        assert estimator.consistent is (index < 2)
+    assert EStopCause.OCT_INCONSISTENT in estimator.insertion_causes(21.2)
+    estimator.record_slider(24.0, 0.010)
+    estimator.observe(OctReading(0.201e-3, 24.0), 24.1)
+    assert estimator.consistent
+    assert estimator.insertion_causes(24.2) == frozenset()

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from safety_core.encoder_monitor import EncoderReading
-from safety_core.motion_consistency import MotionConsistencyParams
+from safety_core.input_shaping import ShapingReason, SpeedLimits, shape_master_input
 from safety_core.needle_motion import StepOutcome
 from safety_core.oct_monitor import OctReading
 from safety_core.rcm_controller import RcmControllerParams
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
 from safety_core.supervisor import LoopInput, LoopRecord, SupervisorParams
-from tests.exact_plant import DT, NOMINAL, Bench, Readings
+from tests.exact_plant import BLIND_MOTION, DT, NOMINAL, Bench, Readings
 
 PIVOT = (0.0, 0.0, 0.0, 0.0, math.radians(12.0))
 
@@ -72,7 +72,8 @@ def test_refused_command_changes_nothing_and_says_why() -> None:
     record = bench.loop(command=Command.REGISTER)
     assert record.mode is Mode.IDLE
     assert record.command_result.reason == (
-        "register is valid only in mode unconstrained at level normal, not in idle at normal"
+        "register is valid only in unconstrained at normal without x_rcm or idle, rcm, "
+        "insertion at estop with x_rcm registered, not in idle at normal without x_rcm"
     )
     unknown = bench.loop(command="launch")
     assert unknown.command_result.command is None
@@ -89,13 +90,13 @@ def _drift(bench: Bench, motor: int, per_loop_m: float, loops: int) -> list[Loop
     return records
 
 
-# The drift tests shove a holding motor, which the motion-consistency monitor would stop at
-# once; blind it so that the d_rcm monitor is the one under test.
-BLIND_CONSISTENCY = MotionConsistencyParams(innovation_limit_m=1.0, hold_tolerance_m=1.0)
+# The drift tests shove a holding motor, which the motion monitors would stop at once; blind
+# them so that the d_rcm monitor is the one under test.
+BLIND = BLIND_MOTION
 
 
 def test_deviation_lowers_vmax_then_trips_the_estop_in_the_same_loop() -> None:
-    bench = Bench(SupervisorParams(motion=BLIND_CONSISTENCY))
+    bench = Bench(BLIND)
     bench.into_rcm(insert_m=6e-3)
     records = _drift(bench, 0, 15e-6, 100)
     for record in records:
@@ -116,7 +117,8 @@ def test_reference_configuration_neither_limits_nor_stops_on_deviation() -> None
     params = SupervisorParams(
         controller=params.controller,
         deviation=params.deviation,
-        motion=BLIND_CONSISTENCY,
+        motion=BLIND.motion,
+        following=BLIND.following,
     )
     bench = Bench(params)
     bench.into_rcm(insert_m=6e-3)
@@ -175,17 +177,12 @@ def test_encoder_faults_stop_at_once_and_reset_waits_for_them_to_clear(corrupt, 
     assert bench.run(10, PIVOT).command.moving
 
 
-def test_stalled_motor_is_a_motion_inconsistency() -> None:
-    bench = Bench()
+def test_stalled_motor_is_a_motion_inconsistency_too() -> None:
+    """With the following-error monitor blinded, the Kalman motion-consistency monitor still
+    catches a motor that never moves (two views of one disagreement)."""
+    bench = Bench(SupervisorParams(following=BLIND.following))
     bench.into_rcm(insert_m=2e-3)
-    apply = bench.plant.apply
-
-    def stalled(command, dt):
-        before = bench.plant.motors_m[0]
-        apply(command, dt)
-        bench.plant.motors_m[0] = before
-
-    bench.plant.apply = stalled
+    bench.plant.step_fraction[0] = 0.0
     records = [bench.loop((1e-3, 0.0, 0.0, 0.0, 0.0)) for _ in range(40)]
     tripped = [r for r in records if EStopCause.MOTION_INCONSISTENT in r.new_causes]
     assert tripped, "a motor that never moves must be caught"
@@ -425,12 +422,50 @@ def test_insertion_is_refused_for_a_tip_already_too_deep() -> None:
     assert "tip_near_retina" in record.command_result.reason
 
 
-def test_disable_in_estop_is_the_way_out_when_the_cause_cannot_clear() -> None:
-    bench = Bench(SupervisorParams(motion=BLIND_CONSISTENCY))
+def test_disable_in_estop_powers_down_and_keeps_the_cause_and_x_rcm() -> None:
+    """A deviation e-stop that cannot clear while the robot holds: disable powers down with
+    the needle in the eye, x_rcm and the cause kept (reset refused), and re-registering at the
+    current pose is the way back."""
+    bench = Bench(BLIND)
     bench.into_rcm(insert_m=6e-3)
     _drift(bench, 0, 15e-6, 100)
     assert bench.records[-1].level is SafetyLevel.ESTOP
     assert not bench.loop(command=Command.RESET).command_result.accepted
+    x_rcm = bench.records[-1].x_rcm
     record = bench.loop(command=Command.DISABLE)
-    assert (record.mode, record.level, record.x_rcm) == (Mode.IDLE, SafetyLevel.ESTOP, None)
-    assert bench.loop(command=Command.RESET).level is not SafetyLevel.ESTOP
+    assert (record.mode, record.level, record.x_rcm) == (Mode.IDLE, SafetyLevel.ESTOP, x_rcm)
+    assert bench.loop(command=Command.RESET).level is SafetyLevel.ESTOP
+    assert bench.loop(command=Command.REGISTER).command_result.accepted
+    # Out of the e-stop; Vmax, lowered by the deviation, is restored gradually from here.
+    assert bench.loop(command=Command.RESET).level is SafetyLevel.SPEED_LIMITED
+
+
+def test_the_watchdog_judges_its_own_clock_not_only_the_reported_period() -> None:
+    """Defect 4 of issue 11: loops really 22 ms apart but reported as 15 ms stayed normal (the
+    clock cross-check tolerates 7.5 ms). Three such loops are a late streak."""
+    bench = Bench()
+    bench.into_rcm()
+    records = [bench.loop(loop_time_s=DT, period_s=0.022) for _ in range(200)]
+    tripped = [i for i, r in enumerate(records) if EStopCause.LOOP_OVERRUN in r.new_causes]
+    assert tripped and tripped[0] < 3
+    assert all(r.level is SafetyLevel.ESTOP for r in records[tripped[0] :])
+
+
+def test_an_overflowing_master_input_is_no_motion_with_a_reason() -> None:
+    """Defect 6 of issue 11: an integer too large for a float raised OverflowError."""
+    shaped = shape_master_input((10**400, 0, 0, 0, 0), (0.0,) * 5, SpeedLimits(), DT)
+    assert not shaped.is_motion
+    assert shaped.reason is ShapingReason.NON_FINITE_INPUT
+
+
+def test_register_with_an_overflowing_master_input_is_recorded() -> None:
+    """Defect 6 of issue 11: with REGISTER in the same loop the mode became rcm with x_rcm set
+    while the record showed no command result."""
+    bench = Bench()
+    bench.loop(command=Command.ENABLE)
+    record = bench.loop((10**400, 0, 0, 0, 0), command=Command.REGISTER)
+    assert record.command_result is not None and record.command_result.accepted
+    assert record.mode is Mode.RCM and record.x_rcm is not None
+    assert record.shaping_reason is ShapingReason.NON_FINITE_INPUT
+    assert not record.command.moving
+    assert record.level is SafetyLevel.NORMAL

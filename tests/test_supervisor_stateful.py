@@ -18,9 +18,19 @@ that d_rcm grows), OCT readings and loop timings, and checks after *every* loop 
 
 and, against the plant itself: no motor moves over a loop commanded in e-stop or idle, motors
 1-4 do not move over a loop commanded in insertion, and a reset is never accepted while a fault
-is being injected. A coverage check asserts that the runs reach every mode and level, the
-deviation thresholds, insertion and unconstrained motion, and the recovery commands, so that
-the invariants are not passing vacuously.
+is being injected.
+
+11. no command sequence clears a latched cause whose condition has not cleared: every cause
+    latched since the e-stop stays reported until a reset, and a reset is accepted only when
+    this file's own reading of each latched cause's condition (SPEC §5) holds: re-registered
+    or out of the eye for a deviation, the tip above the retina or out of the eye for a depth,
+    a fresh volume for a stale OCT, three clean loops for an encoder, a motion or a timing
+    cause.
+
+A scripted tour through the rules (the same rules, fixed arguments) reaches every mode and
+level, the deviation thresholds, insertion and unconstrained motion and the recovery commands,
+so that the invariants are not passing vacuously; it does not depend on which examples
+Hypothesis draws, which shift with every module a pytest session has loaded.
 """
 
 from __future__ import annotations
@@ -40,11 +50,10 @@ from hypothesis.stateful import (
 )
 
 from safety_core.encoder_monitor import EncoderReading
-from safety_core.motion_consistency import MotionConsistencyParams
 from safety_core.oct_monitor import OctReading
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
-from safety_core.supervisor import LoopRecord, SupervisorParams
-from tests.exact_plant import NOMINAL, Bench, Readings
+from safety_core.supervisor import LoopRecord
+from tests.exact_plant import BLIND_MOTION, DT, NOMINAL, Bench, Readings
 from tests.strategies import any_float
 
 SLACK = 1e-9
@@ -99,17 +108,77 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.previous: LoopRecord | None = None
         self.latched: np.ndarray | None = None
         self.loops = 0
+        self.causes: dict[EStopCause, int] = {}
+        """Causes latched since the e-stop (the loop of their last rising edge)."""
+        self.clean_loops = 0
+        """Loops in a row with nothing injected and on time (encoder, motion, timing)."""
+        self.reregistered_at = -1
+        self.oct_stamp: float | None = None
+        self.oct_distance: float | None = None
+        self.x_rcm: np.ndarray | None = None
+        self._dirty = False
 
     # -- driving ----------------------------------------------------------------------------
 
     def _loop(self, **kwargs: object) -> None:
         before = self.bench.plant.motors_m.copy()
+        loop_time = kwargs.get("loop_time_s", DT)
+        on_time = (
+            isinstance(loop_time, float) and 0.0 < loop_time <= 1.2 * DT and "time_s" not in kwargs
+        )
+        if self.bench.oct is not None:
+            self.oct_stamp = self.bench.oct.timestamp_s
+            self.oct_distance = self.bench.oct.distance_to_surface_m
         record = self.bench.loop(self.master, **kwargs)  # type: ignore[arg-type]
+        clean = on_time and self.bench.corrupt is None and not self._dirty
+        self.clean_loops = self.clean_loops + 1 if clean else 0
+        self._dirty = False
         self._check_plant(before)
         self._check(record)
+        self._check_latched(record)
         self._count(record)
         self.previous = record
         self.loops += 1
+
+    def _check_latched(self, record: LoopRecord) -> None:
+        """11. a latched cause is reported until a reset, which its condition must allow."""
+        result = record.command_result
+        reset = result is not None and result.accepted and result.command is Command.RESET
+        if reset:
+            for cause, since in self.causes.items():
+                assert self._cleared(cause, since), f"reset accepted with {cause} latched"
+            self.causes.clear()
+        if result is not None and result.accepted and result.command is Command.REGISTER:
+            self.reregistered_at = self.loops
+        if record.level is SafetyLevel.ESTOP:
+            assert set(self.causes) <= record.active_causes, "a latched cause vanished"
+            for cause in record.new_causes | (record.present_causes - set(self.causes)):
+                self.causes[cause] = self.loops
+        self.x_rcm = None if record.x_rcm is None else np.array(record.x_rcm)
+
+    def _cleared(self, cause: EStopCause, since: int) -> bool:
+        """This test's own reading of SPEC §5's clearing conditions."""
+        if cause is EStopCause.OPERATOR:
+            return True
+        if cause is EStopCause.RCM_DEVIATION:
+            return self.reregistered_at >= since or self._needle_out_of_eye()
+        if cause is EStopCause.OCT_DEPTH_LIMIT:
+            above = self.oct_distance is not None and self.oct_distance >= 0.0
+            return above or self._needle_out_of_eye()
+        if cause is EStopCause.OCT_STALE:
+            max_age = self.bench.supervisor.params.oct.max_age_s
+            stamp = self.oct_stamp
+            return stamp is not None and self.bench.plant.time_s - stamp <= max_age
+        if cause is EStopCause.IK_FAILURE_STREAK:
+            return True  # a hold, not a hazard: the supervisor probes the solver itself
+        return self.clean_loops >= 3
+
+    def _needle_out_of_eye(self) -> bool:
+        if self.x_rcm is None:
+            return True
+        tip, base = NOMINAL.create_workspace().needle_points(self.bench.plant.joints)
+        inward = (tip - base) / np.linalg.norm(tip - base)
+        return float((tip - self.x_rcm) @ inward) <= 50e-6 + 1e-6
 
     def _check_plant(self, before: np.ndarray) -> None:
         """Over the loop just run the plant executed the previous command."""
@@ -139,14 +208,10 @@ class SupervisorMachine(RuleBasedStateMachine):
 
     @initialize(blind=st.booleans())
     def start(self, blind: bool) -> None:
-        """Half the runs blind the motion-consistency monitor, so that plant drift can take
-        d_rcm past kappa*eps and eps and the deviation monitor is the one that must act."""
+        """Half the runs blind the motion monitors, so that plant drift can take d_rcm past
+        kappa*eps and eps and the deviation monitor is the one that must act."""
         if blind:
-            self.bench = Bench(
-                SupervisorParams(
-                    motion=MotionConsistencyParams(innovation_limit_m=1.0, hold_tolerance_m=1.0)
-                )
-            )
+            self.bench = Bench(BLIND_MOTION)
         self._loop()
 
     @rule(motor=st.integers(0, 3), per_loop=st.floats(8e-6, 40e-6), loops=st.integers(40, 120))
@@ -158,6 +223,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.into_rcm(120)
         for _ in range(loops):
             self.bench.plant.shove(motor, per_loop)
+            self._dirty = True
             self._loop()
 
     @rule(
@@ -289,6 +355,7 @@ class SupervisorMachine(RuleBasedStateMachine):
     def plant_drift(self, motor: int, distance: float, loops: int) -> None:
         for _ in range(loops):
             self.bench.plant.shove(motor, distance)
+            self._dirty = abs(distance) >= 1e-6  # a motion the monitors can tell from noise
             self._loop()
 
     @rule(loop_time=st.sampled_from([0.004, 0.015, 0.0151, 0.029, 0.031, 0.2, math.nan, -1.0]))
@@ -335,10 +402,10 @@ class SupervisorMachine(RuleBasedStateMachine):
             depth_after = depth_now + advance
             assert depth_after <= params.oct.max_depth_m + 1e-9, (depth_after, record)
             COVERAGE["slider advancing under the depth limit"] += 1
-        # 3. RCM motion only with x_rcm
+        # 3. RCM motion only with x_rcm; free motion never with the needle in the eye
         if record.mode in (Mode.RCM, Mode.INSERTION):
             assert record.registered
-        else:
+        elif record.mode is Mode.UNCONSTRAINED:
             assert not record.registered
         # 4. shaped speed within the current Vmax
         limits = params.limits
@@ -376,30 +443,57 @@ class SupervisorMachine(RuleBasedStateMachine):
                 record.vmax_scale
                 <= max(deviation.floor_scale, before * deviation.decrease_factor) + SLACK
             )
-        # 10. motors never asked for more than they can do
+        # 10. motors never asked for more than they can do, nor beyond the current Vmax
         assert np.all(speeds <= MAX_MOTOR_SPEEDS * (1 + SLACK))
+        fraction = params.controller.motor_speed_fraction
+        assert np.all(speeds <= MAX_MOTOR_SPEEDS * fraction * record.vmax_scale * (1 + SLACK))
 
     @invariant()
     def plant_stays_finite(self) -> None:
         assert np.all(np.isfinite(self.bench.plant.motors_m))
 
 
-def test_supervisor_invariants_hold_and_cover_the_state_space() -> None:
-    """Runs the machine (example count from the hypothesis profile, derandomised so that the
-    coverage below is reproducible) and checks that the invariants were exercised."""
+def test_supervisor_invariants_hold_over_random_sequences() -> None:
+    """Every invariant after every loop, over the hypothesis profile's random sequences."""
+    run_state_machine_as_test(
+        SupervisorMachine, settings=settings(settings.default, stateful_step_count=40)
+    )
+
+
+def _tour(blind: bool) -> None:
+    """A fixed walk through the rules, each loop checked like a random one."""
+    machine = SupervisorMachine()
+    machine.start(blind)
+    if blind:
+        machine.deviation_excursion(motor=0, per_loop=20e-6, loops=120)
+        machine.power_down()
+        machine.operator_command(Command.REGISTER)
+        machine.reset(loops=2)
+        machine.operator_command(Command.ENABLE)
+        return
+    machine.workflow(pivot_loops=30, advance_loops=30, oct_fault="none")
+    machine.free_motion(loops=20)
+    machine.power_down()
+    machine.workflow(pivot_loops=10, advance_loops=10, oct_fault="too_deep")
+    machine.power_down()
+    machine.oct_reading(distance=0.2e-3, age=0.0)
+    for _ in range(3):
+        machine.oct_reading(distance=0.2e-3, age=0.0)
+    machine.reset(loops=3)
+    machine.encoder_fault(kind="jump", motor=2, loops=2)
+    machine.reset(loops=3)
+    machine.stuck_clock(loops=3)
+    machine.reset(loops=3)
+    machine.teardown()
+
+
+def test_a_scripted_tour_covers_the_state_space() -> None:
+    """The invariants are not vacuous: a fixed tour (not Hypothesis's draws, which shift with
+    every module a pytest session has loaded) reaches every mode and level, the deviation
+    thresholds, motion in each mode and the recovery commands."""
     COVERAGE.clear()
-    # Derandomised runs are reproducible, but Hypothesis mines constants from every imported
-    # module, so which paths one run reaches shifts as the code base grows: the coverage is
-    # required of the union of a few runs of different lengths (each checks every invariant).
-    for steps in (30, 45, 60):
-        run_state_machine_as_test(
-            SupervisorMachine,
-            settings=settings(
-                settings.default, stateful_step_count=steps, derandomize=True, database=None
-            ),
-        )
-        if not [name for name in REQUIRED if COVERAGE[name] == 0]:
-            break
+    _tour(blind=False)
+    _tour(blind=True)
     missing = [name for name in REQUIRED if COVERAGE[name] == 0]
     assert not missing, f"never reached: {missing}; reached: {dict(COVERAGE)}"
 
@@ -418,6 +512,7 @@ REQUIRED = [
     "moving in rcm",
     "moving in insertion",
     "accepted reset",
+    "accepted register",
     "accepted to_rcm",
     "accepted to_unconstrained",
     "accepted disable",

@@ -17,6 +17,7 @@ from pathlib import Path
 from fault_scenarios.builtin_scenarios import builtin_scenarios_markdown
 from fault_scenarios.faults import fault_taxonomy_markdown
 from fault_scenarios.requirements import requirements_markdown
+from safety_core.cause_clearing import clearing_conditions_markdown
 from safety_core.command_table import command_table_markdown
 from safety_core.safety_machine import state_machine_mermaid
 
@@ -28,6 +29,7 @@ def generated_sections() -> dict[Path, dict[str, str]]:
     return {
         DOCS / "state_machine.md": {
             "command-table": command_table_markdown(),
+            "clearing-conditions": clearing_conditions_markdown(),
             "diagrams": f"```mermaid\n{mode.rstrip()}\n```\n\n```mermaid\n{level.rstrip()}\n```",
         },
         DOCS / "scenarios.md": {

@@ -1,0 +1,174 @@
+"""Following-error monitor: commanded against measured motor motion, sized by the hazard.
+
+Each loop every motor was asked to move by ``u`` (its command: towards the target at the
+commanded speed over the elapsed loop, from where it was measured) and moved by ``d`` (measured
+now minus measured then). Its following error is ``f = d - u``. Two rules read it:
+
+* **A motor that does not follow.** ``|f| > follow_fraction * |u| + floor_m`` means the motor
+  missed more than half of its commanded displacement, moved while told to hold, or moved
+  further than told: a stall, lost steps, a runaway, or an encoder that froze (its reading
+  stops while the motor is commanded on). ``streak_loops`` such loops in a row trip, at any
+  speed: the fraction scales with the speed commanded, the floor (ten encoder counts) only
+  keeps quantisation and noise out. Healthy motors miss 7 % of their displacement to the
+  servo's lag, and up to 22 % under a sclera ten times stiffer (measured on the bench's plant).
+* **The hazard budget.** The motor errors are mapped onto the needle's *guarded point*, the
+  RCM point (or, unregistered and in insertion, the tip), across the needle:
+  ``e = G f`` with ``G`` the point's lateral motion per metre of each motor (from the
+  Jacobian at the measured pose). Falling behind along the commanded path is slowness, not a
+  hazard (every motor lags alike), so the part of ``e`` that lags along the commanded motion
+  ``G u`` is excused, up to the whole of that motion (a motor cannot lag by more than its
+  command); what leaves the path, runs ahead of it, or lags beyond it accumulates. The sum leaks
+  ``leak_m`` per loop, what the controller's own correction removes of small residuals, and
+  trips when waiting one more loop at this loop's error could take it past the budget
+  (``|A| + |e| >= budget``): ``budget_fraction`` of eps at the trocar, ``insertion_budget_m``
+  at the tip in insertion. So the faster a fault moves the needle, the sooner it trips, and a
+  fault that moves the point by a full budget in one loop trips in that loop.
+
+Healthy pivots on the plant move the guarded point off its path by at most 0.4 um a loop; a
+stalled motor at 6 deg/s by 120 um.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from safety_core.validation import (
+    ConfigError,
+    require_int_in_range,
+    require_non_negative,
+    require_positive,
+)
+
+MOTORS = 5
+MIN_PATH_M = 1.0e-6
+"""Below this commanded motion of the guarded point there is no path to lag along."""
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class FollowingErrorParams:
+    follow_fraction: float = 0.5
+    """A motor missing more than this fraction of its commanded displacement does not follow."""
+    floor_m: float = 0.5e-6
+    """Ten encoder counts: quantisation and noise never make a following error this large."""
+    streak_loops: int = 3
+    """Loops in a row a motor may fail to follow before the e-stop (45 ms)."""
+    budget_fraction: float = 0.1
+    """How far motor errors may move the RCM point across the needle before the e-stop, as a
+    fraction of eps: a tenth, so that what the encoders cannot see (the eye turning under the
+    cannula, up to 0.6 mm in the fault scenarios) and the budget stay under eps."""
+    insertion_budget_m: float = 20.0e-6
+    """In insertion: how far motor errors may move the tip across the needle, under the 25 um
+    of lateral motion the retina tolerates (a tenth of its thickness)."""
+    leak_m: float = 2.0e-6
+    """Per loop, what the accumulated error forgets: five times the 0.4 um a healthy loop
+    moves the guarded point off its path."""
+    guard_point: bool = True
+    """The hazard budget at the guarded point, a deviation stop in all but name: the paper's
+    reference configuration runs without it, as it runs without the d_rcm stop (SPEC §3)."""
+
+    def __post_init__(self) -> None:
+        require_positive("follow_fraction", self.follow_fraction)
+        require_non_negative("floor_m", self.floor_m)
+        require_int_in_range("streak_loops", self.streak_loops, 1, 1_000_000)
+        require_positive("budget_fraction", self.budget_fraction)
+        require_positive("insertion_budget_m", self.insertion_budget_m)
+        require_non_negative("leak_m", self.leak_m)
+        if not isinstance(self.guard_point, bool):
+            raise ConfigError("guard_point", "must be true or false")
+
+
+@dataclass(frozen=True, slots=True)
+class FollowingCheck:
+    error_m: np.ndarray
+    """Each motor's following error this loop (zeros when re-anchored)."""
+    not_following: tuple[int, ...]
+    """Motors whose error is beyond their allowance this loop."""
+    accumulated_m: float
+    """The guarded point's accumulated uncommanded lateral motion."""
+    tripped: bool
+
+    @property
+    def following(self) -> bool:
+        return not self.not_following
+
+
+class FollowingErrorMonitor:
+    """Per-motor following errors and their accumulated effect on the guarded point."""
+
+    __slots__ = ("_accumulated", "_previous", "_streaks", "params")
+
+    def __init__(self, params: FollowingErrorParams | None = None) -> None:
+        self.params = params or FollowingErrorParams()
+        self._previous: np.ndarray | None = None
+        self._streaks = np.zeros(MOTORS, dtype=int)
+        self._accumulated = np.zeros(3)
+
+    def reset(self) -> None:
+        """Forget everything: the next update only anchors (a gap in the readings, a reset)."""
+        self._previous = None
+        self._streaks[:] = 0
+        self._accumulated[:] = 0.0
+
+    def skip(self) -> None:
+        """This loop had no valid readings: the next displacement spans a gap, so re-anchor."""
+        self._previous = None
+
+    @property
+    def accumulated_m(self) -> float:
+        return float(math.hypot(*self._accumulated))
+
+    def update(
+        self,
+        measured_m: np.ndarray,
+        expected_displacement_m: np.ndarray,
+        sensitivity: np.ndarray,
+        budget_m: float,
+    ) -> FollowingCheck:
+        """One loop: ``measured_m`` now, the displacement the last command asked for, the
+        guarded point's lateral motion per metre of each motor (3 x 5) and the budget."""
+        params = self.params
+        previous, self._previous = self._previous, np.array(measured_m, dtype=float)
+        if previous is None:
+            return FollowingCheck(np.zeros(MOTORS), (), self.accumulated_m, False)
+        commanded = np.asarray(expected_displacement_m, dtype=float)
+        error = (self._previous - previous) - commanded
+        allowance = params.follow_fraction * np.abs(commanded) + params.floor_m
+        astray = np.abs(error) > allowance
+        self._streaks = np.where(astray, self._streaks + 1, 0)
+        point_error = sensitivity @ error
+        path = sensitivity @ commanded
+        path_norm = math.hypot(*path)
+        if path_norm > MIN_PATH_M:
+            along = float(point_error @ path) / path_norm
+            if along < 0.0:
+                # Falling behind along the commanded path is slow, not astray; but no motor
+                # lags by more than its whole command, so no more than the path is excused.
+                excused = max(along, -path_norm)
+                point_error = point_error - (excused / path_norm) * path
+        total = self._accumulated + point_error
+        size = math.hypot(*total)
+        keep = max(0.0, size - params.leak_m)
+        self._accumulated = total * (keep / size) if size > 0.0 else total
+        accumulated = keep
+        tripped = bool(np.any(self._streaks >= params.streak_loops)) or (
+            params.guard_point and accumulated + math.hypot(*point_error) >= budget_m
+        )
+        not_following = tuple(int(i) for i in np.flatnonzero(astray))
+        if tripped:
+            # The e-stop latches the cause; the monitor starts over, so that in the hold that
+            # follows only new errors count.
+            self._streaks[:] = 0
+            self._accumulated[:] = 0.0
+        return FollowingCheck(error, not_following, accumulated, tripped)
+
+
+def lateral_sensitivity(
+    point_jacobian: np.ndarray, joint_jacobian: np.ndarray, needle_axis: np.ndarray
+) -> np.ndarray:
+    """The guarded point's motion across the needle per metre of each motor (3 x 5), from its
+    joint-space Jacobian (3 x 5), the transmission's dq/dL and the needle's unit axis."""
+    across = np.eye(3) - np.outer(needle_axis, needle_axis)
+    return across @ point_jacobian @ joint_jacobian
