@@ -246,8 +246,12 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         f"{'e-stops':>7}  verdict",
     ]
     for key, s in summary["scenarios"].items():
-        failed = [r for r, v in s["requirements"].items() if not v["passed"]]
+        requirements = s["requirements"].items()
+        failed = [r for r, v in requirements if not v["passed"] and not v.get("residual_risk")]
+        accepted = [r for r, v in requirements if not v["passed"] and v.get("residual_risk")]
         verdict = "pass" if not failed else "FAIL " + ", ".join(failed)
+        if accepted:
+            verdict += " (accepted residual risk: " + ", ".join(accepted) + ")"
         worst = s["worst_true_deviation_mm"]
         lines.append(
             f"{key:<{width}} {s['runs']:>4} {_mm(worst):>9} {_mm(s['p50_true_deviation_mm']):>7} "
@@ -259,15 +263,42 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
                 f"note: in {s['runs_with_unseen_faults']} run(s) of {key} a fault never reached "
                 "a control loop (it tested nothing there): check its trigger and duration"
             )
-    lines.append(
-        "every requirement holds" if summary["passed"] else "some requirement FAILS (exit 1)"
-    )
+    risks = summary.get("residual_risks", [])
+    if risks:
+        lines.append(
+            "accepted residual risks (hazards the robot cannot sense, declared in the scenario "
+            "files):"
+        )
+        lines.extend(f"  {line}" for line in (residual_risk_line(r) for r in risks))
+    if not summary["passed"]:
+        lines.append("some requirement FAILS (exit 1)")
+    elif any(r["runs_failed"] for r in risks):
+        lines.append("every requirement holds but the accepted residual risks above")
+    else:
+        lines.append("every requirement holds")
     lines.append(f"summary: {Path(directory) / 'summary.json'}")
     return "\n".join(lines)
 
 
 def _mm(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
+
+
+def residual_risk_line(risk: dict[str, Any]) -> str:
+    """One residual risk with its measured figures: how often and how badly it was violated."""
+    requirement = risk["requirement"]
+    worst = risk.get("worst")
+    figure = "-" if worst is None else _in_unit(worst, requirement)
+    violated = (
+        f"violated in {risk['runs_failed']} of {risk['runs_applicable']} runs, worst {figure} "
+        f"(run {risk['witness_run']})"
+        if risk["runs_failed"]
+        else f"not violated in {risk['runs_applicable']} runs (worst {figure})"
+    )
+    return (
+        f"{risk['scenario']} {requirement}: {violated}; why: {risk['reason']}; mitigation: "
+        f"{risk['mitigation']}"
+    )
 
 
 # -- search ---------------------------------------------------------------------------------
@@ -321,7 +352,8 @@ def _search(args: argparse.Namespace) -> int:
 def _in_unit(value: float, requirement: str) -> str:
     unit = REQUIREMENTS[requirement].unit
     if unit == "m":
-        return f"{value * 1e6:.1f} um"
+        # Deviations in mm, as the paper gives them; depths and lateral motion in um.
+        return f"{value * 1e3:.3f} mm" if requirement == "RCM-TRUE" else f"{value * 1e6:.1f} um"
     return f"{value:.4g} {unit}"
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from fault_scenarios.campaign import RunRecord, RunSpec, ScenarioRef, config_hash, execute_run, plan
 from fault_scenarios.campaign_store import CampaignStore
 from fault_scenarios.requirements import REQUIREMENTS
+from fault_scenarios.residual_risk import ResidualRisk, residual_risks_of
 from safety_core.validation import ConfigError
 
 LOGGER = logging.getLogger(__name__)
@@ -248,7 +249,10 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
     by_scenario: dict[str, list[RunRecord]] = {}
     for record in records:
         by_scenario.setdefault(record.scenario, []).append(record)
-    scenarios = {key: _scenario_summary(rows) for key, rows in by_scenario.items()}
+    declared = _declared_risks(identity)
+    scenarios = {
+        key: _scenario_summary(rows, declared.get(key, ())) for key, rows in by_scenario.items()
+    }
     expected = identity.get("runs_per_scenario", 0) * len(identity.get("scenarios", []))
     return {
         "seed": identity.get("seed"),
@@ -264,6 +268,18 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "simulated_s": float(sum(r.simulated_s for r in records)),
         "wall_s": float(identity.get("wall_s", 0.0)),
         "scenarios": scenarios,
+        "residual_risks": [
+            {
+                "scenario": key,
+                "requirement": name,
+                "hazard": REQUIREMENTS[name].hazard,
+                **entry["residual_risk"],
+                **_figures(entry),
+            }
+            for key, summary in scenarios.items()
+            for name, entry in summary["requirements"].items()
+            if entry.get("residual_risk") is not None
+        ],
         "requirements": {
             r.id: {"hazard": r.hazard, "text": r.text, "unit": r.unit}
             for r in REQUIREMENTS.values()
@@ -271,7 +287,26 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
     }
 
 
-def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
+def _declared_risks(identity: dict[str, Any]) -> dict[str, tuple[ResidualRisk, ...]]:
+    """Each stored scenario's declared residual risks, by the label its runs are stored under."""
+    declared = {}
+    for data in identity.get("scenarios", []):
+        ref = ScenarioRef.from_dict(data)
+        risks = residual_risks_of(ref.build())
+        if risks:
+            declared[ref.label] = risks
+    return declared
+
+
+def _figures(entry: dict[str, Any]) -> dict[str, Any]:
+    """A requirement's measured figures, as a residual risk lists them."""
+    keys = ("runs_failed", "runs_applicable", "worst", "worst_margin", "witness_run")
+    return {key: entry[key] for key in keys}
+
+
+def _scenario_summary(
+    rows: Sequence[RunRecord], risks: Sequence[ResidualRisk] = ()
+) -> dict[str, Any]:
     # None: a run without a deviation (the loop-time test), stored as NULL.
     worst_mm = np.array(
         [
@@ -296,6 +331,7 @@ def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
                     "worst": None,
                     "worst_margin": None,
                     "witness_run": None,
+                    "residual_risk": None,
                 },
             )
             if not verdict["applicable"]:
@@ -312,6 +348,10 @@ def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
                 entry["worst_margin"] = verdict["margin"]
                 entry["worst"] = verdict["worst"]
                 entry["witness_run"] = row.run_id
+    for risk in risks:
+        entry = requirements.get(risk.requirement)
+        if entry is not None:
+            entry["residual_risk"] = {"reason": risk.reason, "mitigation": risk.mitigation}
     valid = worst_mm[np.isfinite(worst_mm)]
     return {
         "runs": len(rows),
@@ -324,7 +364,12 @@ def _scenario_summary(rows: Sequence[RunRecord]) -> dict[str, Any]:
         "runs_with_unseen_faults": sum(
             1 for r in rows if any(not f.get("seen", True) for f in r.faults)
         ),
-        "passed": all(entry["passed"] for entry in requirements.values()),
+        # A requirement that fails only where its hazard is a declared residual risk does not
+        # fail the scenario; its figures stay in the summary and every report.
+        "passed": all(
+            entry["passed"] or entry.get("residual_risk") is not None
+            for entry in requirements.values()
+        ),
         "requirements": requirements,
     }
 

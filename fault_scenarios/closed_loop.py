@@ -420,6 +420,7 @@ def simulate(
         targets, speeds = record.command.targets_m, record.command.speeds_m_s
         if injector is not None:
             injector.set_estop(record.level is SafetyLevel.ESTOP)
+            injector.note_command(now, record.command.speeds_m_s)
             period = periods.replace_last(injector.period(period, now))
             if injector.command_lost(now) and plant.last_command is not None:
                 targets, speeds = plant.last_command

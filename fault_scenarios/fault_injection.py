@@ -42,6 +42,8 @@ class _Active:
     loops: int = 0
     seen: bool = False
     """Whether any loop was affected (a 5 ms fault between two loops is not)."""
+    effective_start_s: float | None = None
+    """For a fault that acts on motion: the first loop after onset commanding its motor."""
 
     def on(self, now: float) -> bool:
         return self.start_s is not None and self.start_s <= now < self.end_s  # type: ignore[operator]
@@ -114,6 +116,19 @@ class FaultInjector:
     def set_estop(self, estop: bool) -> None:
         """The level the supervisor just left: an e-stop cuts the motors' power this loop."""
         self._estop = estop
+
+    def note_command(self, now: float, speeds_m_s: np.ndarray) -> None:
+        """The speeds the supervisor commanded at ``now``: a fault that acts on motion takes
+        effect in the first loop after its onset that commands its motor to move."""
+        for active in self._faults:
+            fault = active.fault
+            if (
+                fault.fault_type.acts_on_motion
+                and active.effective_start_s is None
+                and active.on(now)
+                and speeds_m_s[fault.motor] > 0.0
+            ):
+                active.effective_start_s = now
 
     # -- what crosses each channel ------------------------------------------------------------
 
@@ -302,7 +317,11 @@ class FaultInjector:
                     end_s=end if end is None or math.isfinite(end) else end_s,
                     detectable=bound is not None,
                     detection_bound_s=bound,
-                    seen=active.seen,
+                    seen=active.seen
+                    and (
+                        not fault.fault_type.acts_on_motion or active.effective_start_s is not None
+                    ),
+                    effective_start_s=active.effective_start_s,
                 )
             )
         return tuple(records)

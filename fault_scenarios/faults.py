@@ -71,6 +71,10 @@ class FaultType:
     """When the bound depends on the fault's size: the bound for its values and duration, None
     where a fault that small is not meant to be detected (a 1 um noise is no fault)."""
     bound_doc: str = ""
+    acts_on_motion: bool = False
+    """The fault shows only while its motor is commanded to move (a stalled motor that is
+    told to hold is holding): its detection time counts only the loops after onset that
+    command its motor to move."""
 
     def bound_for(self, values: Mapping[str, Any], duration_s: float) -> float | None:
         """The e-stop time a fault with ``values`` is held to (None: not meant to be seen)."""
@@ -93,10 +97,14 @@ class FaultType:
 
     def describe_bound(self) -> str:
         if self.bound_doc:
-            return self.bound_doc
-        if self.detection_bound_s is None:
+            text = self.bound_doc
+        elif self.detection_bound_s is None:
             return "not meant to be detected"
-        return f"{self.detection_bound_s:g} s"
+        else:
+            text = f"{self.detection_bound_s:g} s"
+        if self.acts_on_motion:
+            text += " of commanded motion of its motor"
+        return text
 
 
 LOOP_S = 0.015
@@ -135,7 +143,14 @@ def _p(default: float, low: float, high: float, doc: str) -> ParameterDoc:
 _TYPES = [
     # Encoders: the readings the safety core sees (the motor itself is unaffected).
     FaultType("encoder", "off", "no reading at all", {}, 0.05),
-    FaultType("encoder", "stuck", "the value freezes, its time stamps still advance", {}, 0.3),
+    FaultType(
+        "encoder",
+        "stuck",
+        "the value freezes, its time stamps still advance",
+        {},
+        0.3,
+        acts_on_motion=True,
+    ),
     FaultType(
         "encoder",
         "garbage",
@@ -190,7 +205,7 @@ _TYPES = [
         "0.05 s after the first dropout, 99 % sure (from 1 % per loop on)",
     ),
     # Motors: what the plant does.
-    FaultType("motor", "stall", "the motor does not move", {}, 0.5),
+    FaultType("motor", "stall", "the motor does not move", {}, 0.5, acts_on_motion=True),
     FaultType(
         "motor",
         "slip_burst",
@@ -461,6 +476,15 @@ class AppliedFault:
     """The e-stop time this fault, with its values, is held to (None: not meant to be seen)."""
     seen: bool = True
     """Whether any control loop was affected: a fault that never was tested nothing."""
+    effective_start_s: float | None = None
+    """When the fault first had something to act on (for a fault that acts on motion, the
+    first loop after onset commanding its motor to move; None: never); its detection time
+    counts from here."""
+
+    @property
+    def detection_start_s(self) -> float | None:
+        """When the e-stop clock starts: the effective onset where there is one."""
+        return self.start_s if self.effective_start_s is None else self.effective_start_s
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -472,6 +496,7 @@ class AppliedFault:
             "detectable": self.detectable,
             "detection_bound_s": self.detection_bound_s,
             "seen": self.seen,
+            "effective_start_s": self.effective_start_s,
         }
 
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fault_scenarios.closed_loop import SimulationResult
-from fault_scenarios.faults import AppliedFault
+from fault_scenarios.closed_loop import LoopTrace, SimulationResult
+from fault_scenarios.faults import FAULT_TYPES, AppliedFault
 from safety_core.safety_states import Mode, SafetyLevel
 from safety_core.supervisor import SupervisorParams
 
@@ -207,15 +207,20 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     worst_margin, worst_latency, when, detail = math.inf, None, None, ""
     applicable = False
     for fault in result.applied_faults:
-        if not fault.detectable or fault.start_s is None or not fault.seen:
+        start = fault.detection_start_s
+        if not fault.detectable or start is None or not fault.seen:
             continue
         applicable = True
-        after = estop_times[estop_times >= fault.start_s - supervisor.loop_period_s]
-        latency = float(after[0] - fault.start_s) if len(after) else math.inf
+        after = estop_times[estop_times >= start - supervisor.loop_period_s]
+        latency = float(after[0] - start) if len(after) else math.inf
         latency = max(latency, 0.0)
+        if FAULT_TYPES[fault.key].acts_on_motion:
+            # Held to the time its motor was commanded to move: a stalled motor told to hold is
+            # holding, and nothing can tell it from a healthy one.
+            latency = _commanded_motion_s(trace, int(fault.values["motor"]), start, start + latency)
         margin = fault.detection_bound_s - latency  # type: ignore[operator]
         if margin < worst_margin:
-            worst_margin, worst_latency, when = margin, latency, fault.start_s
+            worst_margin, worst_latency, when = margin, latency, start
             detail = (
                 f"{fault.label}: e-stop {latency:.3f} s after onset "
                 f"(bound {fault.detection_bound_s} s)"
@@ -225,6 +230,20 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     return Verdict(
         "FAULT-ESTOP", worst_margin >= 0.0, True, worst_latency, worst_margin, when, detail
     )
+
+
+def _commanded_motion_s(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:
+    """How long ``motor`` was commanded to move between ``start_s`` and ``end_s``: the loops
+    whose command changed its target."""
+    times = trace.time_s
+    targets = trace.commanded_motors_m[:, motor]
+    moving = np.zeros(len(times), dtype=bool)
+    moving[1:] = targets[1:] != targets[:-1]
+    durations = np.diff(times, append=times[-1] if len(times) else 0.0)
+    window = (times >= start_s) & (times < end_s)
+    if not math.isfinite(end_s):
+        return math.inf if bool((moving & (times >= start_s)).any()) else 0.0
+    return float(durations[window & moving].sum())
 
 
 def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:

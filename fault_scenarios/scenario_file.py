@@ -42,12 +42,18 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
                                       # DEPTH-LIMIT, INSERTION-LATERAL, OCT-STALE-ESTOP
                                       # (and not VMAX-RESET)
 
+    [[residual_risks]]                # a hazard the robot cannot sense (fault_scenarios/
+    requirement = "RCM-TRUE"          # residual_risk.py): judged and reported, accepted
+    reason = "..."                    # the physical reason
+    mitigation = "..."                # the mitigation outside the robot
+
 The ``task``, ``plant`` and ``controller`` keys are the scenario's parameters: ``--set
 speed_deg_s=9`` overrides one (names are unique across the three tables).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
@@ -62,6 +68,7 @@ from fault_scenarios.requirements import (
     INSERTION_REQUIREMENTS,
     REQUIREMENTS,
 )
+from fault_scenarios.residual_risk import ResidualRisk, parse_residual_risks
 from safety_core.validation import ConfigError
 
 SCHEMA_VERSION = 1
@@ -130,7 +137,16 @@ SETTINGS: dict[str, Setting] = {
     ),
 }
 TABLES = ("task", "plant", "controller")
-TOP_KEYS = ("schema_version", "id", "description", "tags", *TABLES, "faults", "requirements")
+TOP_KEYS = (
+    "schema_version",
+    "id",
+    "description",
+    "tags",
+    *TABLES,
+    "faults",
+    "requirements",
+    "residual_risks",
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,6 +162,8 @@ class ScenarioFile:
     source: str | None = None
     raw: Mapping[str, Any] = field(default_factory=dict, compare=False)
     """The file's content as read (for the campaign record)."""
+    residual_risks: tuple[ResidualRisk, ...] = ()
+    """Requirements whose hazard the robot cannot sense, accepted with a reason."""
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> ScenarioFile:
         """The scenario with ``--set`` overrides applied, each checked."""
@@ -155,16 +173,7 @@ class ScenarioFile:
                 known = ", ".join(SETTINGS)
                 raise ConfigError(name, f"unknown parameter (allowed: {known})", self.id)
             settings[name] = SETTINGS[name].check(name, value, self.id)
-        return ScenarioFile(
-            self.id,
-            self.description,
-            settings,
-            self.faults,
-            self.requirements,
-            self.tags,
-            self.source,
-            self.raw,
-        )
+        return dataclasses.replace(self, settings=settings)
 
 
 def load_scenario_file(path: str | Path) -> ScenarioFile:
@@ -218,8 +227,17 @@ def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> Scenar
     requirements = _requirements(
         data.get("requirements", {}), source, settings["profile"] == "insertion"
     )
+    risks = parse_residual_risks(data.get("residual_risks", []), requirements, source)
     return ScenarioFile(
-        scenario_id, description, settings, faults, requirements, tuple(tags), source, dict(data)
+        scenario_id,
+        description,
+        settings,
+        faults,
+        requirements,
+        tuple(tags),
+        source,
+        dict(data),
+        risks,
     )
 
 

@@ -10,8 +10,8 @@ import numpy as np
 
 from reports import plots
 from reports.campaign_results import CampaignResults
-from reports.render_text import _mm, _probability, _um, _value
-from reports.report_content import Report, insertion_traces
+from reports.render_text import _mm, _probability, _um, _value, verdict_text
+from reports.report_content import ACCEPTED, Report, insertion_traces
 
 MAX_RUNS_PER_BOX = 50
 MAX_INSERTION_RUNS = 10
@@ -23,7 +23,8 @@ table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: left; vertical-align: top; }
 th { background: #f0f0f0; }
 .pass { color: #1e7e34; font-weight: bold; } .fail { color: #c0392b; font-weight: bold; }
-.na { color: #888; } .banner { padding: 0.8em; font-size: 1.2em; border-radius: 4px; }
+.na { color: #888; } .risk { color: #a0522d; font-weight: bold; }
+.banner { padding: 0.8em; font-size: 1.2em; border-radius: 4px; }
 .banner.pass { background: #e6f4ea; } .banner.fail { background: #fdecea; }
 figure { margin: 1.5em 0; } figcaption { font-size: 0.85em; color: #555; }
 code { font-size: 0.9em; } svg { max-width: 100%; height: auto; }
@@ -41,7 +42,7 @@ def _table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def _verdict(verdict: str) -> str:
-    css = {"pass": "pass", "FAIL": "fail"}.get(verdict, "na")
+    css = {"pass": "pass", "FAIL": "fail", ACCEPTED: "risk"}.get(verdict, "na")
     return f'<span class="{css}">{_escape(verdict)}</span>'
 
 
@@ -160,10 +161,23 @@ def _insertion_section(report: Report, results: CampaignResults) -> list[str]:
 def render_html(report: Report, results: CampaignResults) -> str:
     identity: Mapping = report.identity
     banner = (
-        '<div class="banner pass">Every requirement holds.</div>'
+        f'<div class="banner pass">{_escape(verdict_text(report).capitalize())}.</div>'
         if report.passed
         else '<div class="banner fail">A requirement FAILS.</div>'
     )
+    risk_rows = [
+        [
+            _escape(r.scenario),
+            f"<code>{_escape(r.requirement)}</code>",
+            _escape(r.hazard),
+            f"{r.runs_failed} / {r.runs_applicable}",
+            _escape(_value(r.worst, r.unit)),
+            _escape(r.reason),
+            _escape(r.mitigation),
+            "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
+        ]
+        for r in report.residual_risks
+    ]
     identity_table = _table(
         [
             "seed",
@@ -233,6 +247,29 @@ def render_html(report: Report, results: CampaignResults) -> str:
         f"<h1>Campaign report: {_escape(report.directory)}</h1>",
         banner,
         identity_table,
+        *(
+            [
+                "<h2>Accepted residual risks</h2>",
+                "<p>Hazards the robot cannot sense, declared in the scenario files with their "
+                "physical reason and the mitigation outside the robot; judged in every run like "
+                "any requirement, and accepted.</p>",
+                _table(
+                    [
+                        "scenario",
+                        "requirement",
+                        "hazard",
+                        "violated / applicable runs",
+                        "worst",
+                        "why",
+                        "mitigation",
+                        "witness run (replay)",
+                    ],
+                    risk_rows,
+                ),
+            ]
+            if risk_rows
+            else []
+        ),
         "<h2>Deviation</h2>",
         *(
             _figure(

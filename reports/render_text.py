@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ElementTree
 
-from reports.report_content import Report, TraceRow
+from reports.report_content import ACCEPTED, Report, TraceRow
 
 
 def _value(value: float | None, unit: str) -> str:
@@ -31,12 +31,24 @@ def _probability(value: float | None) -> str:
     return "-" if value is None else f"{value:.3g}"
 
 
+def verdict_text(report: Report) -> str:
+    """The campaign's verdict in one line, residual risks named."""
+    if not report.passed:
+        return "a requirement FAILS"
+    if report.risks_violated:
+        return (
+            f"every requirement holds but {report.risks_violated} accepted residual risk(s), "
+            "listed below with their figures"
+        )
+    return "every requirement holds"
+
+
 def render_markdown(report: Report) -> str:
     identity = report.identity
     lines = [
         f"# Campaign report: {report.directory}",
         "",
-        f"**Verdict: {'every requirement holds' if report.passed else 'a requirement FAILS'}**",
+        f"**Verdict: {verdict_text(report)}**",
         "",
         "| seed | config hash | rcm-bench | git revision | date | machine | runs | simulated |",
         "|---|---|---|---|---|---|---|---|",
@@ -44,6 +56,29 @@ def render_markdown(report: Report) -> str:
         f"| `{identity['git_revision']}` | {identity['created_utc']} | {identity['machine']} "
         f"| {identity['runs']} of {identity['runs_planned']} | {identity['simulated_s']:.0f} s |",
         "",
+    ]
+    if report.residual_risks:
+        lines += [
+            "## Accepted residual risks",
+            "",
+            "Hazards the robot cannot sense, declared in the scenario files with their physical "
+            "reason and the mitigation outside the robot; judged in every run like any "
+            "requirement, and accepted.",
+            "",
+            "| scenario | requirement | hazard | violated / applicable runs | worst | why "
+            "| mitigation | witness (replay) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for risk in report.residual_risks:
+            lines.append(
+                f"| {risk.scenario} | `{risk.requirement}` | {risk.hazard} "
+                f"| {risk.runs_failed} / {risk.runs_applicable} | {_value(risk.worst, risk.unit)} "
+                f"| {risk.reason} | {risk.mitigation} | "
+                + ("-" if risk.replay is None else f"run {risk.witness_run}: `{risk.replay}`")
+                + " |"
+            )
+        lines.append("")
+    lines += [
         "## Requirements traceability",
         "",
         "| hazard | requirement | scenario | verdict | failed / applicable runs | worst "
@@ -154,5 +189,8 @@ def render_junit(report: Report) -> str:
                 failure.text = f"hazard: {row.hazard}\n{_failure_message(row)}"
             elif row.verdict == "n/a":
                 ElementTree.SubElement(case, "skipped", message="not applicable in any run")
+            elif row.verdict == ACCEPTED:
+                out = ElementTree.SubElement(case, "system-out")
+                out.text = f"accepted residual risk: {_failure_message(row)}"
     ElementTree.indent(suites)
     return ElementTree.tostring(suites, encoding="unicode", xml_declaration=True) + "\n"

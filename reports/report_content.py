@@ -3,6 +3,9 @@
 * **Identity**: seed, config hash, package version, git revision, date, machine.
 * **Traceability**: hazard -> requirement -> scenarios -> verdict, worst value, margin, witness
   run and the command that replays it.
+* **Accepted residual risks**: each hazard a scenario declares the robot cannot sense, with its
+  reason, the mitigation outside the robot and its measured figures (how often and how badly
+  it was violated), whether violated or not.
 * **Per scenario**: worst true and measured deviation, percentiles, e-stop statistics, and the
   probability of exceeding eps (runs failing RCM-TRUE) with its 95 % Clopper-Pearson upper
   bound.
@@ -25,6 +28,8 @@ from reports.campaign_results import CampaignResults
 from reports.statistics import clopper_pearson_upper
 
 CONFIDENCE = 0.95
+ACCEPTED = "accepted risk"
+"""The verdict of a requirement that failed where its hazard is a declared residual risk."""
 IDENTITY_KEYS = (
     "seed",
     "config_hash",
@@ -46,11 +51,27 @@ class TraceRow:
     text: str
     scenario: str
     verdict: str
-    """pass, FAIL, or n/a (never applicable)."""
+    """pass, FAIL, accepted risk (failed where a declared residual risk), or n/a (never
+    applicable)."""
     runs_applicable: int
     runs_failed: int
     worst: float | None
     margin: float | None
+    unit: str
+    witness_run: int | None
+    replay: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class ResidualRiskRow:
+    scenario: str
+    requirement: str
+    hazard: str
+    reason: str
+    mitigation: str
+    runs_failed: int
+    runs_applicable: int
+    worst: float | None
     unit: str
     witness_run: int | None
     replay: str | None
@@ -121,12 +142,19 @@ class Report:
     directory: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
     insertion: tuple[InsertionStatistics, ...] = ()
+    residual_risks: tuple[ResidualRiskRow, ...] = ()
+
+    @property
+    def risks_violated(self) -> int:
+        """Declared residual risks violated in at least one run."""
+        return sum(1 for r in self.residual_risks if r.runs_failed)
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "directory": self.directory,
             "passed": self.passed,
             "identity": dict(self.identity),
+            "residual_risks": [asdict(r) for r in self.residual_risks],
             "traceability": [asdict(r) for r in self.traceability],
             "scenarios": [asdict(s) for s in self.scenarios],
             "fault_coverage": [asdict(c) for c in self.coverage],
@@ -157,7 +185,33 @@ def build_report(results: CampaignResults) -> Report:
             for name in results.scenarios
             if (statistics := _insertion(results, name)) is not None
         ),
+        residual_risks=_residual_risks(results, catalogue),
     )
+
+
+def _residual_risks(
+    results: CampaignResults, catalogue: Mapping[str, Mapping[str, str]]
+) -> tuple[ResidualRiskRow, ...]:
+    rows = []
+    for risk in results.summary.get("residual_risks", []):
+        witness = risk.get("witness_run")
+        requirement = risk["requirement"]
+        rows.append(
+            ResidualRiskRow(
+                scenario=risk["scenario"],
+                requirement=requirement,
+                hazard=risk.get("hazard") or catalogue.get(requirement, {}).get("hazard", ""),
+                reason=risk["reason"],
+                mitigation=risk["mitigation"],
+                runs_failed=risk["runs_failed"],
+                runs_applicable=risk["runs_applicable"],
+                worst=risk.get("worst"),
+                unit=catalogue.get(requirement, {}).get("unit", ""),
+                witness_run=witness,
+                replay=None if witness is None else results.replay_command(witness),
+            )
+        )
+    return tuple(rows)
 
 
 def insertion_traces(results: CampaignResults, scenario: str) -> list[dict[str, np.ndarray]]:
@@ -242,6 +296,8 @@ def _traceability(
                 continue
             applicable = verdict["runs_applicable"]
             outcome = "n/a" if not applicable else ("pass" if verdict["passed"] else "FAIL")
+            if outcome == "FAIL" and verdict.get("residual_risk"):
+                outcome = ACCEPTED
             witness = verdict["witness_run"]
             rows.append(
                 TraceRow(
@@ -307,9 +363,9 @@ def _coverage(results: CampaignResults) -> tuple[FaultCoverage, ...]:
         seen = [(f, e) for f, e in entries if f.get("seen", True) and f["start_s"] is not None]
         detectable = [(f, e) for f, e in seen if f["detectable"]]
         latencies = [
-            max(0.0, e - f["start_s"])
+            max(0.0, e - _detection_start(f))
             for f, e in seen
-            if e is not None and e >= f["start_s"] - 0.015
+            if e is not None and e >= _detection_start(f) - 0.015
         ]
         rows.append(
             FaultCoverage(
@@ -323,6 +379,12 @@ def _coverage(results: CampaignResults) -> tuple[FaultCoverage, ...]:
             )
         )
     return tuple(rows)
+
+
+def _detection_start(fault: Mapping[str, Any]) -> float:
+    """When a fault's e-stop clock starts: its effective onset where it has one."""
+    effective = fault.get("effective_start_s")
+    return float(fault["start_s"] if effective is None else effective)
 
 
 def _notes(results: CampaignResults) -> tuple[str, ...]:
