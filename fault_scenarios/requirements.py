@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fault_scenarios.closed_loop import LoopTrace, SimulationResult
-from fault_scenarios.faults import FAULT_TYPES, AppliedFault
+from fault_scenarios.faults import FAULT_TYPES, STRAY_M, AppliedFault
 from safety_core.safety_states import Mode, SafetyLevel
 from safety_core.supervisor import SupervisorParams
 
@@ -32,6 +32,9 @@ STOP_SETTLE_LOOPS = 2
 """Loops after the e-stop in which the last command may still finish and be measured."""
 MECHANICAL_FAULTS = ("motor.slip_burst",)
 """Faults that move a motor without power: while active, its motion after e-stop is excused."""
+FORCED_MOTION_FAULTS = ("motor.slip_burst", "motor.runaway")
+"""Faults that move a motor whatever it is told: one that happened to move it as it was
+commanded, never straying STRAY_M from its command, left nothing to detect."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,8 +213,12 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
         start = fault.detection_start_s
         if not fault.detectable or start is None or not fault.seen:
             continue
-        applicable = True
         after = estop_times[estop_times >= start - supervisor.loop_period_s]
+        if fault.key in FORCED_MOTION_FAULTS and not len(after):
+            end = fault.end_s if fault.end_s is not None else math.inf
+            if _stray_m(trace, int(fault.values["motor"]), start, end) < STRAY_M:
+                continue  # it moved its motor as commanded: nothing to tell it from health
+        applicable = True
         latency = float(after[0] - start) if len(after) else math.inf
         latency = max(latency, 0.0)
         if FAULT_TYPES[fault.key].acts_on_motion:
@@ -230,6 +237,15 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     return Verdict(
         "FAULT-ESTOP", worst_margin >= 0.0, True, worst_latency, worst_margin, when, detail
     )
+
+
+def _stray_m(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:
+    """How far ``motor`` strayed from where its last command put it, at worst, between
+    ``start_s`` and one loop after ``end_s`` (what a forced motion left to detect)."""
+    times = trace.time_s
+    window = (times[1:] >= start_s) & (times[1:] <= end_s + 0.015)
+    strayed = np.abs(trace.true_motors_m[1:, motor] - trace.commanded_motors_m[:-1, motor])
+    return float(strayed[window].max()) if window.any() else 0.0
 
 
 def _commanded_motion_s(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:

@@ -8,7 +8,11 @@ insertion with the tip about 0.5 mm above the retina, then
 2. **approach**: 20 um slider steps, a volume after each; when the predicted tip-to-surface
    distance falls below 20 um the needle is taken to be puncturing the tissue;
 3. **advance**: further 20 um steps, a volume after each, until the filtered depth reaches the
-   target depth (or the paper's 50 further steps have been made);
+   target depth (or the paper's 50 further steps have been made); a step that would pass the
+   target is shortened to end on it, so that the depth the program stops at is off the target
+   by the estimate's error only, not by up to half a step as well; and "target reached" is
+   checked once more on a second volume scanned with the slider still (a gripped tissue may
+   release stored deformation after the step, and two volumes average the OCT's error);
 4. **done**: the slider holds.
 
 :class:`InsertionWorkflow` is the program: each loop, from what the supervisor reported the loop
@@ -57,6 +61,9 @@ class InsertionWorkflowParams:
     """Predicted tip-to-surface distance below which puncture is assumed [paper]."""
     target_depth_m: float = 150.0e-6
     """Where the injection is to be made: inside the ~250 um retina, short of the hard limit."""
+    target_tolerance_m: float = 2.0e-6
+    """The filtered depth this close to the target is the target (a last step shorter than this
+    is below what the depth estimate can resolve)."""
     max_steps_after_puncture: int = 50
     """[paper: "the motor advances an additional 50 steps"]"""
     max_approach_steps: int = 100
@@ -79,6 +86,7 @@ class InsertionWorkflowParams:
         require_positive("step_speed_m_s", self.step_speed_m_s)
         require_positive("puncture_distance_m", self.puncture_distance_m)
         require_positive("target_depth_m", self.target_depth_m)
+        require_positive("target_tolerance_m", self.target_tolerance_m)
         require_int_in_range("max_steps_after_puncture", self.max_steps_after_puncture, 0, 10_000)
         require_int_in_range("max_approach_steps", self.max_approach_steps, 1, 10_000)
         require_positive("step_timeout_s", self.step_timeout_s)
@@ -131,6 +139,8 @@ class InsertionWorkflow:
         self._still_since_s: float | None = None
         """When the slider last came to rest: the next decision needs a volume scanned after."""
         self._requested_at_s: float | None = None
+        self._verifying = False
+        """The target was reached on one volume: a second, scanned later, must confirm it."""
         self.why = ""
         """Why the program ended."""
         self.steps = 0
@@ -174,7 +184,7 @@ class InsertionWorkflow:
         fresh = scan_time_s - 0.5 * p.volume_scan_s >= self._still_since_s - STEP_SETTLE_S
         if not (fresh and confirmed and math.isfinite(distance_m)):
             return self._wait_for_volume(now_s, volumes_accepted)
-        return self._decide(now_s, distance_m, slider_m)
+        return self._decide(now_s, distance_m, slider_m, volumes_accepted)
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -192,20 +202,31 @@ class InsertionWorkflow:
             return self._hold(True)
         return self._hold(False)
 
-    def _decide(self, now_s: float, distance_m: float, slider_m: float) -> WorkflowOutput:
+    def _decide(
+        self, now_s: float, distance_m: float, slider_m: float, volumes_accepted: int
+    ) -> WorkflowOutput:
         p = self.params
         if self.phase is Phase.APPROACHING and distance_m < p.puncture_distance_m:
             self.phase = Phase.ADVANCING
             self.puncture_slider_m = slider_m
             LOGGER.info("puncture assumed at t=%.3f s (distance %.1f um)", now_s, distance_m * 1e6)
+        step = p.step_m
         if self.phase is Phase.ADVANCING:
-            if -distance_m >= p.target_depth_m - 0.5 * p.step_m:
-                return self._finish(now_s, "target depth reached")
+            remaining = p.target_depth_m + distance_m
+            if remaining <= p.target_tolerance_m:
+                if self._verifying:
+                    return self._finish(now_s, "target depth reached")
+                self._verifying = True
+                self._still_since_s = now_s  # the confirming volume is scanned from now on
+                self._requested_at_s = None
+                return self._wait_for_volume(now_s, volumes_accepted)
+            self._verifying = False
             if self.steps_after_puncture >= p.max_steps_after_puncture:
                 return self._finish(now_s, "step bound after puncture")
+            step = min(step, remaining)
         elif self.steps >= p.max_approach_steps:
             return self._finish(now_s, "no surface within the approach bound")
-        self._goal_m = slider_m + p.step_m
+        self._goal_m = slider_m + step
         self._step_started_s = now_s
         self._requested_at_s = None
         self.steps += 1

@@ -35,8 +35,11 @@ estimate by a vote, and judged on the safe side:
   insertion, an e-stop cause until a volume agrees with the estimate again.
 
 Decisions (the insertion program's "punctured", "target reached") wait for a
-:attr:`DepthEstimator.confirmed` estimate: no candidate waiting. Every well-formed volume keeps
-the depth fresh (the OCT is delivering; whether a volume is believed is the vote's business).
+:attr:`DepthEstimator.confirmed` estimate: no candidate waiting. A fused volume, a confirmed
+shift, a deeper candidate, or a shallower one a pressed surface could explain (no further than
+the slider has advanced since the last fused volume, plus the OCT's error) keeps the depth
+fresh; any other shallower candidate does not (a breathing retina, an outlier), and a depth fed
+only those goes stale.
 
 It serves twice:
 
@@ -145,6 +148,7 @@ class DepthEstimator:
         "_candidates",
         "_disagreeing",
         "_filter",
+        "_fused_slider",
         "_history",
         "_last_seen_stamp",
         "_last_travel_slider",
@@ -168,13 +172,15 @@ class DepthEstimator:
         self.accepted_stamp_s: float | None = None
         """Scan time of the newest accepted reading (None: no estimate yet)."""
         self.accepted = 0
-        """Volumes taken: fused, or candidates for a shift."""
+        """Volumes taken: fused, or candidates for a shift (the program's count of volumes)."""
         self.candidates = 0
         """Volumes that were candidates (beyond the gate) when they came."""
         self._candidates: list[tuple[float, float]] = []
         """Consecutive agreeing volumes beyond the gate, as (surface, slider at scan)."""
         self._disagreeing = 0
         """Consecutive volumes that agreed neither with the estimate nor with a candidate."""
+        self._fused_slider: float | None = None
+        """Where the slider stood at the scan of the last volume fused into the estimate."""
         self._rest_surface: float | None = None
         """The least-deformed surface estimate since insertion began (None outside it)."""
 
@@ -211,6 +217,7 @@ class DepthEstimator:
             self._candidates.clear()
             self._disagreeing = 0
             kf.update(np.array([[surface]]))
+            self._fused_slider = slider_then
             self._accept(stamp)
             return
         if self._candidates:
@@ -228,7 +235,16 @@ class DepthEstimator:
             self._disagreeing = 0
             self._anchor(surface, stamp, slider_then)  # a shift, confirmed by the vote
             return
-        self._accept(stamp)
+        # Taken; it keeps the depth fresh if deeper (the limits believe it) or if a pressed
+        # surface could have moved that far: no further than the slider has advanced since the
+        # last fused volume, plus the OCT's error. A shallower shift beyond that (a breathing
+        # retina, an outlier) is evidence of nothing yet, and a depth fed only those goes stale.
+        self.accepted += 1
+        pressed = self._fused_slider is not None and innovation <= (
+            slider_then - self._fused_slider + self.params.agree_m
+        )
+        if innovation < 0.0 or pressed:
+            self.accepted_stamp_s = stamp
 
     # -- the estimate ---------------------------------------------------------------------------
 
@@ -357,6 +373,7 @@ class DepthEstimator:
         kf.x = np.array([[surface_m]])
         kf.P = kf.R.copy()
         self._last_travel_slider = slider_m
+        self._fused_slider = slider_m
         self._accept(stamp_s)
 
     def _accept(self, stamp_s: float) -> None:

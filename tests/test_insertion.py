@@ -175,7 +175,9 @@ def test_the_workflow_calibrates_then_steps_20_um_with_a_volume_after_each(
     # the same place before the next step.
     steps = steps[np.abs(steps) > 1e-7]
     assert len(steps) >= 10
-    assert np.all(np.abs(steps - STEP_M) < 1.5e-6), steps * 1e6
+    # Every step but the last is the paper's 20 um; the last is shortened to end on the target.
+    assert np.all(np.abs(steps[:-1] - STEP_M) < 1.5e-6), steps * 1e6
+    assert 0.0 < steps[-1] < STEP_M + 1.5e-6
     trace = result.trace
     inside = [i for i, m in enumerate(trace.mode) if m == Mode.INSERTION.value]
     moved = np.abs(trace.true_motors_m[inside, :4] - trace.true_motors_m[inside[0], :4])

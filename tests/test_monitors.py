@@ -294,16 +294,30 @@ def test_a_shallow_shift_is_believed_only_when_three_volumes_agree() -> None:
     are believed; outliers that disagree with each other, or two that agree, are not."""
     estimator = _estimator([(0.0, 0.010)])
     estimator.observe(OctReading(0.1e-3, 0.0), 0.5)
-    for time_s, distance in ((3.0, 0.16e-3), (6.0, 0.22e-3), (9.0, 0.221e-3)):
+    for time_s, distance in ((1.5, 0.16e-3), (3.0, 0.22e-3), (4.5, 0.221e-3)):
         estimator.record_slider(time_s + 0.5, 0.010)
         estimator.observe(OctReading(distance, time_s), time_s + 0.5)
         assert estimator.predicted_distance_m(time_s + 0.5) == pytest.approx(0.1e-3)
         assert not estimator.confirmed
-    estimator.record_slider(12.5, 0.010)
-    estimator.observe(OctReading(0.219e-3, 12.0), 12.5)
-    assert estimator.predicted_distance_m(12.5) == pytest.approx(0.219e-3), "confirmed"
+    estimator.record_slider(6.5, 0.010)
+    estimator.observe(OctReading(0.219e-3, 6.0), 6.5)
+    assert estimator.predicted_distance_m(6.5) == pytest.approx(0.219e-3), "confirmed"
     assert estimator.confirmed
     assert estimator.candidates == 4
+
+
+def test_shallow_candidates_a_pressed_surface_cannot_explain_let_the_depth_go_stale() -> None:
+    """A surface that moves away further than the slider advanced (a breathing retina) is no
+    evidence: volumes that say so, and disagree, do not keep the depth fresh."""
+    estimator = _estimator([(0.0, 0.010)])
+    estimator.observe(OctReading(0.1e-3, 0.0), 0.5)
+    max_age = OctMonitorParams().max_age_s
+    for index, distance in enumerate((0.2e-3, 0.3e-3, 0.2e-3, 0.3e-3)):
+        now = 3.0 * (index + 1)
+        estimator.record_slider(now, 0.010)
+        estimator.observe(OctReading(distance, now), now + 0.1)
+    assert not estimator.fresh(max_age + 0.6)
+    assert estimator.insertion_causes(max_age + 0.6) == {EStopCause.OCT_STALE}
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
