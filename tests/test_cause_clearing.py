@@ -212,3 +212,32 @@ def test_in_estop_only_commands_that_cannot_move_the_needle_are_valid() -> None:
     assert bench.records[-1].mode is Mode.RCM
     bench.oct = OctReading(0.3e-3, bench.plant.time_s)
     assert not bench.loop(command=Command.TO_INSERTION).command_result.accepted
+
+
+def test_every_cause_has_a_measured_clearing_condition() -> None:
+    from safety_core.cause_clearing import CLEARING_CONDITIONS
+
+    assert set(CLEARING_CONDITIONS) == set(EStopCause)
+
+
+def test_a_deviation_exactly_at_eps_trips() -> None:
+    """SPEC §5: the e-stop cause is d_rcm >= eps. Replay a drift with eps set to the very
+    deviation one loop measured: that loop trips."""
+    import dataclasses
+
+    probe = Bench(BLIND_MOTION)
+    probe.into_rcm(insert_m=6e-3)
+    for _ in range(30):
+        probe.plant.shove(0, 15e-6)
+        measured = probe.loop().d_rcm_m
+    params = dataclasses.replace(
+        BLIND_MOTION,
+        deviation=dataclasses.replace(BLIND_MOTION.deviation, tolerance_m=measured),
+    )
+    bench = Bench(params)
+    bench.into_rcm(insert_m=6e-3)
+    for _ in range(30):
+        bench.plant.shove(0, 15e-6)
+        record = bench.loop()
+    assert record.d_rcm_m == measured
+    assert EStopCause.RCM_DEVIATION in record.present_causes

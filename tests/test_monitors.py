@@ -436,3 +436,41 @@ def test_volumes_that_agree_with_nothing_make_the_depth_untrackable() -> None:
     estimator.observe(OctReading(0.201e-3, 24.0), 24.1)
     assert estimator.consistent
     assert estimator.insertion_causes(24.2) == frozenset()
+
+
+# -- expectations from SPEC's numbers (each kills a mutant that the code's own values hide) ---
+
+
+@pytest.mark.parametrize(
+    ("d_rcm_mm", "expected"),
+    [(0.65, "hold"), (0.63, "restore"), (0.81, "lower"), (0.79, "hold")],
+)
+def test_vmax_hysteresis_band_is_where_spec_puts_it(d_rcm_mm: float, expected: str) -> None:
+    """SPEC §4 with eps = 1 mm, kappa = 0.8 [paper] and a hysteresis of 0.8: lowered from
+    0.8 mm on, restored only below 0.64 mm, held in between."""
+    new = update_vmax_scale(0.5, d_rcm_mm * 1e-3, DT, DeviationSafetyParams())
+    assert {"hold": 0.5, "restore": 0.5 + DT, "lower": 0.25}[expected] == pytest.approx(new)
+
+
+def test_a_first_reading_outside_its_stroke_is_implausible() -> None:
+    """No earlier reading to jump from: only the stroke check can see it. The slider's stroke
+    is 0-25 mm (SPEC §1); 0.6 mm beyond it is past the 0.5 mm margin."""
+    monitor = EncoderMonitor(NOMINAL)
+    positions = list(HOME)
+    positions[4] = 25.6e-3
+    check = monitor.check(_readings(positions, 0.0), 0.0, np.zeros(5))
+    assert check.causes == {EStopCause.ENCODER_IMPLAUSIBLE}
+    assert check.faulty_motors == (4,)
+    positions[4] = 25.4e-3
+    assert EncoderMonitor(NOMINAL).check(_readings(positions, 0.0), 0.0).valid
+
+
+def test_a_fast_motor_reading_outside_its_stroke_is_implausible() -> None:
+    """A motor commanded at full speed could jump far, but not out of its stroke."""
+    monitor = EncoderMonitor(NOMINAL)
+    positions = list(HOME)
+    positions[0] = 14.99e-3
+    assert monitor.check(_readings(positions, 0.0), 0.0, np.full(5, 10e-3)).valid
+    positions[0] = 15.55e-3  # 0.56 mm further, within 1.5 x 10 mm/s x 45 ms of reach
+    check = monitor.check(_readings(positions, 0.045), 0.045, np.full(5, 10e-3))
+    assert check.causes == {EStopCause.ENCODER_IMPLAUSIBLE}
