@@ -61,11 +61,12 @@ def test_the_search_is_seeded_and_worker_independent_and_finds_the_narrow_worst_
     run_search(ref, 16, 1, tmp_path / "two", workers=2)
     assert _points(tmp_path / "one") == _points(tmp_path / "two")
     assert one.ran == 16
-    # Outside |rate| < 50 um/s the monitors catch the drift and the deviation stays near the
-    # eye's own 0.3-0.45 mm; inside it the needle goes much further.
-    assert one.best.worst_true_deviation_m > 0.6e-3, one.best
+    # Outside a band of drifts below about 12 um/s (under a fifth of an encoder count a loop)
+    # the monitors catch the drift and the deviation stays near the eye's own 0.3-0.45 mm;
+    # inside it the needle goes further.
+    assert one.best.worst_true_deviation_m > 0.5e-3, one.best
     rate = one.best.parameters["search_point"]["0.rate_m_s"]
-    assert abs(rate) < 60e-6
+    assert abs(rate) < 15e-6
     summary = json.loads((tmp_path / "one" / "summary.json").read_text())
     assert summary["runs"] == 16 and summary["complete"]
 
