@@ -232,8 +232,9 @@ class InsertionPhase:
         start = plant.time_s
         zero = (0.0,) * 5
         record = state["record"]
-        # The first volume, with the needle still, so that the switch is allowed.
-        while self.scanner.volumes_delivered == 0 and plant.time_s - start < 10.0:
+        # Two volumes, with the needle still, so that the switch is allowed (the insertion
+        # guard wants a depth two volumes agree on).
+        while self.scanner.volumes_delivered < 2 and plant.time_s - start < 20.0:
             self.request_volume(plant.time_s)
             record = loop(zero, None, True, self.reading())
             self.after_loop(record, False, state["overrides"])

@@ -33,7 +33,8 @@ class Guard(StrEnum):
     """Every encoder reading is present, finite, fresh and within its motor's stroke (what a
     new baseline needs; plausibility against the old baseline is what it replaces)."""
     TIP_NEAR_RETINA = "tip_near_retina"
-    """A fresh OCT reading puts the tip within the insertion distance of the retina (0.5 mm)."""
+    """A fresh, confirmed OCT estimate from at least two agreeing volumes puts the tip within
+    the insertion distance of the retina (0.5 mm) and not past the hard limit."""
     NEEDLE_OUT_OF_EYE = "needle_out_of_eye"
     """The measured tip is back at the trocar entrance (at most 50 um past x_rcm along the
     needle)."""

@@ -16,8 +16,9 @@ now minus measured then). Its following error is ``f = d - u``. Two rules read i
   ``e = G f`` with ``G`` the point's lateral motion per metre of each motor (from the
   Jacobian at the measured pose). Falling behind along the commanded path is slowness, not a
   hazard (every motor lags alike), so the part of ``e`` that lags along the commanded motion
-  ``G u`` is excused, up to the whole of that motion (a motor cannot lag by more than its
-  command); what leaves the path, runs ahead of it, or lags beyond it accumulates. The sum leaks
+  ``G u`` is excused, up to ``lag_fraction`` of that motion (what healthy motors lag); what
+  leaves the path, runs ahead of it, or lags further (a motor that fails to deliver the
+  correction Algorithm 1 commands) accumulates. The sum leaks
   ``leak_m`` per loop, what the controller's own correction removes of small residuals, and
   trips when waiting one more loop at this loop's error could take it past the budget
   (``|A| + |e| >= budget``): ``budget_fraction`` of eps at the trocar, ``insertion_budget_m``
@@ -37,6 +38,7 @@ import numpy as np
 
 from safety_core.validation import (
     ConfigError,
+    require_in_range,
     require_int_in_range,
     require_non_negative,
     require_positive,
@@ -62,6 +64,9 @@ class FollowingErrorParams:
     insertion_budget_m: float = 20.0e-6
     """In insertion: how far motor errors may move the tip across the needle, under the 25 um
     of lateral motion the retina tolerates (a tenth of its thickness)."""
+    lag_fraction: float = 0.25
+    """How much of the guarded point's commanded motion a lag along it may miss and still be
+    slowness: healthy motors lag 7 %, up to 22 % under a sclera ten times stiffer."""
     leak_m: float = 2.0e-6
     """Per loop, what the accumulated error forgets: five times the 0.4 um a healthy loop
     moves the guarded point off its path."""
@@ -76,6 +81,7 @@ class FollowingErrorParams:
         require_positive("budget_fraction", self.budget_fraction)
         require_positive("insertion_budget_m", self.insertion_budget_m)
         require_non_negative("leak_m", self.leak_m)
+        require_in_range("lag_fraction", self.lag_fraction, 0.0, 1.0)
         if not isinstance(self.guard_point, bool):
             raise ConfigError("guard_point", "must be true or false")
 
@@ -144,9 +150,9 @@ class FollowingErrorMonitor:
         if path_norm > MIN_PATH_M:
             along = float(point_error @ path) / path_norm
             if along < 0.0:
-                # Falling behind along the commanded path is slow, not astray; but no motor
-                # lags by more than its whole command, so no more than the path is excused.
-                excused = max(along, -path_norm)
+                # Falling behind along the commanded path is slow, not astray, as far as healthy
+                # motors lag; a motor that fails to deliver (the correction, say) is not excused.
+                excused = max(along, -params.lag_fraction * path_norm)
                 point_error = point_error - (excused / path_norm) * path
         total = self._accumulated + point_error
         size = math.hypot(*total)

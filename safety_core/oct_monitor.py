@@ -145,6 +145,7 @@ class DepthEstimator:
     """The fused tip-to-surface distance from OCT readings and the slider's advance."""
 
     __slots__ = (
+        "_agreeing",
         "_candidates",
         "_disagreeing",
         "_filter",
@@ -179,6 +180,8 @@ class DepthEstimator:
         """Consecutive agreeing volumes beyond the gate, as (surface, slider at scan)."""
         self._disagreeing = 0
         """Consecutive volumes that agreed neither with the estimate nor with a candidate."""
+        self._agreeing = 0
+        """Volumes behind the estimate since it was last anchored (the anchor counts one)."""
         self._fused_slider: float | None = None
         """Where the slider stood at the scan of the last volume fused into the estimate."""
         self._rest_surface: float | None = None
@@ -187,9 +190,12 @@ class DepthEstimator:
     # -- inputs ---------------------------------------------------------------------------------
 
     def record_slider(self, now_s: float, slider_m: float) -> None:
-        """Remember where the slider was at ``now_s`` (once per loop with valid encoders)."""
-        if not self._history or now_s > self._history[-1][0]:
-            self._history.append((now_s, slider_m))
+        """Remember where the slider was at ``now_s`` (once per loop with valid encoders). A
+        clock that went back means the samples stamped after ``now_s`` were stamped wrong: they
+        are dropped, so that the newest sample is always the slider as now measured."""
+        while self._history and self._history[-1][0] >= now_s:
+            self._history.pop()
+        self._history.append((now_s, slider_m))
 
     def observe(self, reading: object, now_s: float) -> None:
         """Fuse ``reading`` if it is new (a later scan than any seen), well-formed, not from the
@@ -218,6 +224,7 @@ class DepthEstimator:
             self._disagreeing = 0
             kf.update(np.array([[surface]]))
             self._fused_slider = slider_then
+            self._agreeing += 1
             self._accept(stamp)
             return
         if self._candidates:
@@ -234,6 +241,7 @@ class DepthEstimator:
             self._candidates.clear()
             self._disagreeing = 0
             self._anchor(surface, stamp, slider_then)  # a shift, confirmed by the vote
+            self._agreeing = self.params.confirm_volumes
             return
         # Taken; it keeps the depth fresh if deeper (the limits believe it) or if a pressed
         # surface could have moved that far: no further than the slider has advanced since the
@@ -281,10 +289,11 @@ class DepthEstimator:
         return math.sqrt(float(self._filter.P[0, 0]) + extra)
 
     def tip_near_retina(self, now_s: float) -> bool:
-        """The insertion guard: the tip within the insertion distance of the retina, and not
-        already past the hard depth limit."""
+        """The insertion guard: a confirmed estimate, fused from at least two agreeing volumes
+        (one failed segmentation is no ground to insert on), puts the tip within the insertion
+        distance of the retina and not already past the hard depth limit."""
         distance = self.predicted_distance_m(now_s)
-        return distance is not None and (
+        return self.confirmed and self._agreeing >= 2 and distance is not None and (
             -self.params.max_depth_m < distance <= self.params.insertion_distance_m
         )
 
@@ -304,6 +313,14 @@ class DepthEstimator:
         ):
             causes.add(EStopCause.OCT_DEPTH_LIMIT)
         return frozenset(causes)
+
+    def depth_limit_causes(self, now_s: float) -> frozenset[EStopCause]:
+        """Outside insertion (RCM motion can advance the needle too): the depth limit on a
+        fresh estimate; no OCT, or an old one, is no cause there."""
+        distance = self.predicted_distance_m(now_s)
+        if distance is not None and -distance > self.params.max_depth_m + DEPTH_ROUNDING_M:
+            return frozenset({EStopCause.OCT_DEPTH_LIMIT})
+        return frozenset()
 
     @property
     def confirmed(self) -> bool:
@@ -374,6 +391,7 @@ class DepthEstimator:
         kf.P = kf.R.copy()
         self._last_travel_slider = slider_m
         self._fused_slider = slider_m
+        self._agreeing = 1
         self._accept(stamp_s)
 
     def _accept(self, stamp_s: float) -> None:

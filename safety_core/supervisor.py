@@ -394,6 +394,8 @@ class SafetySupervisor:
                 seen.present.add(EStopCause.RCM_DEVIATION)
         if self.machine.mode is Mode.INSERTION:
             seen.present |= self._depth.insertion_causes(now)
+        elif seen.registered:
+            seen.present |= self._depth.depth_limit_causes(now)
         return seen
 
     def _guarded_point(self, seen: _Monitors) -> tuple[np.ndarray, float]:

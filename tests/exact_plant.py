@@ -124,6 +124,13 @@ class Bench:
         assert record is not None
         return record
 
+    def scan(self, distance_m: float, volumes: int = 2) -> LoopRecord:
+        """OCT volumes agreeing on ``distance_m``, one a loop (the insertion guard needs two)."""
+        for _ in range(volumes):
+            self.oct = OctReading(distance_m, self.plant.time_s)
+            record = self.loop()
+        return record
+
     def into_rcm(self, insert_m: float = 0.0) -> LoopRecord:
         assert self.loop(command=Command.ENABLE).mode is Mode.UNCONSTRAINED
         assert self.loop(command=Command.REGISTER).mode is Mode.RCM

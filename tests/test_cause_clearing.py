@@ -22,7 +22,7 @@ INSERT = (0.0, 0.0, -1e-3, 0.0, 0.0)
 
 def _into_insertion(bench: Bench) -> None:
     bench.into_rcm(insert_m=3e-3)
-    bench.oct = OctReading(0.3e-3, bench.plant.time_s)
+    bench.scan(0.3e-3)
     assert bench.loop(command=Command.TO_INSERTION).mode is Mode.INSERTION
 
 
@@ -210,7 +210,7 @@ def test_in_estop_only_commands_that_cannot_move_the_needle_are_valid() -> None:
     for command in (Command.TO_UNCONSTRAINED, Command.TO_INSERTION, Command.ENABLE):
         assert not bench.loop(command=command).command_result.accepted, command
     assert bench.records[-1].mode is Mode.RCM
-    bench.oct = OctReading(0.3e-3, bench.plant.time_s)
+    bench.scan(0.3e-3)
     assert not bench.loop(command=Command.TO_INSERTION).command_result.accepted
 
 

@@ -203,8 +203,10 @@ def _observed(reading: object, now: float = 10.5) -> DepthEstimator:
 def test_oct_guard_stale_and_depth() -> None:
     params = OctMonitorParams()
     near = _observed(OctReading(0.4e-3, 10.0))
-    assert near.tip_near_retina(10.5)
-    assert not near.tip_near_retina(10.0 + params.max_age_s + 0.1), "stale"
+    assert not near.tip_near_retina(10.5), "one volume is no ground to insert on"
+    near.observe(OctReading(0.41e-3, 10.4), 10.5)
+    assert near.tip_near_retina(10.5), "two that agree are"
+    assert not near.tip_near_retina(10.4 + params.max_age_s + 0.1), "stale"
     assert not _observed(OctReading(0.6e-3, 10.0)).tip_near_retina(10.5)
     assert not _observed(OctReading(-1.0e-3, 10.0)).tip_near_retina(10.5), "already too deep"
     assert not _observed(None).tip_near_retina(10.0)

@@ -31,11 +31,14 @@ def test_the_whole_workflow_from_idle_back_to_idle() -> None:
     assert record.level is SafetyLevel.NORMAL
     assert max(r.d_rcm_m for r in bench.records if r.registered) < 1e-6
     # Not near the retina yet: insertion refused, with the guard named.
-    bench.oct = OctReading(1.0e-3, bench.plant.time_s)
+    bench.scan(1.0e-3)
     refused = bench.loop(command=Command.TO_INSERTION)
     assert not refused.command_result.accepted
     assert "tip_near_retina" in refused.command_result.reason
-    bench.oct = OctReading(0.4e-3, bench.plant.time_s)
+    # One volume is not enough to insert on; three more agreeing ones (a shift) are.
+    bench.scan(0.4e-3, volumes=1)
+    assert not bench.loop(command=Command.TO_INSERTION).command_result.accepted
+    bench.scan(0.4e-3)
     entered = bench.loop(command=Command.TO_INSERTION)
     assert entered.mode is Mode.INSERTION
     latched = bench.records[-2].command.targets_m[:4].copy()
@@ -218,7 +221,7 @@ def test_solver_failure_streak_trips() -> None:
 
 def _into_insertion(bench: Bench) -> LoopRecord:
     bench.into_rcm(insert_m=3e-3)
-    bench.oct = OctReading(0.3e-3, bench.plant.time_s)
+    bench.scan(0.3e-3)
     record = bench.loop(command=Command.TO_INSERTION)
     assert record.mode is Mode.INSERTION
     return record
@@ -403,7 +406,8 @@ def test_insertion_stops_at_the_hard_depth_limit_between_oct_volumes() -> None:
     may advance only until the predicted depth reaches the 200 um limit."""
     bench = Bench()
     bench.into_rcm(insert_m=3e-3)
-    bench.oct = OctReading(0.1e-3, bench.plant.time_s)
+    bench.run(30)  # the insertion along the needle has come to rest
+    bench.scan(0.1e-3)
     slider_before = bench.plant.motors_m[4]
     assert bench.loop(command=Command.TO_INSERTION).mode is Mode.INSERTION
     records = [bench.loop((0.0, 0.0, -1e-3, 0.0, 0.0)) for _ in range(200)]
@@ -416,10 +420,28 @@ def test_insertion_stops_at_the_hard_depth_limit_between_oct_volumes() -> None:
 def test_insertion_is_refused_for_a_tip_already_too_deep() -> None:
     bench = Bench()
     bench.into_rcm(insert_m=3e-3)
-    bench.oct = OctReading(-1.0e-3, bench.plant.time_s)
+    bench.scan(-1.0e-3, volumes=1)
     record = bench.loop(command=Command.TO_INSERTION)
     assert record.mode is Mode.RCM
-    assert "tip_near_retina" in record.command_result.reason
+    assert not record.command_result.accepted
+    assert EStopCause.OCT_DEPTH_LIMIT in record.present_causes, "RCM motion has the limit too"
+
+
+def test_rcm_motion_along_the_needle_stops_at_the_depth_limit() -> None:
+    """Issue 11 review: RCM mode's translation along the needle drives the slider too; with a
+    fresh depth estimate the hard limit holds there, within the loop that passes it."""
+    bench = Bench()
+    bench.into_rcm(insert_m=3e-3)
+    bench.run(30)  # the insertion along the needle has come to rest
+    bench.scan(0.3e-3)
+    slider = bench.plant.motors_m[4]
+    for _ in range(300):
+        record = bench.loop((0.0, 0.0, -1e-3, 0.0, 0.0))
+        if record.level is SafetyLevel.ESTOP:
+            break
+    assert EStopCause.OCT_DEPTH_LIMIT in record.active_causes
+    depth = bench.plant.motors_m[4] - slider - 0.3e-3
+    assert 0.2e-3 <= depth <= 0.2e-3 + 1e-3 * DT * 1.01
 
 
 def test_disable_in_estop_powers_down_and_keeps_the_cause_and_x_rcm() -> None:

@@ -325,7 +325,9 @@ class SupervisorMachine(RuleBasedStateMachine):
 
     @rule(distance=st.floats(-0.4e-3, 0.6e-3))
     def into_insertion(self, distance: float) -> None:
-        self.bench.oct = OctReading(distance, self.bench.plant.time_s)
+        for _ in range(3):  # enough agreeing volumes to confirm even a shifted surface
+            self.bench.oct = OctReading(distance, self.bench.plant.time_s)
+            self._loop()
         self._loop(command=Command.TO_INSERTION)
 
     @rule(master=st.one_of(realistic_masters, wild_masters, zero_master), loops=st.integers(1, 25))
