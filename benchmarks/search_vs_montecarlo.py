@@ -2,9 +2,10 @@
 
 ``encoder-drift-window-v1``: an encoder drifting at up to +-5 mm/s. Drifts faster than about
 12 um/s (a fifth of an encoder count a loop) are caught by the monitors within a few loops; the
-slow ones, about 0.1 % of the range, go unseen and take the needle furthest from the RCM. For each seed, Monte Carlo runs the
-scenario as written ``--mc-runs`` times (a campaign), the cross-entropy search gets a tenth of
-that budget, and the script prints both worst true deviations. ``--json``: one JSON object.
+slow ones, about 0.1 % of the range, go unseen and take the needle furthest from the RCM. For
+each seed, Monte Carlo runs the scenario as written ``--mc-runs`` times (a campaign), the
+cross-entropy search gets a tenth of that budget, and the script prints both worst true
+deviations. ``--json``: one JSON object.
 
     python benchmarks/search_vs_montecarlo.py [--mc-runs 200] [--seeds 0,1,2] [--workers 2]
 
