@@ -293,8 +293,11 @@ class DepthEstimator:
         (one failed segmentation is no ground to insert on), puts the tip within the insertion
         distance of the retina and not already past the hard depth limit."""
         distance = self.predicted_distance_m(now_s)
-        return self.confirmed and self._agreeing >= 2 and distance is not None and (
-            -self.params.max_depth_m < distance <= self.params.insertion_distance_m
+        return (
+            self.confirmed
+            and self._agreeing >= 2
+            and distance is not None
+            and (-self.params.max_depth_m < distance <= self.params.insertion_distance_m)
         )
 
     def insertion_causes(self, now_s: float) -> frozenset[EStopCause]:
