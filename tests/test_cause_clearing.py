@@ -241,3 +241,66 @@ def test_a_deviation_exactly_at_eps_trips() -> None:
         record = bench.loop()
     assert record.d_rcm_m == measured
     assert EStopCause.RCM_DEVIATION in record.present_causes
+
+
+def test_a_failsafe_stop_is_logged_once_and_clears_after_three_readable_loops() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=1e-3)
+    targets = bench.records[-1].command.targets_m.copy()
+    first = bench.supervisor.step(None)  # type: ignore[arg-type]
+    second = bench.supervisor.step("not a loop input")  # type: ignore[arg-type]
+    assert first.new_causes == {EStopCause.INPUT_UNREADABLE}
+    assert second.new_causes == frozenset(), "a cause is logged on its rising edge only"
+    for record in (first, second):
+        assert record.level is SafetyLevel.ESTOP
+        assert EStopCause.INPUT_UNREADABLE in record.active_causes
+        assert (record.command.targets_m == targets).all() and not record.command.moving
+        assert record.shaped_speeds.tolist() == [0.0] * 5
+    bench.run(2)
+    refused = bench.loop(command=Command.RESET)
+    assert not refused.command_result.accepted, "two readable loops are not three"
+    assert "input_unreadable" in refused.command_result.reason
+    assert bench.loop(command=Command.RESET).command_result.accepted
+
+
+def test_a_solver_failure_streak_clears_when_a_probe_step_is_found_again() -> None:
+    """One Newton iteration cannot take a 12 deg/s pivot to 0.1 um, so five loops of it trip;
+    a small probe step converges in one, so the cause clears once the operator lets go."""
+    from safety_core.rcm_controller import RcmControllerParams
+    from safety_core.supervisor import SupervisorParams
+
+    params = SupervisorParams(
+        controller=RcmControllerParams(max_newton_iterations=1, tip_tolerance_m=1e-7)
+    )
+    bench = Bench(params)
+    bench.into_rcm(insert_m=2e-3)
+    pivot = (0.0, 0.0, 0.0, 0.0, math.radians(12.0))
+    records = [bench.loop(pivot) for _ in range(40)]
+    assert any(EStopCause.IK_FAILURE_STREAK in r.new_causes for r in records)
+    assert bench.loop(command=Command.RESET).command_result.accepted
+
+    never = SupervisorParams(controller=RcmControllerParams(tip_tolerance_m=1e-300))
+    stuck = Bench(never)
+    stuck.into_rcm(insert_m=2e-3)
+    for _ in range(10):
+        stuck.loop(pivot)
+    refused = stuck.loop(command=Command.RESET)
+    assert not refused.command_result.accepted
+    assert "ik_failure_streak" in refused.command_result.reason
+
+
+def test_the_reference_configuration_is_spec_3s() -> None:
+    """SPEC §3: no step-size decrease, no online Vmax update, no d_rcm stop (nor the
+    following-error budget at the RCM point, which is one); every other stop stays."""
+    from safety_core.supervisor import SupervisorParams
+
+    reference = SupervisorParams.reference_configuration()
+    assert reference.controller.step_size_decrease is False
+    assert reference.controller.max_correction_m == 0.0
+    assert reference.controller.motor_speed_fraction == 1.0
+    assert reference.deviation.vmax_reset is False
+    assert reference.deviation.deviation_estop is False
+    assert reference.following.guard_point is False
+    assert reference.following.streak_loops == SupervisorParams().following.streak_loops
+    assert reference.encoders == SupervisorParams().encoders
+    assert reference.watchdog == SupervisorParams().watchdog
