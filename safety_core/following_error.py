@@ -16,9 +16,11 @@ now minus measured then). Its following error is ``f = d - u``. Two rules read i
   ``e = G f`` with ``G`` the point's lateral motion per metre of each motor (from the
   Jacobian at the measured pose). Falling behind along the commanded path is slowness, not a
   hazard (every motor lags alike), so the part of ``e`` that lags along the commanded motion
-  ``G u`` is excused, up to ``lag_fraction`` of that motion (what healthy motors lag); what
-  leaves the path, runs ahead of it, or lags further (a motor that fails to deliver the
-  correction Algorithm 1 commands) accumulates. The sum leaks
+  ``G u`` is excused, up to ``lag_fraction`` of that motion; what leaves the path, runs ahead
+  of it, or lags further accumulates. The RCM point is commanded across the needle only
+  Algorithm 1's correction (at most 10 um a loop), so a fault that moves it slower than the
+  correction can follow is not this monitor's to see: it shows in d_rcm, which lowers Vmax at
+  kappa eps and stops at eps. The sum leaks
   ``leak_m`` per loop, what the controller's own correction removes of small residuals, and
   trips when waiting one more loop at this loop's error could take it past the budget
   (``|A| + |e| >= budget``): ``budget_fraction`` of eps at the trocar, ``insertion_budget_m``
@@ -64,9 +66,14 @@ class FollowingErrorParams:
     insertion_budget_m: float = 20.0e-6
     """In insertion: how far motor errors may move the tip across the needle, under the 25 um
     of lateral motion the retina tolerates (a tenth of its thickness)."""
-    lag_fraction: float = 0.25
+    lag_fraction: float = 1.0
     """How much of the guarded point's commanded motion a lag along it may miss and still be
-    slowness: healthy motors lag 7 %, up to 22 % under a sclera ten times stiffer."""
+    slowness. The whole of it: across the needle, the RCM point is commanded only Algorithm 1's
+    correction, and at 9 deg/s the trocar's load makes unit A's motors lag 7 % and 11 %, a
+    differential lag that undoes the correction every loop on a healthy robot (a quarter of
+    it e-stopped 6 of 100 healthy pivots). A fault that moves the point slower than the
+    correction can follow is left to the d_rcm monitors (Vmax lowered at kappa eps, the
+    e-stop at eps)."""
     leak_m: float = 2.0e-6
     """Per loop, what the accumulated error forgets: five times the 0.4 um a healthy loop
     moves the guarded point off its path."""
