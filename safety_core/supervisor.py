@@ -201,7 +201,6 @@ class _Monitors:
         "new",
         "present",
         "q",
-        "readable",
         "registered",
         "tip",
     )
@@ -217,8 +216,6 @@ class _Monitors:
         self.d_rcm = math.nan
         self.e_rcm = math.nan
         self.registered = False
-        self.readable = False
-        """Every encoder reading present, finite, fresh and within its stroke."""
 
 
 class _GoodLoops:
@@ -352,7 +349,6 @@ class SafetySupervisor:
             self._last_now = now
 
         self._readings = loop.encoders
-        seen.readable = self._encoders.readable(loop.encoders, now)
         encoders = self._encoders.check(loop.encoders, now, self._speeds)
         seen.present |= encoders.causes
         seen.motors = encoders.positions_m
@@ -617,7 +613,9 @@ class SafetySupervisor:
         p = self.params
         facts = {
             Guard.ENCODERS_VALID: seen.motors is not None,
-            Guard.ENCODERS_READABLE: seen.readable,
+            # Only a rebaseline asks; the check is not made every loop.
+            Guard.ENCODERS_READABLE: command is Command.REBASELINE
+            and self._encoders.readable(self._readings, now),
             Guard.TIP_NEAR_RETINA: self._depth.tip_near_retina(now),
             Guard.NEEDLE_OUT_OF_EYE: self._x_rcm is not None and self._needle_out_of_eye(seen),
             Guard.CAUSES_CLEARED: False,
