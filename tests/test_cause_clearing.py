@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.oct_monitor import OctReading
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
@@ -304,3 +306,33 @@ def test_the_reference_configuration_is_spec_3s() -> None:
     assert reference.following.streak_loops == SupervisorParams().following.streak_loops
     assert reference.encoders == SupervisorParams().encoders
     assert reference.watchdog == SupervisorParams().watchdog
+
+
+def test_a_late_loop_clears_after_exactly_three_loops_on_time() -> None:
+    """SETTLE_LOOPS = 3 (45 ms, the encoder's maximum age): two good loops are not enough."""
+    bench = Bench()
+    bench.into_rcm()
+    bench.loop(loop_time_s=0.031)
+    bench.run(1)
+    refused = bench.loop(command=Command.RESET)
+    assert not refused.command_result.accepted
+    assert "loop_overrun" in refused.command_result.reason
+    assert bench.loop(command=Command.RESET).command_result.accepted
+
+
+def test_a_rebaselined_robot_moves_from_where_it_is() -> None:
+    """After a rebaseline in idle the baseline is the readings' positions: enabling and
+    pivoting trips nothing (a baseline taken from anything else would jump the targets)."""
+    bench = Bench()
+    bench.into_rcm(insert_m=1e-3)
+    bench.run(10)
+    bench.plant.shove(2, 25e-6)
+    bench.loop()
+    bench.loop(command=Command.DISABLE)
+    bench.loop(command=Command.REBASELINE)
+    bench.run(3)
+    assert bench.loop(command=Command.RESET).command_result.accepted
+    enabled = bench.loop(command=Command.ENABLE)
+    assert np.allclose(enabled.command.targets_m, bench.plant.motors_m, atol=1e-9)
+    records = bench.run(60, PIVOT), *[bench.loop(PIVOT) for _ in range(5)]
+    assert all(r.level is not SafetyLevel.ESTOP for r in records)

@@ -178,3 +178,40 @@ def test_the_vmax_reset_bounds_the_motor_speeds_actually_commanded() -> None:
         if record.vmax_scale < 1.0 and record.command.moving:
             lowered.append(record.vmax_scale)
     assert lowered and min(lowered) <= 0.25
+
+
+def test_exactly_three_astray_loops_trip_and_a_reset_starts_the_count_again() -> None:
+    """The per-motor rule in isolation: a motor moving 1 um a loop while told to hold (twice
+    the 0.5 um floor) is astray; the third such loop in a row trips, never the second."""
+    from safety_core.following_error import FollowingErrorMonitor
+
+    monitor = FollowingErrorMonitor()
+    none = np.zeros((3, 5))
+    position = np.zeros(5)
+    for _ in range(2):
+        monitor.reset()
+        monitor.update(position, np.zeros(5), none, 1.0)  # anchors
+        checks = []
+        for _ in range(3):
+            position = position + np.array([1e-6, 0.0, 0.0, 0.0, 0.0])
+            checks.append(monitor.update(position, np.zeros(5), none, 1.0))
+        assert [c.tripped for c in checks] == [False, False, True]
+        assert checks[0].not_following == (0,)
+
+
+def test_following_error_params_name_the_bad_field() -> None:
+    from safety_core.following_error import FollowingErrorParams
+    from safety_core.validation import ConfigError
+
+    for field, value in (
+        ("follow_fraction", 0.0),
+        ("floor_m", -1e-6),
+        ("streak_loops", 0),
+        ("budget_fraction", 0.0),
+        ("insertion_budget_m", 0.0),
+        ("leak_m", -1e-6),
+        ("lag_fraction", 1.5),
+        ("guard_point", 1),
+    ):
+        with pytest.raises(ConfigError, match=field):
+            FollowingErrorParams(**{field: value})

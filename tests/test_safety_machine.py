@@ -128,6 +128,7 @@ def test_a_refusal_names_the_guard_and_its_explanation() -> None:
 
 
 def test_estop_latches_against_monitor_events() -> None:
+    assert _machine_in(RCM, NORMAL).trip(), "tripping from normal enters the e-stop"
     machine = _machine_in(RCM, ESTOP)
     assert not machine.set_speed_limited(True)
     assert not machine.set_speed_limited(False)
