@@ -128,6 +128,7 @@ def test_reregistration_clears_only_the_deviation_cause() -> None:
     assert not refused.command_result.accepted
     assert "loop_overrun" in refused.command_result.reason
     assert "rcm_deviation" not in refused.command_result.reason
+    assert refused.command_result.reason.count(" latched (clears when ") == 1
     bench.run(3)
     assert bench.loop(command=Command.RESET).command_result.accepted
 
@@ -329,10 +330,28 @@ def test_a_rebaselined_robot_moves_from_where_it_is() -> None:
     bench.plant.shove(2, 25e-6)
     bench.loop()
     bench.loop(command=Command.DISABLE)
-    bench.loop(command=Command.REBASELINE)
+    rebaselined = bench.loop(command=Command.REBASELINE)
+    assert np.allclose(rebaselined.command.targets_m, bench.plant.motors_m, atol=1e-9), (
+        "the hold is where the motors are"
+    )
     bench.run(3)
     assert bench.loop(command=Command.RESET).command_result.accepted
     enabled = bench.loop(command=Command.ENABLE)
     assert np.allclose(enabled.command.targets_m, bench.plant.motors_m, atol=1e-9)
     records = bench.run(60, PIVOT), *[bench.loop(PIVOT) for _ in range(5)]
     assert all(r.level is not SafetyLevel.ESTOP for r in records)
+
+
+def test_a_following_error_clears_after_exactly_three_loops_holding_where_told() -> None:
+    bench = Bench()
+    bench.into_rcm(insert_m=2e-3)
+    bench.run(10, PIVOT)
+    bench.plant.step_fraction[0] = 0.0
+    while bench.loop(PIVOT).level is not SafetyLevel.ESTOP:
+        pass
+    assert EStopCause.FOLLOWING_ERROR in bench.records[-1].active_causes
+    bench.run(1)
+    refused = bench.loop(command=Command.RESET)
+    assert not refused.command_result.accepted, "two loops holding are not three"
+    assert "following_error" in refused.command_result.reason
+    assert bench.loop(command=Command.RESET).command_result.accepted

@@ -197,6 +197,14 @@ def test_exactly_three_astray_loops_trip_and_a_reset_starts_the_count_again() ->
             checks.append(monitor.update(position, np.zeros(5), none, 1.0))
         assert [c.tripped for c in checks] == [False, False, True]
         assert checks[0].not_following == (0,)
+    # After a reset the budget starts from nothing, and still trips.
+    monitor.reset()
+    assert monitor.accumulated_m == 0.0
+    monitor.update(position, np.zeros(5), none, 1.0)
+    across = np.zeros((3, 5))
+    across[0, 0] = 1.0  # motor 1's error moves the guarded point across the needle, 1:1
+    check = monitor.update(position + np.array([60e-6, 0, 0, 0, 0]), np.zeros(5), across, 100e-6)
+    assert check.tripped and check.not_following == (0,)
 
 
 def test_following_error_params_name_the_bad_field() -> None:
@@ -213,5 +221,5 @@ def test_following_error_params_name_the_bad_field() -> None:
         ("lag_fraction", 1.5),
         ("guard_point", 1),
     ):
-        with pytest.raises(ConfigError, match=field):
+        with pytest.raises(ConfigError, match=rf"(^|\W){field}(\W|$)"):
             FollowingErrorParams(**{field: value})
