@@ -208,7 +208,9 @@ def _run(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.overrides)
     names = args.scenarios or [DEFAULT_SUITE]
     refs = resolve_scenarios(names, overrides)
-    config = CampaignConfig(refs, args.runs, args.seed, args.workers, args.scheduler)
+    config = CampaignConfig(
+        refs, args.runs, args.seed, args.workers, args.scheduler, requested=tuple(names)
+    )
     store = CampaignStore(args.out)
     already = 0
     if args.resume and store.exists():
@@ -242,6 +244,7 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         f"rcm-bench {summary['package_version']} ({summary['git_revision'] or 'no git'})",
         f"{summary['runs']} runs, {summary['simulated_s']:.0f} s simulated in "
         f"{summary['wall_s']:.1f} s wall",
+        overrides_line(summary),
         f"{'scenario':<{width}} {'runs':>4} {'worst mm':>9} {'p50 mm':>7} {'p99 mm':>7} "
         f"{'e-stops':>7}  verdict",
     ]
@@ -278,6 +281,14 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         lines.append("every requirement holds")
     lines.append(f"summary: {Path(directory) / 'summary.json'}")
     return "\n".join(lines)
+
+
+def overrides_line(summary: dict[str, Any]) -> str:
+    """The ``--set`` overrides the campaign ran under, or that there were none."""
+    overrides = (summary.get("configuration") or {}).get("overrides") or {}
+    if not overrides:
+        return "overrides: none (every scenario at its own settings)"
+    return "overrides (--set): " + ", ".join(f"{k}={v}" for k, v in overrides.items())
 
 
 def _mm(value: float | None) -> str:

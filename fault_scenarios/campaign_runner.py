@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from fault_scenarios.campaign import RunRecord, RunSpec, ScenarioRef, config_hash, execute_run, plan
+from fault_scenarios.campaign_configuration import campaign_configuration, configuration_of
 from fault_scenarios.campaign_store import CampaignStore
 from fault_scenarios.requirements import REQUIREMENTS
 from fault_scenarios.residual_risk import ResidualRisk, residual_risks_of
@@ -44,6 +45,9 @@ class CampaignConfig:
     workers: int = 1
     scheduler: str | None = None
     """A Dask scheduler address (``tcp://host:port``); None runs locally."""
+    requested: tuple[str, ...] = ()
+    """The scenario ids, files or suites as the command line named them (for "reproduce
+    this"; not part of the configuration hash)."""
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -239,6 +243,8 @@ def _identity(config: CampaignConfig) -> dict[str, Any]:
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.node()} {platform.machine()} {platform.python_version()} "
         f"({os.cpu_count()} cores)",
+        "configuration": campaign_configuration(config.scenarios),
+        "requested": list(config.requested),
     }
 
 
@@ -261,6 +267,9 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "git_revision": identity.get("git_revision"),
         "created_utc": identity.get("created_utc"),
         "machine": identity.get("machine"),
+        "configuration": configuration_of(identity),
+        "runs_per_scenario": identity.get("runs_per_scenario"),
+        "requested": identity.get("requested"),
         "runs": len(records),
         "runs_planned": expected,
         "complete": len(records) == expected,

@@ -15,14 +15,16 @@ from pathlib import Path
 from reports.campaign_results import load_campaign
 from reports.errors import ReportError
 from reports.regression_gate import (
+    GateSettings,
+    campaign_sample,
     compare,
     load_baseline,
-    parse_tolerance,
+    parse_fraction,
     render_comparison,
     write_baseline,
 )
 from reports.render_html import render_html
-from reports.render_text import render_junit, render_markdown
+from reports.render_text import render_comparison_junit, render_junit, render_markdown
 from reports.report_content import build_report
 
 FORMATS: dict[str, tuple[str, Callable]] = {
@@ -57,13 +59,35 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     gate = commands.add_parser(
         "compare",
         help="the regression gate: compare a campaign with a baseline",
-        description="List per scenario x requirement the new failures, worst-deviation "
-        "increases beyond the tolerance and slower detections against the baseline. Exit 1 on "
-        "any regression, 0 otherwise.",
+        description="Test per scenario x requirement whether the campaign in DIR fails more "
+        "often or has larger worst values than the baseline: paired tests when both share run "
+        "seeds (common random numbers), unpaired ones otherwise, the family-wise false-alarm "
+        "rate held at --alpha by Holm's procedure. Exit 1 on a regression, 0 otherwise, 2 on "
+        "bad input or campaigns of different configurations.",
     )
     gate.add_argument("directory", metavar="DIR")
     gate.add_argument("--baseline", required=True, metavar="FILE")
-    gate.add_argument("--tolerance", default="5%", help="relative tolerance (default 5%%)")
+    gate.add_argument(
+        "--alpha", default="0.05", help="family-wise false-alarm rate (default: 0.05)"
+    )
+    gate.add_argument(
+        "--min-effect",
+        default="1%",
+        help="smallest worst-value increase that counts, as a fraction of the requirement's "
+        "limit (default: 1%%, 10 um of eps = 1 mm)",
+    )
+    gate.add_argument(
+        "--min-failure-increase",
+        default="0",
+        help="smallest failure-rate increase that counts, a fraction of runs (default: 0)",
+    )
+    gate.add_argument(
+        "--allow-different",
+        action="store_true",
+        help="compare campaigns of different scenarios, overrides or robots all the same",
+    )
+    gate.add_argument("--junit", metavar="FILE", help="also write the verdict as JUnit XML")
+    gate.add_argument("--json", metavar="FILE", help="also write the verdict as JSON")
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -92,11 +116,36 @@ def _baseline(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _write(path: str, text: str, option: str) -> None:
+    target = Path(path)
+    temporary = target.with_name(target.name + ".tmp")
+    try:
+        temporary.write_text(text, encoding="utf-8")
+        temporary.replace(target)
+    except OSError as error:
+        raise ReportError(option, f"cannot be written ({error.strerror})", path) from None
+
+
 def _compare(args: argparse.Namespace) -> int:
-    tolerance = parse_tolerance(args.tolerance)
+    try:
+        alpha = float(args.alpha)
+    except ValueError:
+        raise ReportError("--alpha", f"must be a number in (0, 1), got {args.alpha!r}") from None
+    settings = GateSettings(
+        alpha=alpha,
+        min_effect=parse_fraction(args.min_effect, "--min-effect"),
+        min_failure_increase=parse_fraction(args.min_failure_increase, "--min-failure-increase"),
+        allow_different=args.allow_different,
+    )
     baseline = load_baseline(args.baseline)
-    comparison = compare(load_campaign(args.directory), baseline, tolerance)
-    print(render_comparison(comparison, tolerance))
+    results = load_campaign(args.directory)
+    units = {k: v.get("unit", "") for k, v in results.summary.get("requirements", {}).items()}
+    comparison = compare(baseline, campaign_sample(results), settings, units)
+    if args.junit:
+        _write(args.junit, render_comparison_junit(comparison), "--junit")
+    if args.json:
+        _write(args.json, json.dumps(comparison.as_dict(), indent=2) + "\n", "--json")
+    print(render_comparison(comparison))
     return EXIT_FAILED if comparison.regressions else EXIT_OK
 
 

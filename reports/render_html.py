@@ -10,7 +10,15 @@ import numpy as np
 
 from reports import plots
 from reports.campaign_results import CampaignResults
-from reports.render_text import _mm, _probability, _um, _value, verdict_text
+from reports.render_text import (
+    _mm,
+    _probability,
+    _um,
+    _value,
+    safety_table,
+    settings_rows,
+    verdict_text,
+)
 from reports.report_content import ACCEPTED, Report, insertion_traces
 
 MAX_RUNS_PER_BOX = 50
@@ -158,6 +166,31 @@ def _insertion_section(report: Report, results: CampaignResults) -> list[str]:
     ]
 
 
+def _configuration_section(report: Report) -> list[str]:
+    configuration = report.configuration
+    if configuration is None:
+        return ["<h2>Configuration</h2>", "<p>Not recorded (stored before it was kept).</p>"]
+    overrides = ", ".join(f"{k}={v}" for k, v in configuration.overrides.items()) or "none"
+    header, rows = safety_table(configuration)
+    commands = "\n".join(configuration.reproduce)
+    return [
+        "<h2>Configuration</h2>",
+        f"<p>Document id <code>{_escape(configuration.document_id)}</code>; robot "
+        f"{_escape(configuration.robot)} (description fingerprint "
+        f"<code>{_escape(configuration.robot_fingerprint)}</code>); overrides (--set): "
+        f"<code>{_escape(overrides)}</code>.</p>",
+        _table(header, [[_escape(cell) for cell in row] for row in rows]),
+        "<p>Reproduce this campaign (every run bit-identically):</p>",
+        f"<pre>{_escape(commands)}</pre>",
+        "<details><summary>Every setting</summary>",
+        _table(
+            ["setting", "value"],
+            [[f"<code>{_escape(n)}</code>", _escape(v)] for n, v in settings_rows(configuration)],
+        ),
+        "</details>",
+    ]
+
+
 def render_html(report: Report, results: CampaignResults) -> str:
     identity: Mapping = report.identity
     banner = (
@@ -202,6 +235,7 @@ def render_html(report: Report, results: CampaignResults) -> str:
             ]
         ],
     )
+    configuration = _configuration_section(report)
     trace_rows = [
         [
             _escape(r.hazard),
@@ -247,6 +281,7 @@ def render_html(report: Report, results: CampaignResults) -> str:
         f"<h1>Campaign report: {_escape(report.directory)}</h1>",
         banner,
         identity_table,
+        *configuration,
         *(
             [
                 "<h2>Accepted residual risks</h2>",

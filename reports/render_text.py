@@ -3,9 +3,12 @@ reads: one test case per scenario x requirement)."""
 
 from __future__ import annotations
 
+import math
+import socket
 import xml.etree.ElementTree as ElementTree
 
-from reports.report_content import ACCEPTED, Report, TraceRow
+from reports.regression_gate import Check, Comparison
+from reports.report_content import ACCEPTED, Configuration, Report, TraceRow
 
 
 def _value(value: float | None, unit: str) -> str:
@@ -29,6 +32,87 @@ def _um(value: float | None) -> str:
 
 def _probability(value: float | None) -> str:
     return "-" if value is None else f"{value:.3g}"
+
+
+def _flag(value: bool | None) -> str:
+    return "-" if value is None else ("on" if value else "OFF")
+
+
+def safety_table(configuration: Configuration) -> tuple[list[str], list[list[str]]]:
+    """eps, kappa, Vmax and the stops per scenario, overridden settings named."""
+    header = [
+        "scenario",
+        "method",
+        "ε",
+        "κ",
+        "Vmax rotation",
+        "Vmax translation",
+        "d_rcm e-stop",
+        "Vmax reset",
+        "overridden (--set)",
+    ]
+    rows = [
+        [
+            s.scenario,
+            s.method or "-",
+            "-" if s.epsilon_m is None else f"{s.epsilon_m * 1e3:g} mm",
+            "-" if s.kappa is None else f"{s.kappa:g}",
+            "-"
+            if s.vmax_rotation_rad_s is None
+            else f"{math.degrees(s.vmax_rotation_rad_s):g} °/s",
+            "-" if s.vmax_translation_m_s is None else f"{s.vmax_translation_m_s * 1e3:g} mm/s",
+            _flag(s.deviation_estop),
+            _flag(s.vmax_reset),
+            ", ".join(s.overridden) or "none",
+        ]
+        for s in configuration.safety
+    ]
+    return header, rows
+
+
+def settings_rows(configuration: Configuration) -> list[list[str]]:
+    """Every setting with its value (per scenario where they differ); overrides marked."""
+    return [
+        [
+            row.name + (" (--set)" if row.overridden else ""),
+            "; ".join(
+                value if scenario == "all" else f"{scenario}: {value}"
+                for scenario, value in row.values
+            ),
+        ]
+        for row in configuration.settings
+    ]
+
+
+def configuration_markdown(configuration: Configuration | None) -> list[str]:
+    if configuration is None:
+        return ["## Configuration", "", "Not recorded (a campaign stored before it was kept).", ""]
+    overrides = ", ".join(f"`{k}={v}`" for k, v in configuration.overrides.items()) or "none"
+    header, rows = safety_table(configuration)
+    lines = [
+        "## Configuration",
+        "",
+        f"Document id `{configuration.document_id}`; robot {configuration.robot} (description "
+        f"fingerprint `{configuration.robot_fingerprint}`); overrides (--set): {overrides}.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+        *("| " + " | ".join(row) + " |" for row in rows),
+        "",
+        "Reproduce this campaign (every run bit-identically):",
+        "",
+        *(f"    {command}" for command in configuration.reproduce),
+        "",
+        "<details><summary>Every setting</summary>",
+        "",
+        "| setting | value |",
+        "|---|---|",
+        *(f"| `{name}` | {value} |" for name, value in settings_rows(configuration)),
+        "",
+        "</details>",
+        "",
+    ]
+    return lines
 
 
 def verdict_text(report: Report) -> str:
@@ -56,6 +140,7 @@ def render_markdown(report: Report) -> str:
         f"| `{identity['git_revision']}` | {identity['created_utc']} | {identity['machine']} "
         f"| {identity['runs']} of {identity['runs_planned']} | {identity['simulated_s']:.0f} s |",
         "",
+        *configuration_markdown(report.configuration),
     ]
     if report.residual_risks:
         lines += [
@@ -164,23 +249,75 @@ def _failure_message(row: TraceRow) -> str:
     )
 
 
+def _properties(parent: ElementTree.Element, values: dict[str, object]) -> None:
+    properties = ElementTree.SubElement(parent, "properties")
+    for name, value in values.items():
+        ElementTree.SubElement(
+            properties, "property", name=name, value="" if value is None else str(value)
+        )
+
+
+def _hostname(machine: object) -> str:
+    return str(machine).split(" ", 1)[0] if machine else "unknown"
+
+
+def _seconds(value: float) -> str:
+    return f"{max(0.0, value):.3f}"
+
+
 def render_junit(report: Report) -> str:
+    """One test suite per scenario, one test case per scenario x requirement (Jenkins xunit
+    junit-10 schema): failed (FAIL), skipped (never applicable) or passed, an accepted
+    residual risk passing with its figures in ``system-out``. A suite's properties carry the
+    seed, configuration hash, git revision and the scenario's overrides; its time is the wall
+    time of the scenario's runs, shared evenly by its test cases."""
+    identity = report.identity
     suites = ElementTree.Element("testsuites", name="rcm-bench")
     by_scenario: dict[str, list[TraceRow]] = {}
     for row in report.traceability:
         by_scenario.setdefault(row.scenario, []).append(row)
+    walls = {s.scenario: s.wall_s for s in report.scenarios}
+    overrides = (identity.get("configuration") or {}).get("overrides") or {}
+    total_tests = total_failures = 0
+    total_time = 0.0
     for scenario, rows in by_scenario.items():
+        failures = sum(1 for r in rows if r.verdict == "FAIL")
+        wall = walls.get(scenario, 0.0)
         suite = ElementTree.SubElement(
             suites,
             "testsuite",
             name=scenario,
             tests=str(len(rows)),
-            failures=str(sum(1 for r in rows if r.verdict == "FAIL")),
+            failures=str(failures),
+            errors="0",
             skipped=str(sum(1 for r in rows if r.verdict == "n/a")),
+            time=_seconds(wall),
+            timestamp=str(identity.get("created_utc") or ""),
+            hostname=_hostname(identity.get("machine")),
+        )
+        total_tests, total_failures, total_time = (
+            total_tests + len(rows),
+            total_failures + failures,
+            total_time + wall,
+        )
+        _properties(
+            suite,
+            {
+                "seed": identity.get("seed"),
+                "config_hash": identity.get("config_hash"),
+                "git_revision": identity.get("git_revision"),
+                "package_version": identity.get("package_version"),
+                "document_id": identity.get("document_id"),
+                "overrides": ", ".join(f"{k}={v}" for k, v in overrides.items()) or "none",
+            },
         )
         for row in rows:
             case = ElementTree.SubElement(
-                suite, "testcase", classname=scenario, name=f"{row.requirement}: {row.text}"
+                suite,
+                "testcase",
+                classname=scenario,
+                name=f"{row.requirement}: {row.text}",
+                time=_seconds(wall / len(rows)),
             )
             if row.verdict == "FAIL":
                 failure = ElementTree.SubElement(
@@ -192,5 +329,83 @@ def render_junit(report: Report) -> str:
             elif row.verdict == ACCEPTED:
                 out = ElementTree.SubElement(case, "system-out")
                 out.text = f"accepted residual risk: {_failure_message(row)}"
+    suites.set("tests", str(total_tests))
+    suites.set("failures", str(total_failures))
+    suites.set("errors", "0")
+    suites.set("time", _seconds(total_time))
+    ElementTree.indent(suites)
+    return ElementTree.tostring(suites, encoding="unicode", xml_declaration=True) + "\n"
+
+
+def render_comparison_junit(comparison: Comparison) -> str:
+    """The gate's verdict as JUnit: one test case per scenario x requirement, failed when one of
+    its tests found a regression; each test's statistic, p-value and effect in ``system-out``."""
+    suites = ElementTree.Element("testsuites", name="rcm-bench compare")
+    candidate = comparison.candidate_campaign
+    by_scenario: dict[str, dict[str, list[Check]]] = {}
+    for check in comparison.checks:
+        by_scenario.setdefault(check.scenario, {}).setdefault(check.requirement, []).append(check)
+    total_tests = total_failures = 0
+    for scenario, requirements in by_scenario.items():
+        failures = sum(1 for checks in requirements.values() if any(c.regression for c in checks))
+        suite = ElementTree.SubElement(
+            suites,
+            "testsuite",
+            name=f"regression gate: {scenario}",
+            tests=str(len(requirements)),
+            failures=str(failures),
+            errors="0",
+            skipped="0",
+            time="0.000",
+            timestamp=str(candidate.get("created_utc") or ""),
+            hostname=socket.gethostname(),
+        )
+        total_tests += len(requirements)
+        total_failures += failures
+        _properties(
+            suite,
+            {
+                "comparison": comparison.method,
+                "why": comparison.why,
+                "alpha": comparison.settings.alpha,
+                "family_size": len(comparison.checks),
+                "min_effect": comparison.settings.min_effect,
+                "baseline_seed": comparison.baseline_campaign.get("seed"),
+                "baseline_config_hash": comparison.baseline_campaign.get("config_hash"),
+                "baseline_git_revision": comparison.baseline_campaign.get("git_revision"),
+                "seed": candidate.get("seed"),
+                "config_hash": candidate.get("config_hash"),
+                "git_revision": candidate.get("git_revision"),
+            },
+        )
+        for requirement, checks in requirements.items():
+            case = ElementTree.SubElement(
+                suite, "testcase", classname=scenario, name=requirement, time="0.000"
+            )
+            lines = [
+                f"{c.measure}: baseline {c.baseline}, now {c.candidate}, {c.result.test} "
+                f"({c.result.samples}) statistic {c.result.statistic:.4g}, "
+                f"p = {c.result.p_value:.3g}, effect {c.result.effect:.4g}"
+                + (" REGRESSION" if c.regression else "")
+                for c in checks
+            ]
+            regressions = [c for c in checks if c.regression]
+            if regressions:
+                failure = ElementTree.SubElement(
+                    case,
+                    "failure",
+                    type="Regression",
+                    message="; ".join(
+                        f"{c.measure} worse: {c.baseline} -> {c.candidate} "
+                        f"(p = {c.result.p_value:.3g})"
+                        for c in regressions
+                    ),
+                )
+                failure.text = "\n".join(lines)
+            else:
+                ElementTree.SubElement(case, "system-out").text = "\n".join(lines)
+    suites.set("tests", str(total_tests))
+    suites.set("failures", str(total_failures))
+    suites.set("errors", "0")
     ElementTree.indent(suites)
     return ElementTree.tostring(suites, encoding="unicode", xml_declaration=True) + "\n"

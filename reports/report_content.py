@@ -41,6 +41,7 @@ IDENTITY_KEYS = (
     "runs_planned",
     "simulated_s",
     "wall_s",
+    "configuration",
 )
 
 
@@ -93,6 +94,8 @@ class ScenarioStatistics:
     exceed_epsilon_probability: float | None
     exceed_epsilon_upper_95: float | None
     passed: bool
+    wall_s: float = 0.0
+    """Wall time of the scenario's runs."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +136,43 @@ class InsertionStatistics:
 
 
 @dataclass(frozen=True, slots=True)
+class SafetySettings:
+    """The settings a reviewer looks for first, per scenario."""
+
+    scenario: str
+    method: str | None
+    epsilon_m: float | None
+    kappa: float | None
+    vmax_rotation_rad_s: float | None
+    vmax_translation_m_s: float | None
+    deviation_estop: bool | None
+    vmax_reset: bool | None
+    overridden: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class SettingRow:
+    """One setting: its value where every scenario agrees, else the value per scenario."""
+
+    name: str
+    values: tuple[tuple[str, str], ...]
+    """(scenario, value) pairs; one pair with scenario "all" when every scenario agrees."""
+    overridden: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Configuration:
+    document_id: str
+    robot: str
+    robot_fingerprint: str | None
+    overrides: Mapping[str, Any]
+    safety: tuple[SafetySettings, ...]
+    settings: tuple[SettingRow, ...]
+    reproduce: tuple[str, ...]
+    """The commands that run this campaign again, bit-identically."""
+
+
+@dataclass(frozen=True, slots=True)
 class Report:
     identity: Mapping[str, Any]
     traceability: tuple[TraceRow, ...]
@@ -143,6 +183,7 @@ class Report:
     notes: tuple[str, ...] = field(default_factory=tuple)
     insertion: tuple[InsertionStatistics, ...] = ()
     residual_risks: tuple[ResidualRiskRow, ...] = ()
+    configuration: Configuration | None = None
 
     @property
     def risks_violated(self) -> int:
@@ -159,6 +200,7 @@ class Report:
             "scenarios": [asdict(s) for s in self.scenarios],
             "fault_coverage": [asdict(c) for c in self.coverage],
             "insertion": [asdict(i) for i in self.insertion],
+            "configuration": None if self.configuration is None else asdict(self.configuration),
             "notes": list(self.notes),
         }
 
@@ -172,6 +214,7 @@ def build_report(results: CampaignResults) -> Report:
                 requirement, {"hazard": "(not recorded)", "text": requirement, "unit": ""}
             )
     identity = {key: summary.get(key) for key in IDENTITY_KEYS}
+    identity["document_id"] = document_id(summary)
     return Report(
         identity=identity,
         traceability=_traceability(results, catalogue),
@@ -186,6 +229,83 @@ def build_report(results: CampaignResults) -> Report:
             if (statistics := _insertion(results, name)) is not None
         ),
         residual_risks=_residual_risks(results, catalogue),
+        configuration=_configuration(results),
+    )
+
+
+def document_id(summary: Mapping[str, Any]) -> str:
+    """The report's document id: its configuration hash and the code's git revision."""
+    revision = str(summary.get("git_revision") or "no-git")
+    dirty = revision.endswith("-dirty")
+    short = revision.removesuffix("-dirty")[:12] + ("-dirty" if dirty else "")
+    return f"RCMB-{summary.get('config_hash')}-{short}"
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _configuration(results: CampaignResults) -> Configuration | None:
+    summary = results.summary
+    stored = summary.get("configuration")
+    if not isinstance(stored, Mapping):
+        return None  # a campaign stored before its configuration was kept
+    scenarios: Mapping[str, Any] = stored.get("scenarios", {})
+    safety = []
+    values: dict[str, dict[str, str]] = {}
+    overridden_names: set[str] = set()
+    for name, entry in scenarios.items():
+        key = entry.get("safety") or {}
+        settings = entry.get("settings") or {}
+        overridden = tuple(entry.get("overridden") or ())
+        overridden_names.update(overridden)
+        safety.append(
+            SafetySettings(
+                scenario=name,
+                method=settings.get("method"),
+                epsilon_m=key.get("epsilon_m"),
+                kappa=key.get("kappa"),
+                vmax_rotation_rad_s=key.get("vmax_rotation_rad_s"),
+                vmax_translation_m_s=key.get("vmax_translation_m_s"),
+                deviation_estop=key.get("deviation_estop"),
+                vmax_reset=key.get("vmax_reset"),
+                overridden=overridden,
+            )
+        )
+        for setting, value in settings.items():
+            values.setdefault(setting, {})[name] = _text(value)
+        for setting, value in (entry.get("safety_core") or {}).items():
+            values.setdefault(f"safety_core.{setting}", {})[name] = _text(value)
+    rows = []
+    for setting in sorted(values):
+        per_scenario = values[setting]
+        distinct = set(per_scenario.values())
+        pairs = (
+            (("all", next(iter(distinct))),)
+            if len(distinct) == 1 and len(per_scenario) == len(scenarios)
+            else tuple(sorted(per_scenario.items()))
+        )
+        rows.append(SettingRow(setting, pairs, setting in overridden_names))
+    robot = stored.get("robot") or {}
+    overrides = stored.get("overrides") or {}
+    requested = summary.get("requested") or sorted({n.split("[")[0] for n in scenarios})
+    sets = "".join(f" --set {k}={v}" for k, v in overrides.items())
+    revision = str(summary.get("git_revision") or "")
+    reproduce = (
+        *((f"git checkout {revision.removesuffix('-dirty')}",) if revision else ()),
+        f"rcm-bench run {' '.join(requested)} --runs {summary.get('runs_per_scenario')} "
+        f"--seed {summary.get('seed')}{sets} --out replayed",
+    )
+    return Configuration(
+        document_id=document_id(summary),
+        robot=str(robot.get("name", "unknown")),
+        robot_fingerprint=robot.get("fingerprint"),
+        overrides=dict(overrides),
+        safety=tuple(safety),
+        settings=tuple(rows),
+        reproduce=reproduce,
     )
 
 
@@ -349,6 +469,7 @@ def _scenario(results: CampaignResults, name: str) -> ScenarioStatistics:
             clopper_pearson_upper(exceeded, len(applicable), CONFIDENCE) if applicable else None
         ),
         passed=bool(entry.get("passed")),
+        wall_s=float(sum(r.wall_s for r in runs)),
     )
 
 

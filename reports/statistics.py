@@ -1,45 +1,148 @@
-"""Small exact statistics for reports: the Clopper-Pearson bound on a failure probability."""
+"""The statistics reports and the regression gate use, each with the assumptions it needs.
+
+All of them come from scipy: the Clopper-Pearson bound from the beta distribution, the tests from
+``scipy.stats``. Every function here takes the samples of *independent runs of one
+configuration*; a comparison says whether it is paired (common random numbers: run i of both
+campaigns shares its seed) or not.
+
+* :func:`clopper_pearson_upper`: a one-sided exact upper bound on a probability seen k times in
+  n independent runs.
+* :func:`failures_increased`: is the candidate's failure probability larger? Paired: the exact
+  McNemar test (a one-sided binomial test on the discordant pairs: under no change a pair that
+  now fails and one that now passes are equally likely). Unpaired: Fisher's exact test,
+  one-sided.
+* :func:`values_increased`: are the candidate's per-run worst values larger? Paired: the
+  Wilcoxon signed-rank test on the per-run differences (assumes the differences of a change
+  that does nothing are symmetric about zero). Unpaired: the Mann-Whitney U test, one-sided
+  (assumes the runs of each campaign are independent and identically distributed). The effect
+  is the median difference (paired) or the Hodges-Lehmann shift, the median of all
+  candidate-minus-baseline differences (unpaired).
+* :func:`holm`: the Holm-Bonferroni step-down procedure, which keeps the family-wise error
+  rate at alpha across any number of tests, whatever their dependence.
+"""
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 
-
-def _binomial_cdf(k: int, n: int, p: float) -> float:
-    """P(X <= k) for X ~ Binomial(n, p), summed in log space (exact enough for n in the
-    thousands)."""
-    if p <= 0.0:
-        return 1.0
-    if p >= 1.0:
-        return 1.0 if k >= n else 0.0
-    log_p, log_q = math.log(p), math.log1p(-p)
-    total = 0.0
-    for i in range(k + 1):
-        log_term = (
-            math.lgamma(n + 1)
-            - math.lgamma(i + 1)
-            - math.lgamma(n - i + 1)
-            + i * log_p
-            + (n - i) * log_q
-        )
-        total += math.exp(log_term)
-    return min(1.0, total)
+import numpy as np
+from scipy import stats
 
 
 def clopper_pearson_upper(failures: int, runs: int, confidence: float = 0.95) -> float:
     """The one-sided Clopper-Pearson upper confidence bound for a probability seen ``failures``
-    times in ``runs``: the p with P(X <= failures | p) = 1 - confidence. Zero failures in N
-    runs gives about 3 / N at 95 % (the rule of three)."""
-    if runs <= 0:
+    times in ``runs`` independent runs: the beta distribution's ``confidence`` quantile with
+    parameters (failures + 1, runs - failures). Zero failures in N runs gives about 3 / N at
+    95 % (the rule of three)."""
+    if runs <= 0 or failures >= runs:
         return 1.0
-    if failures >= runs:
-        return 1.0
-    target = 1.0 - confidence
-    low, high = failures / runs, 1.0
-    for _ in range(100):  # bisection: the CDF falls as p grows
-        middle = 0.5 * (low + high)
-        if _binomial_cdf(failures, runs, middle) > target:
-            low = middle
-        else:
-            high = middle
-    return high
+    return float(stats.beta.ppf(confidence, failures + 1, runs - failures))
+
+
+@dataclass(frozen=True, slots=True)
+class TestResult:
+    test: str
+    """The test's name as a report prints it."""
+    statistic: float
+    p_value: float
+    """One-sided: small when the candidate is worse."""
+    effect: float
+    """Candidate minus baseline: the failure-rate difference, or the value shift."""
+    samples: str
+    """What was compared, e.g. ``40 pairs`` or ``40 vs 40 runs``."""
+
+
+def failures_increased(
+    baseline: Sequence[bool], candidate: Sequence[bool], paired: bool
+) -> TestResult:
+    """One-sided exact test that the candidate fails more often (True = failed)."""
+    before, after = np.asarray(baseline, dtype=bool), np.asarray(candidate, dtype=bool)
+    effect = float(after.mean() - before.mean()) if len(after) and len(before) else 0.0
+    if paired:
+        if len(before) != len(after):
+            raise ValueError("a paired comparison needs as many runs on both sides")
+        now_failing = int(np.sum(after & ~before))
+        now_passing = int(np.sum(before & ~after))
+        discordant = now_failing + now_passing
+        p_value = (
+            1.0
+            if discordant == 0
+            else float(stats.binomtest(now_failing, discordant, 0.5, alternative="greater").pvalue)
+        )
+        return TestResult(
+            "exact McNemar", float(now_failing), p_value, effect, f"{len(after)} pairs"
+        )
+    table = [
+        [int(after.sum()), int((~after).sum())],
+        [int(before.sum()), int((~before).sum())],
+    ]
+    if table[0][0] + table[1][0] == 0:  # no failure on either side: nothing to test
+        p_value, statistic = 1.0, float("nan")
+    else:
+        result = stats.fisher_exact(table, alternative="greater")
+        statistic, p_value = float(result.statistic), float(result.pvalue)
+    return TestResult(
+        "Fisher exact", statistic, p_value, effect, f"{len(after)} vs {len(before)} runs"
+    )
+
+
+def values_increased(
+    baseline: Sequence[float], candidate: Sequence[float], paired: bool
+) -> TestResult:
+    """One-sided rank test that the candidate's values are larger. ``inf`` (a failure without
+    bound, such as a fault never detected) ranks above every finite value."""
+    before, after = np.asarray(baseline, dtype=float), np.asarray(candidate, dtype=float)
+    if paired:
+        if len(before) != len(after):
+            raise ValueError("a paired comparison needs as many runs on both sides")
+        both_infinite = np.isinf(before) & np.isinf(after) & (np.sign(before) == np.sign(after))
+        with np.errstate(invalid="ignore"):
+            differences = np.where(both_infinite, 0.0, after - before)
+        effect = float(np.median(differences)) if len(differences) else 0.0
+        nonzero = differences[differences != 0.0]
+        if len(nonzero) == 0:
+            return TestResult("Wilcoxon signed-rank", 0.0, 1.0, effect, f"{len(after)} pairs")
+        # Ranks need finite numbers: an infinite difference becomes the largest of all.
+        finite = np.abs(nonzero[np.isfinite(nonzero)])
+        top = (finite.max() if len(finite) else 1.0) * 2.0 + 1.0
+        ranked = np.where(np.isfinite(nonzero), nonzero, np.sign(nonzero) * top)
+        result = stats.wilcoxon(ranked, alternative="greater")
+        return TestResult(
+            "Wilcoxon signed-rank",
+            float(result.statistic),
+            float(result.pvalue),
+            effect,
+            f"{len(after)} pairs",
+        )
+    samples = f"{len(after)} vs {len(before)} runs"
+    if len(before) == 0 or len(after) == 0:
+        return TestResult("Mann-Whitney U", float("nan"), 1.0, 0.0, samples)
+    with np.errstate(invalid="ignore"):
+        shifts = np.subtract.outer(after, before)
+    shifts = np.where(np.isnan(shifts), 0.0, shifts)  # inf - inf: a tie
+    effect = float(np.median(shifts))
+    pooled = np.concatenate([before, after])
+    if np.all(pooled == pooled[0]):
+        return TestResult("Mann-Whitney U", float("nan"), 1.0, effect, samples)
+    finite = pooled[np.isfinite(pooled)]
+    top = (np.abs(finite).max() if len(finite) else 1.0) * 2.0 + 1.0
+    before_ranked = np.where(np.isfinite(before), before, np.sign(before) * top)
+    after_ranked = np.where(np.isfinite(after), after, np.sign(after) * top)
+    result = stats.mannwhitneyu(after_ranked, before_ranked, alternative="greater")
+    return TestResult(
+        "Mann-Whitney U", float(result.statistic), float(result.pvalue), effect, samples
+    )
+
+
+def holm(p_values: Sequence[float], alpha: float) -> list[bool]:
+    """Which of ``p_values`` are rejected by Holm's step-down procedure at family-wise level
+    ``alpha``: the i-th smallest is compared with alpha / (m - i) until one is not below it."""
+    order = np.argsort(np.asarray(p_values, dtype=float), kind="stable")
+    rejected = [False] * len(p_values)
+    m = len(p_values)
+    for rank, index in enumerate(order):
+        if p_values[index] > alpha / (m - rank):
+            break
+        rejected[int(index)] = True
+    return rejected

@@ -9,6 +9,9 @@ slider, see :mod:`safety_core.transmission`); its numbers are free.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -171,6 +174,14 @@ class RobotDescription:
                     f"puts motor {motor.name} at {home_motors[index]!r} m, outside "
                     f"[{motor.lower_m!r}, {motor.upper_m!r}]",
                 )
+
+    @property
+    def fingerprint(self) -> str:
+        """A hash of the build (every field but where it was read from): two campaigns on
+        robots with the same fingerprint ran the same robot."""
+        build = {k: v for k, v in dataclasses.asdict(self).items() if k != "source"}
+        canonical = json.dumps(build, sort_keys=True, default=repr)
+        return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
     @property
     def transmission(self) -> Transmission:

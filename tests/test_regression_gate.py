@@ -1,0 +1,361 @@
+"""The regression gate: its tests' p-values against hand-computed ones, its family-wise
+false-alarm rate and power measured on synthetic campaigns whose truth is known, and the gate
+through the command line on real campaigns."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from fault_scenarios.cli import main
+from reports.errors import ReportError
+from reports.regression_gate import SCHEMA, GateSettings, compare
+from reports.statistics import (
+    clopper_pearson_upper,
+    failures_increased,
+    holm,
+    values_increased,
+)
+
+JUNIT_XSD = Path(__file__).resolve().parent / "data" / "junit-10.xsd"
+"""Jenkins xunit-plugin junit-10.xsd (MIT), copied from ../shared/schemas."""
+
+
+# -- the statistics, against values computed by hand --------------------------------------
+
+
+def test_the_clopper_pearson_bound_leaves_five_percent_of_the_binomial_below_it() -> None:
+    for failures, runs in ((0, 10), (1, 40), (3, 100), (12, 400)):
+        upper = clopper_pearson_upper(failures, runs)
+        assert stats.binom.cdf(failures, runs, upper) == pytest.approx(0.05, abs=1e-9)
+    assert clopper_pearson_upper(0, 100) == pytest.approx(1.0 - 0.05 ** (1 / 100), rel=1e-9)
+    assert clopper_pearson_upper(5, 5) == 1.0
+
+
+def test_mcnemar_counts_only_the_runs_that_changed() -> None:
+    # Five runs now fail that passed, none the other way: p = 0.5 ** 5.
+    before = [False] * 5 + [True] * 3 + [False] * 4
+    after = [True] * 5 + [True] * 3 + [False] * 4
+    result = failures_increased(before, after, paired=True)
+    assert result.p_value == pytest.approx(0.5**5)
+    assert result.effect == pytest.approx(5 / 12)
+
+
+def test_fisher_exact_is_the_hypergeometric_tail() -> None:
+    # 0 of 10 failed, now 5 of 10: P = C(10,5) C(10,0) / C(20,5) = 252 / 15504.
+    result = failures_increased([False] * 10, [True] * 5 + [False] * 5, paired=False)
+    assert result.p_value == pytest.approx(252 / 15504)
+
+
+def test_wilcoxon_with_every_difference_positive_is_one_over_two_to_the_n() -> None:
+    before = np.arange(8, dtype=float)
+    after = before + np.arange(1, 9) * 0.1
+    result = values_increased(before, after, paired=True)
+    assert result.p_value == pytest.approx(1 / 2**8)
+    assert result.effect == pytest.approx(0.45)
+
+
+def test_mann_whitney_with_complete_separation_is_one_over_the_arrangements() -> None:
+    result = values_increased([1.0, 2, 3, 4, 5], [6.0, 7, 8, 9, 10], paired=False)
+    assert result.p_value == pytest.approx(1 / math.comb(10, 5))
+    assert result.effect == pytest.approx(5.0)  # Hodges-Lehmann: the median of 25 shifts
+
+
+def test_an_undetected_fault_ranks_above_every_latency() -> None:
+    result = values_increased([0.015] * 6, [math.inf] * 6, paired=True)
+    assert result.p_value == pytest.approx(1 / 2**6) and math.isinf(result.effect)
+
+
+def test_no_difference_at_all_is_no_evidence() -> None:
+    assert values_increased([1.0, 2.0], [1.0, 2.0], paired=True).p_value == 1.0
+    assert values_increased([3.0] * 4, [3.0] * 4, paired=False).p_value == 1.0
+    assert failures_increased([False] * 4, [False] * 4, paired=False).p_value == 1.0
+
+
+def test_holm_steps_down_until_a_p_value_misses_its_share_of_alpha() -> None:
+    # Sorted: 0.01 <= 0.05/3 rejected; 0.03 > 0.05/2 stops.
+    assert holm([0.01, 0.04, 0.03], 0.05) == [True, False, False]
+    assert holm([0.01, 0.02, 0.04], 0.05) == [True, True, True]
+
+
+# -- the gate on synthetic campaigns whose truth is known -----------------------------------
+
+
+def _sample(
+    rng: np.random.Generator,
+    seed: int,
+    runs: int,
+    scenarios: int = 4,
+    shift_m: float = 0.0,
+    failure_rate: float = 0.05,
+    extra_failure_rate: float = 0.0,
+    risk: bool = False,
+) -> dict:
+    """A campaign sample as :func:`campaign_sample` writes it: per run a deviation (RCM-TRUE,
+    limit 1 mm) drawn lognormally, and a detection latency (FAULT-ESTOP) in whole loops."""
+    names = [f"scenario-{i}" for i in range(scenarios)]
+    entries = {}
+    for name in names:
+        rows = []
+        for index in range(runs):
+            deviation = float(rng.lognormal(math.log(0.4e-3), 0.3)) + shift_m
+            failed = bool(rng.random() < failure_rate + extra_failure_rate)
+            latency = 0.015 * int(rng.integers(1, 5))
+            rows.append(
+                {
+                    "index": index,
+                    "seed": seed * 100_000 + index,
+                    "worst_true_deviation_m": deviation,
+                    "verdicts": {
+                        "RCM-TRUE": {
+                            "applicable": True,
+                            "passed": deviation < 1e-3,
+                            "worst": deviation,
+                        },
+                        "FAULT-ESTOP": {
+                            "applicable": True,
+                            "passed": not failed,
+                            "worst": None if failed else latency,
+                        },
+                    },
+                }
+            )
+        entries[name] = {
+            "runs": rows,
+            "limits": {"RCM-TRUE": 1e-3, "FAULT-ESTOP": 0.06},
+            "residual_risks": ["FAULT-ESTOP"] if risk else [],
+        }
+    return {
+        "schema": SCHEMA,
+        "campaign": {"seed": seed},
+        "configuration": {"scenarios": names, "overrides": {}, "robot": {"fingerprint": "x"}},
+        "scenarios": entries,
+    }
+
+
+def test_unchanged_code_raises_false_alarms_at_most_at_the_stated_family_wise_rate() -> None:
+    """300 independent pairs of campaigns of one configuration, 4 scenarios x 2 requirements x
+    2 tests each: the gate may fail at most alpha of them (plus three binomial standard
+    errors of the estimate)."""
+    rng = np.random.default_rng(np.random.SeedSequence(20261216))
+    repetitions, alpha = 300, 0.05
+    alarms = 0
+    for repetition in range(repetitions):
+        before = _sample(rng, 2 * repetition, 20)
+        after = _sample(rng, 2 * repetition + 1, 20)
+        comparison = compare(before, after, GateSettings(alpha=alpha, min_effect=0.0))
+        assert not comparison.paired
+        alarms += bool(comparison.regressions)
+    bound = alpha + 3 * math.sqrt(alpha * (1 - alpha) / repetitions)
+    assert alarms / repetitions <= bound, f"{alarms} false alarms in {repetitions}"
+
+
+def test_a_real_degradation_is_found_and_a_negligible_one_tolerated() -> None:
+    rng = np.random.default_rng(np.random.SeedSequence(7))
+    found = sum(
+        bool(
+            compare(
+                _sample(rng, 2 * i, 40), _sample(rng, 2 * i + 1, 40, shift_m=0.2e-3)
+            ).regressions
+        )
+        for i in range(20)
+    )
+    assert found >= 18, f"a 0.2 mm shift found in only {found} of 20"
+    # The same shift, but the gate is told that less than 40 % of eps, and failure rates up by
+    # less than 10 % of runs (the shift pushes about 1 % of runs past eps), do not matter.
+    tolerant = GateSettings(min_effect=0.4, min_failure_increase=0.1)
+    passed = sum(
+        not compare(
+            _sample(rng, 2 * i, 40), _sample(rng, 2 * i + 1, 40, shift_m=0.2e-3), tolerant
+        ).regressions
+        for i in range(20)
+    )
+    assert passed == 20
+
+
+def test_a_residual_risk_that_grows_is_a_regression() -> None:
+    rng = np.random.default_rng(np.random.SeedSequence(11))
+    before = _sample(rng, 0, 60, scenarios=1, risk=True, failure_rate=0.05)
+    after = _sample(rng, 1, 60, scenarios=1, risk=True, failure_rate=0.05, extra_failure_rate=0.5)
+    regressions = compare(before, after).regressions
+    # More undetected faults: more failures, and more runs whose latency is unbounded.
+    assert {(c.requirement, c.measure) for c in regressions} == {
+        ("FAULT-ESTOP", "failures"),
+        ("FAULT-ESTOP", "values"),
+    }
+
+
+def test_same_seeds_are_compared_paired_and_identical_runs_pass() -> None:
+    rng = np.random.default_rng(np.random.SeedSequence(3))
+    sample = _sample(rng, 0, 10)
+    comparison = compare(sample, json.loads(json.dumps(sample)))
+    assert comparison.paired and not comparison.regressions
+    assert all(c.result.p_value == 1.0 for c in comparison.checks)
+
+
+def test_paired_runs_find_a_small_change_that_unpaired_noise_hides() -> None:
+    """A 30 um increase in every run: invisible beside the run-to-run spread of 120 um when
+    the campaigns are independent, certain when they share seeds."""
+    rng = np.random.default_rng(np.random.SeedSequence(5))
+    before = _sample(rng, 0, 40, scenarios=1)
+    after = json.loads(json.dumps(before))
+    for run in after["scenarios"]["scenario-0"]["runs"]:
+        run["verdicts"]["RCM-TRUE"]["worst"] += 30e-6
+    paired = compare(before, after)
+    assert paired.paired and [c.requirement for c in paired.regressions] == ["RCM-TRUE"]
+    independent = _sample(np.random.default_rng(np.random.SeedSequence(6)), 1, 40, scenarios=1)
+    for run in independent["scenarios"]["scenario-0"]["runs"]:
+        run["verdicts"]["RCM-TRUE"]["worst"] += 30e-6
+    assert not compare(before, independent).paired
+
+
+def test_campaigns_of_other_overrides_are_refused_unless_asked() -> None:
+    rng = np.random.default_rng(np.random.SeedSequence(1))
+    before, after = _sample(rng, 0, 5), _sample(rng, 1, 5)
+    after["configuration"]["overrides"] = {"method": "reference"}
+    with pytest.raises(ReportError, match=r"overrides differ.*--allow-different"):
+        compare(before, after)
+    allowed = compare(before, after, GateSettings(allow_different=True))
+    assert allowed.differences and "overrides differ" in allowed.differences[0]
+    after["configuration"]["robot"] = {"fingerprint": "other"}
+    with pytest.raises(ReportError, match="robots differ"):
+        compare(before, after)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("alpha", 0.0), ("alpha", 1.0), ("min_effect", -0.1), ("min_failure_increase", 2.0)],
+)
+def test_gate_settings_name_the_field_out_of_range(field: str, value: float) -> None:
+    with pytest.raises(ReportError, match=field.replace("_", "-")):
+        GateSettings(**{field: value})
+
+
+# -- through the command line ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def pivots(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The paper's pivot, 10 runs each: proposed at seeds 0 and 1, reference at seed 0."""
+    root = tmp_path_factory.mktemp("pivots")
+    out = {}
+    for name, extra in (
+        ("proposed", ["--seed", "0"]),
+        ("proposed-seed1", ["--seed", "1"]),
+        ("reference", ["--seed", "0", "--set", "method=reference"]),
+    ):
+        out[name] = root / name
+        code = main(
+            ["run", "paper-pivot-v1", "--runs", "10", "--out", str(out[name]), "--quiet", *extra]
+        )
+        assert code in (0, 1)
+    return out
+
+
+def _validate_junit(path: Path) -> None:
+    junitparser = pytest.importorskip("junitparser")
+    xmlschema = pytest.importorskip("xmlschema")
+    xmlschema.XMLSchema(str(JUNIT_XSD)).validate(str(path))
+    parsed = junitparser.JUnitXml.fromfile(str(path))
+    suites = list(parsed)
+    assert suites
+    for suite in suites:
+        names = {p.name for p in suite.properties()}
+        assert {"seed", "config_hash", "git_revision"} <= names
+        assert suite.time is not None
+        assert all(case.time is not None for case in suite)
+
+
+def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
+    pivots: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    baseline = tmp_path / "baseline.json"
+    assert main(["baseline", str(pivots["proposed"]), "--write", str(baseline)]) == 0
+    stored = json.loads(baseline.read_text())
+    assert stored["schema"] == SCHEMA and len(stored["scenarios"]["paper-pivot-v1"]["runs"]) == 10
+    capsys.readouterr()
+    # Unchanged code, another seed: unpaired, no regression.
+    assert main(["compare", str(pivots["proposed-seed1"]), "--baseline", str(baseline)]) == 0
+    assert "unpaired" in capsys.readouterr().out
+    # Another method is another configuration: refused, one line, exit 2 ...
+    assert main(["compare", str(pivots["reference"]), "--baseline", str(baseline)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "--allow-different" in error
+    # ... and flagged when asked for, paired (same seed), with its statistics.
+    junit, verdict = tmp_path / "gate.xml", tmp_path / "gate.json"
+    argv = [
+        "compare",
+        str(pivots["reference"]),
+        "--baseline",
+        str(baseline),
+        "--allow-different",
+        "--junit",
+        str(junit),
+        "--json",
+        str(verdict),
+    ]
+    assert main(argv) == 1
+    table = capsys.readouterr().out
+    assert "paired: exact McNemar" in table and "REGRESSION" in table
+    result = json.loads(verdict.read_text())
+    flagged = {(c["requirement"], c["measure"]) for c in result["checks"] if c["regression"]}
+    assert ("RCM-TRUE", "failures") in flagged and ("RCM-TRUE", "values") in flagged
+    assert all(c["p_value"] < 0.05 for c in result["checks"] if c["regression"])
+    _validate_junit(junit)
+
+
+def test_an_older_baseline_is_refused_with_how_to_write_it_again(
+    pivots: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"schema": "rcm-bench-baseline/1", "scenarios": {}}))
+    assert main(["compare", str(pivots["proposed"]), "--baseline", str(old)]) == 2
+    assert "rcm-bench baseline DIR --write FILE" in capsys.readouterr().err
+
+
+def test_the_report_junit_validates_and_carries_the_campaign_identity(
+    pivots: dict[str, Path], tmp_path: Path
+) -> None:
+    assert (
+        main(["report", str(pivots["reference"]), "--format", "junit", "--out", str(tmp_path)]) == 0
+    )
+    _validate_junit(tmp_path / "report.junit.xml")
+
+
+def test_the_overrides_appear_in_the_summary_the_table_and_every_report(
+    pivots: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    directory = pivots["reference"]
+    summary = json.loads((directory / "summary.json").read_text())
+    assert summary["configuration"]["overrides"] == {"method": "reference"}
+    assert summary["configuration"]["scenarios"]["paper-pivot-v1"]["overridden"] == ["method"]
+    out = tmp_path / "again"
+    main(
+        [
+            "run",
+            "paper-pivot-v1",
+            "--runs",
+            "1",
+            "--out",
+            str(out),
+            "--quiet",
+            "--set",
+            "method=reference",
+        ]
+    )
+    assert "overrides (--set): method=reference" in capsys.readouterr().out
+    assert main(["report", str(directory), "--out", str(tmp_path)]) == 0
+    for name in ("report.md", "report.html", "report.json", "report.junit.xml"):
+        assert "method=reference" in (tmp_path / name).read_text(), name
+    markdown = (tmp_path / "report.md").read_text()
+    assert (
+        "| paper-pivot-v1 | reference | 1 mm | 0.8 | 12 °/s | 1 mm/s | OFF | OFF | method |"
+        in markdown
+    )
+    assert "rcm-bench run paper-pivot-v1 --runs 10 --seed 0 --set method=reference" in markdown
+    assert "`safety_core.deviation.kappa` | 0.8" in markdown
