@@ -35,7 +35,7 @@ from safety_core.needle_motion import NeedleMotion
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_point
 from safety_core.safety_states import Command
-from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
+from safety_core.supervisor import METHODS, LoopInput, SafetySupervisor, SupervisorParams
 
 LOOP_PERIOD_S = 0.015
 HALF_AMPLITUDE_RAD = math.radians(15.0)
@@ -45,9 +45,7 @@ INSERTION_SPEED_M_S = 1e-3
 def _params(method: str, worst_case: bool) -> RcmControllerParams:
     if worst_case:
         return RcmControllerParams(rcm_tolerance_m=1e-300)
-    if method == "reference":
-        return RcmControllerParams.reference_method()
-    return RcmControllerParams()
+    return SupervisorParams.for_method(method).controller
 
 
 class _Pivot:
@@ -181,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--loops", type=int, default=50_000)
     parser.add_argument("--lambda", dest="lambda_ratio", type=float, default=0.8)
-    parser.add_argument("--method", choices=("proposed", "reference"), default="proposed")
+    parser.add_argument("--method", choices=METHODS, default="proposed")
     parser.add_argument("--speed-deg-s", type=float, default=12.0)
     parser.add_argument(
         "--controller-only",

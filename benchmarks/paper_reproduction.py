@@ -1,6 +1,9 @@
 """The paper's results beside the bench's: pivots, vessel tracking, loop time, insertion.
 
 Runs the built-in paper scenarios (``paper-pivot-v1`` over lambda x speed x method x trocar drag,
+the methods side by side: ``reference``, ``paper`` (Algorithm 1 as printed) and ``proposed``
+(with this bench's additions), and each at the pivot rate the proposed method really reached as
+well as at the rate commanded,
 ``paper-vessel-tracking-v1`` robot and human, ``paper-loop-time-v1`` idle and busy,
 ``paper-insertion-v1`` phantom and pig eye) on a few seeds and prints each worst true RCM
 deviation, and the insertions' depth figures, next to the paper's (SPEC §8).
@@ -18,6 +21,7 @@ import time
 
 import numpy as np
 
+from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
 from fault_scenarios.registry import make
 
 PAPER = {
@@ -54,7 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         "  reference = the paper's reference configuration: no step-size decrease, no Vmax "
-        "reset, no d_rcm >= eps e-stop (SPEC §3)"
+        "reset, no d_rcm >= eps e-stop (SPEC §3); paper = Algorithm 1 as printed (step-size "
+        "decrease, Vmax reset, every stop) without this bench's additions; proposed = paper + "
+        "bounded deviation correction, motor-speed planning and a per-loop tilt bound"
     )
     print(
         "  setting: free air = the paper's Figs. 9-10 (trocar_drag=false); eye = through a "
@@ -65,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         + " ".join(f"{s:>11.0f}°/s" for s in speeds)
         + "   paper"
     )
-    for method in ("reference", "proposed"):
+    for method in ("reference", "paper", "proposed"):
         for drag in (False, True):
             for lam in (1.0, 0.8, 0.6):
                 row = [
@@ -83,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                 cells = " ".join(f"{t:>7.3f}/{m:<7.3f}" for t, m in row)
                 setting = "eye" if drag else "free air"
                 print(f"{method:<10} {setting:<8} {lam:>6.1f} {cells}   {paper}")
+    print_reached_rates(seeds)
     robot = [worst_mm("paper-vessel-tracking-v1", [seed], operator="robot") for seed in seeds]
     human = [worst_mm("paper-vessel-tracking-v1", [seed], operator="human") for seed in seeds]
     print(
@@ -100,6 +107,37 @@ def main(argv: list[str] | None = None) -> int:
     print_insertions(seeds)
     print(f"({time.perf_counter() - start:.0f} s)")
     return 0
+
+
+def print_reached_rates(seeds: list[int]) -> None:
+    """The methods compared at the pivot rate the proposed method really reached: its step-size
+    decreases slow a 12 deg/s pivot down, so part of its microns are bought with speed."""
+    print(
+        "at the rate reached: 12°/s commanded; the rate each method reached on the ideal plant "
+        "(rcm-bench pivot), and every method in free air at the proposed method's reached rate"
+    )
+    print(
+        f"{'lambda':>6} {'reached °/s: reference':>23} {'paper':>6} {'proposed':>9}   "
+        "worst true mm at the proposed rate: reference / paper / proposed (at 12 commanded)"
+    )
+    for lam in (1.0, 0.8, 0.6):
+        reached = {
+            method: run_ideal_pivot(
+                PivotSpec(lambda_ratio=lam, speed_deg_s=12.0, method=method)
+            ).reached_deg_s
+            for method in ("reference", "paper", "proposed")
+        }
+        rate = round(reached["proposed"], 2)
+        at_rate = [
+            worst_mm("paper-pivot-v1", seeds, method=m, speed_deg_s=rate, **{"lambda": lam})
+            for m in ("reference", "paper")
+        ]
+        proposed = worst_mm("paper-pivot-v1", seeds, method="proposed", **{"lambda": lam})
+        print(
+            f"{lam:>6.1f} {reached['reference']:>23.2f} {reached['paper']:>6.2f} "
+            f"{reached['proposed']:>9.2f}   {at_rate[0]:.3f} / {at_rate[1]:.3f} / "
+            f"{proposed:.3f} at {rate:g}°/s"
+        )
 
 
 def print_insertions(seeds: list[int]) -> None:

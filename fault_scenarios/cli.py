@@ -76,9 +76,10 @@ def _build_parser() -> argparse.ArgumentParser:
     pivot.add_argument("--axis", choices=PIVOT_AXES, default="y", help="pivot axis (default y)")
     pivot.add_argument(
         "--method",
-        choices=(*METHODS, "both"),
-        default="both",
-        help="proposed (Algorithm 1), reference (no step-size decrease) or both",
+        choices=(*METHODS, "all", "both"),
+        default="all",
+        help="proposed (this bench's Algorithm 1), paper (Algorithm 1 as printed), reference "
+        "(no step-size decrease) or all (default; 'both' is an older name for all)",
     )
     pivot.add_argument("--robot", metavar="FILE", help="robot description TOML (default nominal)")
     pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
@@ -92,13 +93,14 @@ def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
     lines = [
         f"{spec.amplitude_deg:g}° pivot at {spec.speed_deg_s:g} °/s about {spec.axis}, ideal plant "
         f"(motors reach targets exactly), robot {robot_name}",
-        f"{'method':<10} {'λ':>4} {'done':>5} {'swept °':>8} {'loops':>6} "
+        f"{'method':<10} {'λ':>4} {'done':>5} {'swept °':>8} {'loops':>6} {'°/s':>6} "
         f"{'e_rcm end µm':>13} {'e_rcm mid µm':>13} {'d_rcm µm':>9} {'halvings':>9}",
     ]
     for r in results:
         lines.append(
             f"{r.spec.method:<10} {r.spec.lambda_ratio:>4.2f} {'yes' if r.completed else 'NO':>5} "
-            f"{r.swept_deg:>8.2f} {r.loops:>6d} {r.worst_rcm_error_end_m * 1e6:>13.4f} "
+            f"{r.swept_deg:>8.2f} {r.loops:>6d} {r.reached_deg_s:>6.2f} "
+            f"{r.worst_rcm_error_end_m * 1e6:>13.4f} "
             f"{r.worst_rcm_error_mid_m * 1e6:>13.4f} {r.worst_rcm_deviation_m * 1e6:>9.4f} "
             f"{r.halvings:>9d}" + (f"  stopped: {r.stopped_by}" if r.stopped_by else "")
         )
@@ -114,7 +116,7 @@ def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
 def _run_pivot(args: argparse.Namespace) -> int:
     description = load_robot_description(args.robot)
     model = RobotModel(description)
-    methods = METHODS if args.method == "both" else (args.method,)
+    methods = METHODS if args.method in ("all", "both") else (args.method,)
     lambdas = tuple(args.lambdas) if args.lambdas else PAPER_LAMBDAS
     results = []
     for method in methods:
@@ -141,7 +143,11 @@ def _run_pivot(args: argparse.Namespace) -> int:
             "robot_source": description.source,
             "passed": ok,
             "results": [
-                {**{k: v for k, v in asdict(r).items() if k != "spec"}, "spec": asdict(r.spec)}
+                {
+                    **{k: v for k, v in asdict(r).items() if k != "spec"},
+                    "reached_deg_s": r.reached_deg_s,
+                    "spec": asdict(r.spec),
+                }
                 for r in results
             ],
         }

@@ -59,11 +59,7 @@ class FaultScenario:
 
     def supervisor_params(self) -> SupervisorParams:
         s = self.file.settings
-        base = (
-            SupervisorParams()
-            if s["method"] == "proposed"
-            else SupervisorParams.reference_configuration()
-        )
+        base = SupervisorParams.for_method(s["method"])
         deviation = dataclasses.replace(
             base.deviation, tolerance_m=s["epsilon_m"], kappa=s["kappa"]
         )

@@ -21,10 +21,10 @@ from safety_core.kinematics import RobotModel
 from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_point
+from safety_core.supervisor import METHODS, SupervisorParams
 from safety_core.validation import ConfigError, require_choice, require_in_range, require_positive
 
 PIVOT_AXES = ("x", "y")
-METHODS = ("proposed", "reference")
 PAPER_LOOP_PERIOD_S = 0.015
 # The stick is released at the shaped braking distance, so the sweep may end a little short.
 COMPLETION_TOLERANCE = 0.02
@@ -51,9 +51,7 @@ class PivotSpec:
 
     @property
     def controller_params(self) -> RcmControllerParams:
-        if self.method == "reference":
-            return RcmControllerParams.reference_method()
-        return RcmControllerParams()
+        return SupervisorParams.for_method(self.method).controller
 
     @property
     def speed_limits(self) -> SpeedLimits:
@@ -90,6 +88,13 @@ class PivotResult:
     halvings: int
     outcomes: dict[str, int] = field(default_factory=dict)
     stopped_by: str | None = None
+
+    @property
+    def reached_deg_s(self) -> float:
+        """The pivot rate the method really achieved: the sweep over the loops it took (the
+        proposed method's step-size decreases make it slower than the rate commanded)."""
+        duration_s = self.loops * self.spec.loop_period_s
+        return self.swept_deg / duration_s if duration_s > 0 else 0.0
 
 
 def _signed_angle(reference: np.ndarray, current: np.ndarray, axis: np.ndarray) -> float:

@@ -1,7 +1,7 @@
 """The paper's experiments as built-in scenarios (issue 4; the command line comes with issue 5).
 
 * ``paper-pivot-v1``: the 30-degree pivot of Figs. 9-10 (``lambda``, ``speed_deg_s``,
-  ``method`` = proposed | reference, ``trocar_drag`` = true | false).
+  ``method`` = proposed | paper | reference, ``trocar_drag`` = true | false).
 * ``paper-vessel-tracking-v1``: 90 s of vessel tracking on the eye (Fig. 11), ``operator`` =
   robot (the closed loop, pivots below 6 deg/s, trocar drag) | human (the free-hand surgeon).
 * ``paper-loop-time-v1``: the loop-time test of Fig. 8 (``load`` = idle | busy): 50,000 modelled
@@ -43,7 +43,7 @@ from plant_models.trocar import TrocarParams
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import Command
-from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
+from safety_core.supervisor import METHODS, LoopInput, SafetySupervisor, SupervisorParams
 
 EX_VIVO_EYE = EyeMotionParams(scale=0.0)
 NO_DRAG = TrocarParams(
@@ -57,9 +57,7 @@ VESSEL_TRACKING_LAMBDA = 0.7
 
 
 def _supervisor(method: str) -> SupervisorParams:
-    return (
-        SupervisorParams() if method == "proposed" else SupervisorParams.reference_configuration()
-    )
+    return SupervisorParams.for_method(method)
 
 
 @dataclass(frozen=True, slots=True)
@@ -231,8 +229,9 @@ register(
             "speed_deg_s": Parameter(12.0, (0.5, 30.0), "pivot rate", is_range=True),
             "method": Parameter(
                 "proposed",
-                ("proposed", "reference"),
-                "reference: no step-size decrease, no Vmax reset, no d_rcm e-stop",
+                METHODS,
+                "paper: Algorithm 1 as printed (no bounded correction, speed planning or tilt "
+                "bound); reference: no step-size decrease, no Vmax reset, no d_rcm e-stop",
             ),
             "trocar_drag": Parameter(
                 False,

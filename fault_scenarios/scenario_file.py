@@ -24,7 +24,7 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     substep_hz = 2000.0               # servo integration rate (10000: the reference)
 
     [controller]
-    method = "proposed"               # proposed | reference (the paper's reference config)
+    method = "proposed"               # proposed | paper (Algorithm 1 as printed) | reference
     epsilon_m = 1.0e-3                # eps: d_rcm e-stop tolerance
     kappa = 0.8                       # Vmax is lowered from kappa * eps
     vmax_rotation_deg_s = 12.0
@@ -69,12 +69,12 @@ from fault_scenarios.requirements import (
     REQUIREMENTS,
 )
 from fault_scenarios.residual_risk import ResidualRisk, parse_residual_risks
+from safety_core.supervisor import METHODS
 from safety_core.validation import ConfigError
 
 SCHEMA_VERSION = 1
 PROFILES = ("pivot", "vessel-tracking", "insertion")
 TISSUE_NAMES = ("pig-eye", "phantom")
-METHODS = ("proposed", "reference")
 SETUPS = ("insert", "register")
 PIVOT_AXES = ("x", "y")
 
@@ -128,7 +128,12 @@ SETTINGS: dict[str, Setting] = {
     "trocar_drag": Setting("plant", True, (True, False), "trocar spring and drag on the needle"),
     "eye_motion": Setting("plant", True, (True, False), "breathing and heartbeat"),
     "substep_hz": Setting("plant", 2000.0, (500.0, 100_000.0), "servo integration rate", True),
-    "method": Setting("controller", "proposed", METHODS, "reference: the paper's reference config"),
+    "method": Setting(
+        "controller",
+        "proposed",
+        METHODS,
+        "paper: Algorithm 1 as printed; reference: the paper's reference config",
+    ),
     "epsilon_m": Setting("controller", 1.0e-3, (1e-5, 0.01), "d_rcm e-stop tolerance", True),
     "kappa": Setting("controller", 0.8, (0.01, 1.0), "Vmax lowered from kappa * eps", True),
     "vmax_rotation_deg_s": Setting("controller", 12.0, (0.1, 60.0), "pivot speed limit", True),

@@ -18,7 +18,7 @@ from safety_core.validation import ConfigError
 
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 PAPER_SPEEDS_DEG_S = (3.0, 6.0, 9.0, 12.0)
-PAPER_METHODS = ("proposed", "reference")
+PAPER_METHODS = ("proposed", "paper", "reference")
 
 
 @dataclass(frozen=True, slots=True)

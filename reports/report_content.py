@@ -508,6 +508,26 @@ def _detection_start(fault: Mapping[str, Any]) -> float:
     return float(fault["start_s"] if effective is None else effective)
 
 
+METHOD_NOTES = {
+    "reference": "the paper's reference configuration (no step-size decrease, no Vmax reset, "
+    "no d_rcm e-stop), reported, not a candidate controller",
+    "paper": "Algorithm 1 as the paper prints it (step-size decrease, Vmax reset, every stop; "
+    "without this bench's bounded correction, motor-speed planning and tilt bound): the "
+    "ablation, reported, not a candidate controller",
+}
+
+
+def _method(summary: Mapping[str, Any], scenario: str) -> str | None:
+    """The controller method a scenario ran: from its stored settings, else from its label."""
+    stored = ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario)
+    if stored is not None:
+        return (stored.get("settings") or {}).get("method")
+    for method in METHOD_NOTES:
+        if f"method={method}" in scenario:
+            return method
+    return None
+
+
 def _notes(results: CampaignResults) -> tuple[str, ...]:
     notes = []
     summary = results.summary
@@ -520,9 +540,7 @@ def _notes(results: CampaignResults) -> tuple[str, ...]:
         unseen = entry.get("runs_with_unseen_faults")
         if unseen:
             notes.append(f"{name}: in {unseen} run(s) a fault never reached a control loop")
-        if "method=reference" in name or name.endswith("reference"):
-            notes.append(
-                f"{name}: the paper's reference configuration (no step-size decrease, no Vmax "
-                "reset, no d_rcm e-stop), reported, not a candidate controller"
-            )
+        method = _method(summary, name)
+        if method in METHOD_NOTES:
+            notes.append(f"{name}: {METHOD_NOTES[method]}")
     return tuple(notes)

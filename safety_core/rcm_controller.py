@@ -115,6 +115,20 @@ class RcmControllerParams:
         require_positive("min_loop_period_s", self.min_loop_period_s)
 
     @classmethod
+    def paper_method(cls, **overrides: object) -> RcmControllerParams:
+        """Algorithm 1 exactly as the paper gives it (SPEC §3, ``method = paper``): with the
+        step-size decrease, without this bench's additions to the proposed method (the bounded
+        per-loop correction of the measured deviation, the motor-speed planning and the
+        per-loop tilt bound, here the largest the validation allows)."""
+        settings: dict[str, object] = {
+            "max_correction_m": 0.0,
+            "motor_speed_fraction": 1.0,
+            "max_step_tilt_rad": math.pi / 2,
+        }
+        settings.update(overrides)
+        return cls(**settings)  # type: ignore[arg-type]
+
+    @classmethod
     def reference_method(cls, **overrides: object) -> RcmControllerParams:
         """The paper's reference method: Algorithm 1 as SPEC §3 reads it, without the step-size
         decrease, and without this bench's additions (the bounded deviation correction and the

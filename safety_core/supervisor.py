@@ -64,13 +64,23 @@ from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
 from safety_core.safety_machine import CommandResult, SafetyStateMachine
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
-from safety_core.validation import require_in_range, require_int_in_range, require_positive
+from safety_core.validation import (
+    require_choice,
+    require_in_range,
+    require_int_in_range,
+    require_positive,
+)
 
 LOGGER = logging.getLogger(__name__)
 
 SOLVER_FAILURES = frozenset({StepOutcome.HOLD_IK_NOT_CONVERGED, StepOutcome.HOLD_MIDSTEP_DEVIATION})
 _ZEROS = np.zeros(AXIS_COUNT)
 _ZEROS.setflags(write=False)
+
+
+METHODS = ("proposed", "paper", "reference")
+"""The controller configurations the bench compares (SPEC §3): this bench's proposed method, the
+paper's Algorithm 1 as printed, and the paper's reference."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -99,6 +109,18 @@ class SupervisorParams:
         require_int_in_range("ik_failure_streak", self.ik_failure_streak, 1, 10_000)
         require_positive("out_of_eye_depth_m", self.out_of_eye_depth_m)
         require_in_range("registration_lambda", self.registration_lambda, 0.05, 1.0)
+
+    @classmethod
+    def for_method(cls, method: str) -> SupervisorParams:
+        """The safety core for one of :data:`METHODS`: ``proposed`` (the defaults),
+        ``paper`` (Algorithm 1 as printed, with the online Vmax reset and every stop) or
+        ``reference`` (the paper's reference configuration)."""
+        require_choice("method", method, METHODS)
+        if method == "paper":
+            return cls(controller=RcmControllerParams.paper_method())
+        if method == "reference":
+            return cls.reference_configuration()
+        return cls()
 
     @classmethod
     def reference_configuration(cls) -> SupervisorParams:

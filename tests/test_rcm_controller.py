@@ -13,6 +13,7 @@ from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
 from safety_core.needle_motion import NeedleMotion, StepOutcome
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import lambda_of_projection, rcm_deviation, rcm_line_error, rcm_point
+from safety_core.supervisor import SupervisorParams
 from safety_core.validation import ConfigError
 from tests.strategies import NOMINAL, reachable_joint_vectors
 
@@ -163,6 +164,32 @@ def test_paper_pivot_completes_within_one_micrometre(lam: float) -> None:
     assert result.worst_rcm_error_mid_m <= EPS
     assert result.worst_rcm_deviation_m <= EPS
     assert result.final_lambda == lam
+
+
+def test_the_paper_method_is_the_proposed_one_without_the_benchs_additions() -> None:
+    """SPEC §3: ``method = paper`` keeps the step-size decrease, the online Vmax reset and every
+    stop, and drops only the bounded deviation correction, the motor-speed planning and the
+    per-loop tilt bound."""
+    paper, proposed = SupervisorParams.for_method("paper"), SupervisorParams.for_method("proposed")
+    assert paper.controller.step_size_decrease
+    assert paper.controller.max_correction_m == 0.0  # no correction of the measured deviation
+    assert paper.controller.motor_speed_fraction == 1.0  # the full unloaded speed, unplanned
+    assert paper.controller.max_step_tilt_rad >= math.pi / 2  # no tilt bound a step can reach
+    assert paper.deviation == proposed.deviation  # Vmax reset at kappa eps, e-stop at eps
+    assert paper.following == proposed.following and paper.encoders == proposed.encoders
+    assert (paper.deviation.vmax_reset, paper.deviation.deviation_estop) == (True, True)
+    with pytest.raises(ConfigError, match="method"):
+        SupervisorParams.for_method("paperish")
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.8, 0.6])
+def test_the_paper_method_completes_and_keeps_what_a_loop_leaves(lam: float) -> None:
+    """Without the bounded correction, each loop's Newton residual (up to eps1 = 1 um) stays in
+    the pose, as in the reference, bounded by the mid-step check on each step's excess."""
+    paper = run_ideal_pivot(PivotSpec(lambda_ratio=lam, speed_deg_s=12.0, method="paper"))
+    assert paper.completed
+    assert paper.worst_rcm_error_end_m < 10 * EPS
+    assert paper.worst_rcm_deviation_m < 50 * EPS
 
 
 def test_pivot_about_x_completes_too() -> None:
