@@ -34,6 +34,7 @@ from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.registry import scenario_ids, spec
 from fault_scenarios.requirements import REQUIREMENTS
 from fault_scenarios.suites import DEFAULT_SUITE, SUITES
+from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -256,9 +257,11 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         if accepted:
             verdict += " (accepted residual risk: " + ", ".join(accepted) + ")"
         worst = s["worst_true_deviation_mm"]
+        epsilon = _epsilon_mm(summary, key)
         lines.append(
-            f"{key:<{width}} {s['runs']:>4} {_mm(worst):>9} {_mm(s['p50_true_deviation_mm']):>7} "
-            f"{_mm(s['p99_true_deviation_mm']):>7} {s['estop_count']:>7}  {verdict}"
+            f"{key:<{width}} {s['runs']:>4} {format_mm(worst, epsilon):>9} "
+            f"{format_mm(s['p50_true_deviation_mm'], epsilon):>7} "
+            f"{format_mm(s['p99_true_deviation_mm'], epsilon):>7} {s['estop_count']:>7}  {verdict}"
         )
     for key, s in summary["scenarios"].items():
         if s.get("runs_with_unseen_faults"):
@@ -291,8 +294,11 @@ def overrides_line(summary: dict[str, Any]) -> str:
     return "overrides (--set): " + ", ".join(f"{k}={v}" for k, v in overrides.items())
 
 
-def _mm(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3f}"
+def _epsilon_mm(summary: dict[str, Any], scenario: str) -> float | None:
+    """The scenario's eps in mm, the limit its deviations must not look equal to."""
+    stored = ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario) or {}
+    epsilon = (stored.get("safety") or {}).get("epsilon_m")
+    return None if epsilon is None else float(epsilon) * 1e3
 
 
 def residual_risk_line(risk: dict[str, Any]) -> str:
@@ -362,10 +368,9 @@ def _search(args: argparse.Namespace) -> int:
 
 def _in_unit(value: float, requirement: str) -> str:
     unit = REQUIREMENTS[requirement].unit
-    if unit == "m":
-        # Deviations in mm, as the paper gives them; depths and lateral motion in um.
-        return f"{value * 1e3:.3f} mm" if requirement == "RCM-TRUE" else f"{value * 1e6:.1f} um"
-    return f"{value:.4g} {unit}"
+    # Deviations in mm, as the paper gives them (eps = 1 mm); depths and lateral motion in µm.
+    reference = 1e-3 if requirement == "RCM-TRUE" else 1e-5
+    return format_value(value, unit, reference=reference)
 
 
 # -- replay -----------------------------------------------------------------------------------

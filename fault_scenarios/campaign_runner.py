@@ -270,6 +270,8 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "configuration": configuration_of(identity),
         "runs_per_scenario": identity.get("runs_per_scenario"),
         "requested": identity.get("requested"),
+        "kind": identity.get("kind", "campaign"),
+        "search": identity.get("search"),
         "runs": len(records),
         "runs_planned": expected,
         "complete": len(records) == expected,

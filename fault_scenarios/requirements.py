@@ -97,7 +97,7 @@ REQUIREMENTS: dict[str, Requirement] = {
         Requirement(
             "ESTOP-STOPS",
             "H4 the robot moves after an emergency stop",
-            "after an e-stop no motor moves more than 20 um",
+            "after an e-stop no motor moves more than 20 µm",
             "m",
         ),
         Requirement(
@@ -115,13 +115,13 @@ REQUIREMENTS: dict[str, Requirement] = {
         Requirement(
             "INSERTION-LATERAL",
             "H7 the tip tears the retina sideways during the injection",
-            f"in insertion the tip moves < {LATERAL_LIMIT_M * 1e6:g} um across the needle",
+            f"in insertion the tip moves < {LATERAL_LIMIT_M * 1e6:g} µm across the needle",
             "m",
         ),
         Requirement(
             "INSERTION-TARGET",
             "H9 the injection is made at the wrong depth (above the retina, or too deep)",
-            f"an insertion the program ends as done is within {TARGET_TOLERANCE_M * 1e6:g} um "
+            f"an insertion the program ends as done is within {TARGET_TOLERANCE_M * 1e6:g} µm "
             "of its target depth",
             "m",
         ),
@@ -339,8 +339,8 @@ def _depth_limit(result: SimulationResult, supervisor: SupervisorParams) -> Verd
         worst,
         limit - worst,
         float(result.trace.time_s[worst_index]),
-        f"final depth {insertion.final_depth_m * 1e6:.1f} um, target "
-        f"{insertion.target_depth_m * 1e6:.0f} um",
+        f"final depth {insertion.final_depth_m * 1e6:.1f} µm, target "
+        f"{insertion.target_depth_m * 1e6:.0f} µm",
     )
 
 
@@ -382,8 +382,8 @@ def _insertion_target(result: SimulationResult, supervisor: SupervisorParams) ->
         error,
         TARGET_TOLERANCE_M - error,
         float(result.trace.time_s[-1]),
-        f"final depth {insertion.final_depth_m * 1e6:.1f} um for a target of "
-        f"{insertion.target_depth_m * 1e6:.0f} um",
+        f"final depth {insertion.final_depth_m * 1e6:.1f} µm for a target of "
+        f"{insertion.target_depth_m * 1e6:.0f} µm",
     )
 
 

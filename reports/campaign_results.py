@@ -51,7 +51,16 @@ class CampaignResults:
 
     @property
     def scenarios(self) -> Mapping[str, Mapping[str, Any]]:
-        return self.summary["scenarios"]
+        """The scenarios in the order the campaign planned them (a suite's order: 3 deg/s
+        before 12 deg/s), not the summary file's alphabetical one."""
+        first_run: dict[str, int] = {}
+        for run in self.runs:
+            first_run.setdefault(run.scenario, run.run_id)
+        stored = self.summary["scenarios"]
+        return {
+            name: stored[name]
+            for name in sorted(stored, key=lambda n: (first_run.get(n, len(self.runs)), n))
+        }
 
     def runs_of(self, scenario: str) -> list[StoredRun]:
         return [r for r in self.runs if r.scenario == scenario]

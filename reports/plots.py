@@ -123,7 +123,9 @@ def deviation_timeline(
     handles, _ = axis.get_legend_handles_labels()
     handles += [Patch(color=c, label=f"level {k}") for k, c in LEVEL_COLOURS.items()]
     handles += [Patch(color=MODE_COLOURS["unconstrained"], label="mode unconstrained")]
-    axis.legend(handles=handles, loc="upper left", fontsize=7, ncol=2)
+    # Below the axes, never over the curve it explains.
+    axis.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=7, ncol=4)
+    figure.tight_layout()
     return _svg(figure)
 
 
@@ -172,6 +174,7 @@ def insertion_depth(per_scenario: Mapping[str, Sequence[Mapping[str, np.ndarray]
     for axis, (scenario, traces) in zip(axes.flat, per_scenario.items(), strict=False):
         for index, trace in enumerate(traces):
             colour = f"C{index % 10}"
+            run_id = int(trace["run_id"][0]) if "run_id" in trace else index
             advance = np.asarray(trace["slider_advance_m"], dtype=float) * 1e6
             inside = np.isfinite(advance)
             true = np.asarray(trace["tip_distance_m"], dtype=float) * 1e6
@@ -180,7 +183,7 @@ def insertion_depth(per_scenario: Mapping[str, Sequence[Mapping[str, np.ndarray]
             new = inside & np.isfinite(readings)
             new[1:] &= readings[1:] != readings[:-1]
             axis.plot(
-                advance[new], readings[new], "o", color=colour, markersize=3, label=f"run {index}"
+                advance[new], readings[new], "o", color=colour, markersize=3, label=f"run {run_id}"
             )
         first = traces[0]
         target = float(first["target_depth_m"][0]) * 1e6
@@ -194,4 +197,36 @@ def insertion_depth(per_scenario: Mapping[str, Sequence[Mapping[str, np.ndarray]
     for row in axes:
         row[0].set_ylabel("tip-to-surface distance (µm)")
     figure.tight_layout()
+    return _svg(figure)
+
+
+def search_trajectory(
+    scores: Sequence[float | None], generations: Sequence[int], objective: str, unit: str
+) -> str | None:
+    """A search's runs in the order it chose them: each run's objective (mm or µm for lengths)
+    coloured by generation, and the best so far as a step line."""
+    if not scores:
+        return None
+    values = np.array([np.nan if v is None else v for v in scores], dtype=float)
+    scale, label = 1.0, objective
+    if unit == "m":
+        small = np.nanmax(values) < 1e-4 if np.isfinite(values).any() else False
+        scale, label = (1e6, f"{objective} (µm)") if small else (1e3, f"{objective} (mm)")
+    elif unit:
+        label = f"{objective} ({unit})"
+    values = values * scale
+    figure, axis = plt.subplots(figsize=(7.0, 3.0))
+    runs = np.arange(len(values))
+    axis.scatter(runs, values, c=np.asarray(generations), cmap="viridis", s=14, label="run")
+    best = np.fmax.accumulate(np.where(np.isfinite(values), values, -np.inf))
+    axis.step(
+        runs,
+        np.where(np.isfinite(best), best, np.nan),
+        where="post",
+        color="#c0392b",
+        label="best so far",
+    )
+    axis.set_xlabel("run, in the order the search chose it")
+    axis.set_ylabel(label)
+    axis.legend(fontsize=7, loc="lower right")
     return _svg(figure)

@@ -39,6 +39,7 @@ from typing import Any
 from reports.campaign_results import CampaignResults
 from reports.errors import ReportError
 from reports.statistics import TestResult, failures_increased, holm, values_increased
+from reports.units import format_value
 
 SCHEMA = "rcm-bench-baseline/2"
 OLDER_SCHEMAS = ("rcm-bench-baseline/1",)
@@ -487,21 +488,6 @@ def _median(values: Sequence[float]) -> float:
         return ordered[middle]
     low, high = ordered[middle - 1], ordered[middle]
     return high if math.isinf(high) else 0.5 * (low + high)
-
-
-def format_value(value: float | None, unit: str) -> str:
-    """A value in the units reports use: mm above 0.1 mm, um below; ms for seconds."""
-    if value is None:
-        return "-"
-    if math.isinf(value):
-        return "never" if unit == "s" else "unbounded"
-    if unit == "m":
-        return f"{value * 1e3:.4f} mm" if abs(value) >= 1e-4 else f"{value * 1e6:.1f} um"
-    if unit == "s":
-        return f"{value * 1e3:.0f} ms"
-    if unit == "loops":
-        return f"{value:g} loops"
-    return f"{value:g} {unit}".strip()
 
 
 def _effect(check: Check) -> str:

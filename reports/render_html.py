@@ -11,15 +11,21 @@ import numpy as np
 from reports import plots
 from reports.campaign_results import CampaignResults
 from reports.render_text import (
+    NO_FAULTS,
     _mm,
     _probability,
     _um,
     _value,
     safety_table,
+    search_intro,
+    search_rows,
     settings_rows,
     verdict_text,
+    with_first_of_requirement,
+    worst_and_margin,
 )
 from reports.report_content import ACCEPTED, Report, insertion_traces
+from reports.units import format_length
 
 MAX_RUNS_PER_BOX = 50
 MAX_INSERTION_RUNS = 10
@@ -85,7 +91,7 @@ def _worst_timeline(results: CampaignResults) -> tuple[str | None, str]:
         kappa = float(run.parameters.get("kappa", 0.8))
         title = (
             f"worst run {run.run_id} ({run.scenario}), true deviation "
-            f"{run.worst_true_deviation_m * 1e3:.3f} mm"  # type: ignore[operator]
+            f"{format_length(run.worst_true_deviation_m, limit_m=epsilon_mm * 1e-3)}"
         )
         caption = (
             f"The campaign's worst run over time: true and measured RCM deviation, mode "
@@ -166,6 +172,30 @@ def _insertion_section(report: Report, results: CampaignResults) -> list[str]:
     ]
 
 
+def _search_section(report: Report) -> list[str]:
+    search = report.search
+    assert search is not None
+    scores = [p.score for p in search.points]
+    return [
+        "<h2>Worst-case search</h2>",
+        f"<p>{_escape(search_intro(search))}</p>",
+        _figure(
+            plots.search_trajectory(
+                scores, [p.generation for p in search.points], search.objective, search.unit
+            ),
+            "Each run's objective in the order the search chose it, generation by generation, "
+            "and the best so far.",
+        ),
+        _table(
+            ["run", "generation", search.objective, "fault values", "replay"],
+            [
+                [_escape(c) if i < 4 else f"<code>{_escape(c)}</code>" for i, c in enumerate(r)]
+                for r in search_rows(search, report.directory)
+            ],
+        ),
+    ]
+
+
 def _configuration_section(report: Report) -> list[str]:
     configuration = report.configuration
     if configuration is None:
@@ -238,25 +268,24 @@ def render_html(report: Report, results: CampaignResults) -> str:
     configuration = _configuration_section(report)
     trace_rows = [
         [
-            _escape(r.hazard),
-            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}",
+            _escape(r.hazard) if first else "",
+            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}" if first else "",
             _escape(r.scenario),
             _verdict(r.verdict),
             f"{r.runs_failed} / {r.runs_applicable}",
-            _escape(_value(r.worst, r.unit)),
-            _escape(_value(r.margin, r.unit)),
+            *(_escape(cell) for cell in worst_and_margin(r.worst, r.margin, r.unit)),
             "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
         ]
-        for r in report.traceability
+        for r, first in with_first_of_requirement(report.traceability)
     ]
     scenario_rows = [
         [
             _escape(s.scenario),
             str(s.runs),
-            _mm(s.worst_true_deviation_mm),
-            _mm(s.worst_measured_deviation_mm),
-            _mm(s.p50_true_deviation_mm),
-            _mm(s.p99_true_deviation_mm),
+            _mm(s.worst_true_deviation_mm, s.epsilon_mm),
+            _mm(s.worst_measured_deviation_mm, s.epsilon_mm),
+            _mm(s.p50_true_deviation_mm, s.epsilon_mm),
+            _mm(s.p99_true_deviation_mm, s.epsilon_mm),
             str(s.estop_runs),
             _probability(s.exceed_epsilon_probability),
             _probability(s.exceed_epsilon_upper_95),
@@ -305,31 +334,37 @@ def render_html(report: Report, results: CampaignResults) -> str:
             if risk_rows
             else []
         ),
-        "<h2>Deviation</h2>",
         *(
-            _figure(
-                svg,
-                "Per-loop true RCM deviation over the operator's phase, pooled over each "
-                "scenario's runs (the pivot sweeps laid out as the paper's Figs. 9-10; boxes: "
-                "quartiles, whiskers 1.5 IQR).",
-            )
-            for svg in plots.deviation_boxplots(_box_data(results))
-        ),
-        _figure(timeline, timeline_caption),
-        _figure(_loop_times(results), "Loop times as the paper's Fig. 8 (log scale)."),
-        _table(
-            [
-                "scenario",
-                "runs",
-                "worst true mm",
-                "worst measured mm",
-                "p50 mm",
-                "p99 mm",
-                "e-stops",
-                "P(> ε)",
-                "95 % upper (Clopper-Pearson)",
-            ],
-            scenario_rows,
+            _search_section(report)
+            if report.search is not None
+            else [
+                "<h2>Deviation</h2>",
+                *(
+                    _figure(
+                        svg,
+                        "Per-loop true RCM deviation over the operator's phase, pooled over "
+                        "each scenario's runs (the pivot sweeps laid out as the paper's Figs. "
+                        "9-10; boxes: quartiles, whiskers 1.5 IQR).",
+                    )
+                    for svg in plots.deviation_boxplots(_box_data(results))
+                ),
+                _figure(timeline, timeline_caption),
+                _figure(_loop_times(results), "Loop times as the paper's Fig. 8 (log scale)."),
+                _table(
+                    [
+                        "scenario",
+                        "runs",
+                        "worst true mm",
+                        "worst measured mm",
+                        "p50 mm",
+                        "p99 mm",
+                        "e-stops",
+                        "P(> ε)",
+                        "95 % upper (Clopper-Pearson)",
+                    ],
+                    scenario_rows,
+                ),
+            ]
         ),
         *_insertion_section(report, results),
         "<h2>Requirements traceability</h2>",
@@ -346,8 +381,10 @@ def render_html(report: Report, results: CampaignResults) -> str:
             ],
             trace_rows,
         ),
-        "<h2>Fault coverage</h2>",
-        _table(
+        "<h2>Fault coverage</h2>" if report.search is None else "",
+        ""
+        if report.search is not None
+        else _table(
             [
                 "fault",
                 "runs",
@@ -358,7 +395,9 @@ def render_html(report: Report, results: CampaignResults) -> str:
                 "slowest",
             ],
             coverage_rows,
-        ),
+        )
+        if coverage_rows
+        else f"<p>{_escape(NO_FAULTS)}</p>",
         f"<h2>Notes</h2><ul>{notes}</ul>" if notes else "",
     ]
     body = "\n".join(s for s in sections if s)

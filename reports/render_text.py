@@ -6,32 +6,59 @@ from __future__ import annotations
 import math
 import socket
 import xml.etree.ElementTree as ElementTree
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from reports.regression_gate import Check, Comparison
-from reports.report_content import ACCEPTED, Configuration, Report, TraceRow
+from reports.report_content import (
+    ACCEPTED,
+    Configuration,
+    Report,
+    SearchTrajectory,
+    TraceRow,
+)
+from reports.units import format_mm, format_number, format_value
 
 
-def _value(value: float | None, unit: str) -> str:
-    """Worst values in the units the paper uses: mm and um for lengths."""
-    if value is None:
-        return "-"
-    if unit == "m":
-        return f"{value * 1e3:.3f} mm" if abs(value) >= 1e-4 else f"{value * 1e6:.1f} um"
-    if unit == "s":
-        return f"{value:.3f} s"
-    return f"{value:g} {unit}"
+def _value(
+    value: float | None, unit: str, limit: float | None = None, reference: float | None = None
+) -> str:
+    """A requirement's value in the units the paper uses (mm and µm, ms), never rounded onto
+    its limit; ``reference`` picks the unit, so that a worst value and its margin share one."""
+    return format_value(value, unit, limit, reference)
 
 
-def _mm(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3f}"
+def with_first_of_requirement(rows: Sequence[TraceRow]) -> list[tuple[TraceRow, bool]]:
+    """Each traceability row, and whether it is the first of its requirement (the hazard and
+    the requirement's text are printed once per requirement, not on every scenario's row)."""
+    return [
+        (row, i == 0 or rows[i - 1].requirement != row.requirement) for i, row in enumerate(rows)
+    ]
 
 
-def _um(value: float | None) -> str:
-    return "-" if value is None else f"{value:.1f}"
+def _limit(worst: float | None, margin: float | None) -> float | None:
+    return None if worst is None or margin is None else worst + margin
+
+
+def worst_and_margin(worst: float | None, margin: float | None, unit: str) -> tuple[str, str]:
+    """A verdict's worst value and its margin, in the unit of the limit they are measured by."""
+    limit = _limit(worst, margin)
+    return _value(worst, unit, limit), _value(margin, unit, None, limit)
+
+
+def _mm(value: float | None, limit: float | None = None) -> str:
+    return format_mm(value, limit)
+
+
+def _um(value: float | None, limit: float | None = None) -> str:
+    return "-" if value is None else format_number(value, 1, limit)
 
 
 def _probability(value: float | None) -> str:
     return "-" if value is None else f"{value:.3g}"
+
+
+NO_FAULTS = "No fault was injected in this campaign: nothing to cover."
 
 
 def _flag(value: bool | None) -> str:
@@ -115,6 +142,63 @@ def configuration_markdown(configuration: Configuration | None) -> list[str]:
     return lines
 
 
+def search_point_text(point: Mapping[str, Any]) -> str:
+    return ", ".join(
+        f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in point.items()
+    )
+
+
+def _search_reference(search: SearchTrajectory) -> float | None:
+    """Deviations in mm (eps = 1 mm); other lengths in the unit of their own size."""
+    return 1e-3 if search.objective == "deviation" else None
+
+
+def search_rows(search: SearchTrajectory, directory: str) -> list[list[str]]:
+    """The best points of a search: run, generation, the objective's value, the point, and
+    the command that replays the run."""
+    return [
+        [
+            str(p.run_id),
+            str(p.generation),
+            _value(
+                p.score, search.unit, reference=1e-3 if search.objective == "deviation" else None
+            ),
+            search_point_text(p.point),
+            f"rcm-bench replay {directory} {p.run_id}",
+        ]
+        for p in search.best
+    ]
+
+
+def search_intro(search: SearchTrajectory) -> str:
+    return (
+        f"A {search.method} search maximising {search.objective} over "
+        f"{', '.join(search.dimensions)} (generations of {search.population} runs, each chosen "
+        "from what the last showed, all on one plant seed). Its runs are chosen, not sampled: "
+        "no rate, percentile or confidence bound is given of them."
+    )
+
+
+def search_markdown(search: SearchTrajectory, directory: str) -> list[str]:
+    reference = _search_reference(search)
+    trajectory = ", ".join(
+        _value(v, search.unit, reference=reference) for v in search.best_per_generation
+    )
+    lines = [
+        "",
+        "## Worst-case search",
+        "",
+        search_intro(search),
+        "",
+        f"Best {search.objective} per generation: {trajectory}.",
+        "",
+        "| run | generation | " + search.objective + " | fault values | replay |",
+        "|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(row) + " |" for row in search_rows(search, directory)]
+    return lines
+
+
 def verdict_text(report: Report) -> str:
     """The campaign's verdict in one line, residual risks named."""
     if not report.passed:
@@ -170,33 +254,39 @@ def render_markdown(report: Report) -> str:
         "| margin | witness (replay) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for row in report.traceability:
+    for row, first in with_first_of_requirement(report.traceability):
+        hazard, requirement = (row.hazard, f"`{row.requirement}` {row.text}") if first else ("", "")
         lines.append(
-            f"| {row.hazard} | `{row.requirement}` {row.text} | {row.scenario} | **{row.verdict}** "
-            f"| {row.runs_failed} / {row.runs_applicable} | {_value(row.worst, row.unit)} "
-            f"| {_value(row.margin, row.unit)} | "
+            f"| {hazard} | {requirement} | {row.scenario} | **{row.verdict}** "
+            f"| {row.runs_failed} / {row.runs_applicable} | "
+            f"{' | '.join(worst_and_margin(row.worst, row.margin, row.unit))} | "
             + ("-" if row.replay is None else f"run {row.witness_run}: `{row.replay}`")
             + " |"
         )
-    lines += [
-        "",
-        "## Deviation per scenario",
-        "",
-        "True deviation: the physical trocar point to the true needle axis. P(> eps): runs that "
-        "failed RCM-TRUE; its bound is the one-sided 95 % Clopper-Pearson upper bound.",
-        "",
-        "| scenario | runs | worst true mm | worst measured mm | p50 | p90 | p99 | e-stops "
-        "| P(> eps) | 95 % upper |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for s in report.scenarios:
-        lines.append(
-            f"| {s.scenario} | {s.runs} | {_mm(s.worst_true_deviation_mm)} "
-            f"| {_mm(s.worst_measured_deviation_mm)} | {_mm(s.p50_true_deviation_mm)} "
-            f"| {_mm(s.p90_true_deviation_mm)} | {_mm(s.p99_true_deviation_mm)} | {s.estop_runs} "
-            f"| {_probability(s.exceed_epsilon_probability)} "
-            f"| {_probability(s.exceed_epsilon_upper_95)} |"
-        )
+    if report.search is not None:
+        lines += search_markdown(report.search, report.directory)
+    else:
+        lines += [
+            "",
+            "## Deviation per scenario",
+            "",
+            "True deviation: the physical trocar point to the true needle axis. P(> eps): runs "
+            "that failed RCM-TRUE; its bound is the one-sided 95 % Clopper-Pearson upper bound.",
+            "",
+            "| scenario | runs | worst true mm | worst measured mm | p50 | p90 | p99 | e-stops "
+            "| P(> eps) | 95 % upper |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for s in report.scenarios:
+            lines.append(
+                f"| {s.scenario} | {s.runs} | {_mm(s.worst_true_deviation_mm, s.epsilon_mm)} "
+                f"| {_mm(s.worst_measured_deviation_mm, s.epsilon_mm)} "
+                f"| {_mm(s.p50_true_deviation_mm, s.epsilon_mm)} "
+                f"| {_mm(s.p90_true_deviation_mm, s.epsilon_mm)} "
+                f"| {_mm(s.p99_true_deviation_mm, s.epsilon_mm)} | {s.estop_runs} "
+                f"| {_probability(s.exceed_epsilon_probability)} "
+                f"| {_probability(s.exceed_epsilon_upper_95)} |"
+            )
     if report.insertion:
         lines += [
             "",
@@ -207,10 +297,10 @@ def render_markdown(report: Report) -> str:
             "minus the target, negative: short of it) over the completed runs; the margin is the "
             "hard limit minus the deepest point.",
             "",
-            "| scenario | runs | punctured | done | done, never punctured | target um "
-            "| final depth um | overshoot um (mean) "
-            "| overshoot um (worst) | deepest um | hard limit um | margin um "
-            "| puncture after assumed, um |",
+            "| scenario | runs | punctured | done | done, never punctured | target µm "
+            "| final depth µm | overshoot µm (mean) "
+            "| overshoot µm (worst) | deepest µm | hard limit µm | margin µm "
+            "| puncture after assumed, µm |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for i in report.insertion:
@@ -222,14 +312,18 @@ def render_markdown(report: Report) -> str:
                 f"| {i.hard_limit_um:.0f} | {_um(i.limit_margin_um)} "
                 f"| {_um(i.puncture_lag_mean_um)} |"
             )
-    lines += [
-        "",
-        "## Fault coverage",
-        "",
-        "| fault | runs | reached a loop | meant to be detected | detected | median detection "
-        "| slowest |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    # A search's runs are chosen, not sampled: no coverage counts of them (report.coverage is
+    # empty and the section is left out).
+    if report.search is None:
+        lines += ["", "## Fault coverage", ""]
+        if not report.coverage:
+            lines.append(NO_FAULTS)
+    if report.coverage:
+        lines += [
+            "| fault | runs | reached a loop | meant to be detected | detected "
+            "| median detection | slowest |",
+            "|---|---|---|---|---|---|---|",
+        ]
     for c in report.coverage:
         lines.append(
             f"| {c.fault_type} | {c.runs} | {c.runs_seen} | {c.detectable_runs} "
@@ -242,9 +336,10 @@ def render_markdown(report: Report) -> str:
 
 
 def _failure_message(row: TraceRow) -> str:
+    worst, margin = worst_and_margin(row.worst, row.margin, row.unit)
     return (
         f"{row.requirement} failed in {row.runs_failed} of {row.runs_applicable} runs: worst "
-        f"{_value(row.worst, row.unit)}, margin {_value(row.margin, row.unit)}; replay: "
+        f"{worst}, margin {margin}; replay: "
         f"{row.replay}"
     )
 

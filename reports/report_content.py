@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from reports.campaign_results import CampaignResults
+from reports.campaign_results import CampaignResults, StoredRun
 from reports.statistics import clopper_pearson_upper
 
 CONFIDENCE = 0.95
@@ -96,6 +96,8 @@ class ScenarioStatistics:
     passed: bool
     wall_s: float = 0.0
     """Wall time of the scenario's runs."""
+    epsilon_mm: float | None = None
+    """The scenario's eps, the limit its deviations are read against."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,6 +175,33 @@ class Configuration:
 
 
 @dataclass(frozen=True, slots=True)
+class SearchPoint:
+    run_id: int
+    generation: int
+    score: float | None
+    """The objective's value in this run (None: the run had no such value)."""
+    point: Mapping[str, Any]
+    """The fault values the search chose for this run."""
+
+
+@dataclass(frozen=True, slots=True)
+class SearchTrajectory:
+    """A worst-case search: runs chosen one generation after another from what the last one
+    showed, all on one plant seed. They are not a sample of any population, so a search report
+    gives no rates, percentiles or confidence bounds: only the trajectory and the best points."""
+
+    objective: str
+    unit: str
+    method: str
+    population: int
+    dimensions: tuple[str, ...]
+    points: tuple[SearchPoint, ...]
+    best: tuple[SearchPoint, ...]
+    """The highest-scoring runs, best first."""
+    best_per_generation: tuple[float | None, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class Report:
     identity: Mapping[str, Any]
     traceability: tuple[TraceRow, ...]
@@ -184,6 +213,7 @@ class Report:
     insertion: tuple[InsertionStatistics, ...] = ()
     residual_risks: tuple[ResidualRiskRow, ...] = ()
     configuration: Configuration | None = None
+    search: SearchTrajectory | None = None
 
     @property
     def risks_violated(self) -> int:
@@ -201,6 +231,7 @@ class Report:
             "fault_coverage": [asdict(c) for c in self.coverage],
             "insertion": [asdict(i) for i in self.insertion],
             "configuration": None if self.configuration is None else asdict(self.configuration),
+            "search": None if self.search is None else asdict(self.search),
             "notes": list(self.notes),
         }
 
@@ -215,11 +246,13 @@ def build_report(results: CampaignResults) -> Report:
             )
     identity = {key: summary.get(key) for key in IDENTITY_KEYS}
     identity["document_id"] = document_id(summary)
+    search = _search(results, catalogue)
     return Report(
         identity=identity,
         traceability=_traceability(results, catalogue),
-        scenarios=tuple(_scenario(results, name) for name in results.scenarios),
-        coverage=_coverage(results),
+        # A search's runs are chosen, not sampled: no population statistics of them.
+        scenarios=() if search else tuple(_scenario(results, name) for name in results.scenarios),
+        coverage=() if search else _coverage(results),
         passed=bool(summary.get("passed")),
         directory=str(results.directory),
         notes=_notes(results),
@@ -230,6 +263,59 @@ def build_report(results: CampaignResults) -> Report:
         ),
         residual_risks=_residual_risks(results, catalogue),
         configuration=_configuration(results),
+        search=search,
+    )
+
+
+BEST_POINTS = 5
+
+
+def _search_score(run: StoredRun, objective: str) -> float | None:
+    if objective == "deviation":
+        value = run.worst_true_deviation_m
+    else:
+        verdict = run.verdict(objective)
+        value = None if verdict is None else verdict["worst"]
+    return value if value is not None and np.isfinite(value) else None
+
+
+def _search(
+    results: CampaignResults, catalogue: Mapping[str, Mapping[str, str]]
+) -> SearchTrajectory | None:
+    summary = results.summary
+    about = summary.get("search")
+    if summary.get("kind") != "search" or not isinstance(about, Mapping):
+        return None
+    objective = str(about.get("objective", "deviation"))
+    population = max(1, int(about.get("population") or 1))
+    points = tuple(
+        SearchPoint(
+            run_id=run.run_id,
+            generation=run.index // population,
+            score=_search_score(run, objective),
+            point=dict(run.parameters.get("search_point", {})),
+        )
+        for run in results.runs
+    )
+    generations = max((p.generation for p in points), default=-1) + 1
+    best_per_generation = tuple(
+        max(
+            (p.score for p in points if p.generation == g and p.score is not None),
+            default=None,
+        )
+        for g in range(generations)
+    )
+    ranked = sorted((p for p in points if p.score is not None), key=lambda p: (-p.score, p.run_id))
+    unit = "m" if objective == "deviation" else catalogue.get(objective, {}).get("unit", "")
+    return SearchTrajectory(
+        objective=objective,
+        unit=unit,
+        method=str(about.get("method", "")),
+        population=population,
+        dimensions=tuple(about.get("dimensions", ())),
+        points=points,
+        best=tuple(ranked[:BEST_POINTS]),
+        best_per_generation=best_per_generation,
     )
 
 
@@ -341,13 +427,13 @@ def insertion_traces(results: CampaignResults, scenario: str) -> list[dict[str, 
         trace = results.trace(run.run_id)
         if trace is None or "insertion.tip_depth_m" not in trace:
             continue
-        traces.append(
-            {
-                key.removeprefix("insertion."): np.asarray(value, dtype=float)
-                for key, value in trace.items()
-                if key.startswith("insertion.")
-            }
-        )
+        channels = {
+            key.removeprefix("insertion."): np.asarray(value, dtype=float)
+            for key, value in trace.items()
+            if key.startswith("insertion.")
+        }
+        channels["run_id"] = np.array([run.run_id])  # the campaign's id, for the legend
+        traces.append(channels)
     return traces
 
 
@@ -470,7 +556,14 @@ def _scenario(results: CampaignResults, name: str) -> ScenarioStatistics:
         ),
         passed=bool(entry.get("passed")),
         wall_s=float(sum(r.wall_s for r in runs)),
+        epsilon_mm=_epsilon_mm(results.summary, name),
     )
+
+
+def _epsilon_mm(summary: Mapping[str, Any], scenario: str) -> float | None:
+    stored = ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario) or {}
+    epsilon = (stored.get("safety") or {}).get("epsilon_m")
+    return None if epsilon is None else float(epsilon) * 1e3
 
 
 def _coverage(results: CampaignResults) -> tuple[FaultCoverage, ...]:

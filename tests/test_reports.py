@@ -160,3 +160,66 @@ def test_insertion_statistics_count_completed_and_falsely_completed_runs(
     assert statistics.done_unpunctured_runs == 1
     assert statistics.final_depth_mean_um == pytest.approx((148 + 0) / 2)
     assert statistics.max_depth_um == pytest.approx(148)
+
+
+# -- presentation -------------------------------------------------------------------------
+
+
+def test_a_value_near_its_limit_is_never_printed_as_the_limit() -> None:
+    from reports.units import format_length, format_mm
+
+    assert format_length(0.99963e-3, limit_m=1e-3) == "0.9996 mm"
+    assert format_mm(0.99963, 1.0) == "0.9996"
+    assert format_length(0.9999999e-3, limit_m=1e-3) != format_length(1e-3, limit_m=1e-3)
+    assert format_length(0.4e-3, limit_m=1e-3) == "0.400 mm"  # far from it: three decimals
+
+
+def test_a_worst_value_and_its_margin_share_the_unit_of_their_limit() -> None:
+    from reports.render_text import worst_and_margin
+
+    # INSERTION-LATERAL, limit 25 µm; RCM-TRUE, limit 1 mm with 40 µm to spare.
+    assert worst_and_margin(20e-6, 5e-6, "m") == ("20.0 µm", "5.0 µm")
+    assert worst_and_margin(0.96e-3, 0.04e-3, "m") == ("0.960 mm", "0.040 mm")
+
+
+def test_scenarios_are_listed_in_the_order_the_campaign_planned_them(tmp_path: Path) -> None:
+    from reports.campaign_results import CampaignResults, StoredRun
+
+    labels = [f"paper-pivot-v1[speed_deg_s={speed}]" for speed in (3.0, 6.0, 9.0, 12.0)]
+    runs = tuple(
+        StoredRun(i, label, 0, i, {}, [], [], 1e-4, None, None, None, None, 1.0, 1.0)
+        for i, label in enumerate(labels)
+    )
+    summary = {"scenarios": {label: {} for label in sorted(labels)}}  # as json sorts them
+    assert sorted(labels)[0].endswith("12.0]")  # the order a reader must not see
+    assert list(CampaignResults(tmp_path, summary, runs).scenarios) == labels
+
+
+def test_the_traceability_matrix_names_each_hazard_once(
+    campaigns: dict[str, Path], tmp_path: Path
+) -> None:
+    assert (
+        main(["report", str(campaigns["proposed"]), "--format", "md", "--out", str(tmp_path)]) == 0
+    )
+    markdown = (tmp_path / "report.md").read_text()
+    matrix = markdown.split("## Requirements traceability")[1].split("\n## ")[0]
+    assert matrix.count("H1 tissue tear at the incision") == 1
+    assert matrix.count("| paper-pivot-v1 |") >= 4  # ... though every scenario has its rows
+
+
+def test_a_search_report_shows_its_trajectory_and_no_population_statistics(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "search"
+    argv = ["search", "encoder-drift-window-v1", "--budget", "8", "--out", str(out), "--quiet"]
+    assert main(argv) in (0, 1)
+    assert main(["report", str(out), "--out", str(tmp_path / "r")]) == 0
+    markdown = (tmp_path / "r" / "report.md").read_text()
+    html = (tmp_path / "r" / "report.html").read_text()
+    assert "## Worst-case search" in markdown and "Best deviation per generation" in markdown
+    for text in (markdown, html):
+        assert "Clopper" not in text and "p99" not in text and "Fault coverage" not in text
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    best = report["search"]["best"]
+    assert best and best[0]["score"] == max(p["score"] for p in report["search"]["points"])
+    assert "<svg" in html.split("Worst-case search")[1]
