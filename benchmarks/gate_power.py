@@ -13,9 +13,10 @@ effect 1 % of a requirement's limit):
 4. **Power against smaller degradations**, code changes that keep the configuration (the
    campaign is the same, only the safety core differs), first shown to be real over all the
    paired runs pooled: the following-error monitor's hazard budget at the trocar raised from
-   eps / 10 to 0.6 eps (a stall is stopped about two loops later) and to 0.4 eps (about one).
+   eps / 10 to 0.6 eps (a stall is stopped about two loops later), to 0.4 eps (about one) and
+   to 0.2 eps (one loop later in a few runs only).
 
-Campaigns are kept under ``--out`` and reused when the script runs again (``--resume``).
+Campaigns are kept under ``--out`` and reused when the script runs again with the same ``--out``.
 
     python benchmarks/gate_power.py [--pairs 20] [--runs 40] [--workers 2] [--out gate-power]
         [--json]
@@ -161,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     ref_unpaired = [judged(x, y, True) for x, y in zip(stall_base, reference_unpaired, strict=True)]
 
     degradations: dict[str, Any] = {}
-    for fraction in (0.6, 0.4):
+    for fraction in (0.6, 0.4, 0.2):
         label = f"hazard budget at the trocar {fraction:g} eps instead of 0.1 eps"
         paired_runs, unpaired_runs = [], []
         tag = f"stall-budget{fraction:g}"
