@@ -65,7 +65,7 @@ SUITES: dict[str, Suite] = {
         Suite(
             "paper-pivot-sweep-v1",
             "the paper's pivots (Figs. 9-10): lambda 1/0.8/0.6 x 3/6/9/12 deg/s x proposed/"
-            "reference, in free air",
+            "paper/reference, in free air",
             _pivot_sweep(),
         ),
         Suite(

@@ -310,9 +310,11 @@ def test_suites_expand_to_labelled_members_sharing_seeds_across_a_sweep() -> Non
     from fault_scenarios.suites import SUITES
 
     refs = resolve_scenarios(["paper-pivot-sweep-v1"], {"trocar_drag": True})
-    assert len(refs) == 24 == len(SUITES["paper-pivot-sweep-v1"].members)
+    # Figs. 9-10: 3 lambdas x 4 pivot rates, for the proposed, paper and reference methods.
+    assert len(refs) == 36 == len(SUITES["paper-pivot-sweep-v1"].members)
     labels = {r.label for r in refs}
-    assert len(labels) == 24
+    assert len(labels) == 36
+    assert "paper-pivot-v1[lambda=1.0,method=paper,speed_deg_s=9.0]" in labels
     assert "paper-pivot-v1[lambda=0.6,method=reference,speed_deg_s=12.0]" in labels, (
         "--set is no variant"
     )
