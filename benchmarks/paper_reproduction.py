@@ -31,17 +31,20 @@ PAPER = {
 
 
 def worst_mm(scenario: str, seeds: list[int], **parameters: object) -> float:
-    return worst_pair_mm(scenario, seeds, **parameters)[0]
+    return worst_stopped(scenario, seeds, **parameters)[0]
 
 
-def worst_pair_mm(scenario: str, seeds: list[int], **parameters: object) -> tuple[float, float]:
-    """Worst true and worst measured (encoder-based d_rcm, the paper's metric) deviation, mm."""
+def worst_stopped(
+    scenario: str, seeds: list[int], **parameters: object
+) -> tuple[float, float, bool]:
+    """Worst true and measured deviation (mm), and whether any seed's run was e-stopped (its
+    pivot did not complete: its worst deviation is of a shorter sweep)."""
     results = [make(scenario, **parameters).run(seed) for seed in seeds]
     true = max(r.worst_true_deviation_m for r in results)
-    measured = max(
-        getattr(getattr(r, "summary", None), "worst_measured_deviation_m", 0.0) for r in results
-    )
-    return true * 1e3, measured * 1e3
+    summaries = [getattr(r, "summary", None) for r in results]
+    measured = max(getattr(s, "worst_measured_deviation_m", 0.0) for s in summaries)
+    stopped = any(getattr(s, "estop_time_s", None) is not None for s in summaries)
+    return true * 1e3, measured * 1e3, stopped
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         "  setting: free air = the paper's Figs. 9-10 (trocar_drag=false); eye = through a "
-        "trocar in the ex vivo eye (trocar_drag=true)"
+        "trocar in the ex vivo eye (trocar_drag=true); * = e-stopped in at least one seed (the "
+        "pivot did not complete)"
     )
     print(
         f"{'method':<10} {'setting':<8} {'lambda':>6} "
@@ -75,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         for drag in (False, True):
             for lam in (1.0, 0.8, 0.6):
                 row = [
-                    worst_pair_mm(
+                    worst_stopped(
                         "paper-pivot-v1",
                         seeds,
                         method=method,
@@ -86,7 +90,9 @@ def main(argv: list[str] | None = None) -> int:
                     for speed in speeds
                 ]
                 paper = "" if drag else PAPER.get((method, 12.0), "")
-                cells = " ".join(f"{t:>7.3f}/{m:<7.3f}" for t, m in row)
+                cells = " ".join(
+                    f"{t:>7.3f}/{m:<6.3f}{'*' if stopped else ' '}" for t, m, stopped in row
+                )
                 setting = "eye" if drag else "free air"
                 print(f"{method:<10} {setting:<8} {lam:>6.1f} {cells}   {paper}")
     print_reached_rates(seeds)
