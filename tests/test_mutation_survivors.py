@@ -708,3 +708,52 @@ def test_the_recorded_line_error_never_exceeds_the_rcm_deviation() -> None:
     for record in records:
         assert isinstance(record.e_rcm_m, float) and math.isfinite(record.e_rcm_m)
         assert 0.0 <= record.e_rcm_m <= record.d_rcm_m + 1e-12
+
+
+# -- survivors of the uniform sample (seed 20261216) not covered above -----------------------
+
+
+def test_a_lowered_vmax_clamps_a_reversing_speed_at_once() -> None:
+    """SPEC §5 invariant: commanded speed <= the current Vmax. Moving at full speed backwards
+    when the Vmax reset halves Vmax, the next shaped speed is -Vmax/2 at once (the Amax rate
+    limit does not keep it above the new bound)."""
+    from safety_core.input_shaping import shape_master_input
+
+    limits = SpeedLimits()
+    full = -limits.vmax_translation_m_s
+    shaped = shape_master_input((full, 0, 0, 0, 0), (full, 0, 0, 0, 0), limits, DT, 0.5)
+    assert shaped.speeds[0] == pytest.approx(0.5 * full)
+    assert shaped.vmax_clamped
+
+
+def test_the_record_reports_the_vmax_in_force_and_the_newest_oct_volume() -> None:
+    """The LoopRecord states the rotation Vmax now in force (full scale x the Vmax scale), and
+    the OCT fields are NaN until a volume is accepted, then its scan time; the depth bound is
+    NaN until insertion began (it is measured from the surface at rest then), finite after."""
+    bench = Bench(BLIND_MOTION)
+    first = bench.loop()
+    assert first.vmax_rotation_rad_s == pytest.approx(SpeedLimits().vmax_rotation_rad_s)
+    assert math.isnan(first.oct_scan_time_s) and math.isnan(first.oct_depth_bound_m)
+    bench.into_rcm(insert_m=3e-3)
+    stamp = bench.plant.time_s
+    bench.oct = OctReading(0.3e-3, stamp)
+    scanned = bench.loop()
+    assert scanned.oct_scan_time_s == pytest.approx(stamp)
+    assert math.isnan(scanned.oct_depth_bound_m)
+    bench.scan(0.3e-3)
+    assert bench.loop(command=Command.TO_INSERTION).mode is Mode.INSERTION
+    inserting = bench.scan(0.3e-3, volumes=1)
+    assert math.isfinite(inserting.oct_depth_bound_m)
+
+
+def test_the_mode_and_level_machines_have_no_automatic_transitions() -> None:
+    """SPEC §5: modes change only through guarded, table-checked transitions. The mode and
+    level machines carry no automatic ``to_<state>`` transitions that would bypass the table."""
+    from safety_core.safety_machine import SafetyStateMachine
+
+    machine = SafetyStateMachine()
+    for engine, attribute in ((machine._mode_machine, "mode"), (machine._level_machine, "level")):
+        triggers = {t for state in engine.states for t in engine.get_triggers(state)}
+        # transitions names its automatic transitions to_<attribute>_<state>.
+        automatic = {t for t in triggers if t.startswith(f"to_{attribute}_")}
+        assert not automatic, f"unguarded transitions {sorted(automatic)}"
