@@ -34,6 +34,7 @@ from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.registry import scenario_ids, spec
 from fault_scenarios.requirements import REQUIREMENTS
 from fault_scenarios.suites import DEFAULT_SUITE, SUITES
+from reports.campaign_results import scenario_epsilon_mm
 from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
 
@@ -257,7 +258,7 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         if accepted:
             verdict += " (accepted residual risk: " + ", ".join(accepted) + ")"
         worst = s["worst_true_deviation_mm"]
-        epsilon = _epsilon_mm(summary, key)
+        epsilon = scenario_epsilon_mm(summary, key)
         lines.append(
             f"{key:<{width}} {s['runs']:>4} {format_mm(worst, epsilon):>9} "
             f"{format_mm(s['p50_true_deviation_mm'], epsilon):>7} "
@@ -292,13 +293,6 @@ def overrides_line(summary: dict[str, Any]) -> str:
     if not overrides:
         return "overrides: none (every scenario at its own settings)"
     return "overrides (--set): " + ", ".join(f"{k}={v}" for k, v in overrides.items())
-
-
-def _epsilon_mm(summary: dict[str, Any], scenario: str) -> float | None:
-    """The scenario's eps in mm, the limit its deviations must not look equal to."""
-    stored = ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario) or {}
-    epsilon = (stored.get("safety") or {}).get("epsilon_m")
-    return None if epsilon is None else float(epsilon) * 1e3
 
 
 def residual_risk_line(risk: dict[str, Any]) -> str:

@@ -85,6 +85,17 @@ class CampaignResults:
         return f"rcm-bench replay {self.directory} {run_id} --trace run{run_id}.csv"
 
 
+def scenario_configuration(summary: Mapping[str, Any], scenario: str) -> Mapping[str, Any]:
+    """A scenario's stored configuration (empty for a campaign stored before it was kept)."""
+    return ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario) or {}
+
+
+def scenario_epsilon_mm(summary: Mapping[str, Any], scenario: str) -> float | None:
+    """The scenario's eps in mm: the limit its deviations are read against."""
+    epsilon = (scenario_configuration(summary, scenario).get("safety") or {}).get("epsilon_m")
+    return None if epsilon is None else float(epsilon) * 1e3
+
+
 def load_campaign(directory: str | Path) -> CampaignResults:
     directory = Path(directory)
     summary_path, database = directory / SUMMARY, directory / DATABASE

@@ -24,7 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from reports.campaign_results import CampaignResults, StoredRun
+from reports.campaign_results import (
+    CampaignResults,
+    StoredRun,
+    scenario_configuration,
+    scenario_epsilon_mm,
+)
 from reports.statistics import clopper_pearson_upper
 
 CONFIDENCE = 0.95
@@ -556,14 +561,8 @@ def _scenario(results: CampaignResults, name: str) -> ScenarioStatistics:
         ),
         passed=bool(entry.get("passed")),
         wall_s=float(sum(r.wall_s for r in runs)),
-        epsilon_mm=_epsilon_mm(results.summary, name),
+        epsilon_mm=scenario_epsilon_mm(results.summary, name),
     )
-
-
-def _epsilon_mm(summary: Mapping[str, Any], scenario: str) -> float | None:
-    stored = ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario) or {}
-    epsilon = (stored.get("safety") or {}).get("epsilon_m")
-    return None if epsilon is None else float(epsilon) * 1e3
 
 
 def _coverage(results: CampaignResults) -> tuple[FaultCoverage, ...]:
@@ -612,8 +611,8 @@ METHOD_NOTES = {
 
 def _method(summary: Mapping[str, Any], scenario: str) -> str | None:
     """The controller method a scenario ran: from its stored settings, else from its label."""
-    stored = ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario)
-    if stored is not None:
+    stored = scenario_configuration(summary, scenario)
+    if stored:
         return (stored.get("settings") or {}).get("method")
     for method in METHOD_NOTES:
         if f"method={method}" in scenario:
