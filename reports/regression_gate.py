@@ -1,6 +1,6 @@
 """The regression gate: did safety get worse, told apart from noise at a stated error rate.
 
-A baseline (:func:`make_baseline`, schema ``rcm-bench-baseline/2``) keeps what the tests need:
+A baseline (:func:`campaign_sample`, schema ``rcm-bench-baseline/2``) keeps what the tests need:
 per scenario, every run's seed, its worst true deviation and, per requirement, whether it
 applied, whether it held and its worst value; the requirements' limits; the declared residual
 risks; and the configuration (scenarios, ``--set`` overrides, the robot's fingerprint, seed,
@@ -29,6 +29,7 @@ Campaigns of different scenarios, overrides or robots are not compared unless as
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -146,14 +147,11 @@ def campaign_sample(results: CampaignResults) -> dict[str, Any]:
     }
 
 
-make_baseline = campaign_sample
-
-
 def write_baseline(results: CampaignResults, path: str | Path) -> Path:
     path = Path(path)
     temporary = path.with_name(path.name + ".tmp")
     try:
-        temporary.write_text(json.dumps(make_baseline(results), indent=1) + "\n", "utf-8")
+        temporary.write_text(json.dumps(campaign_sample(results), indent=1) + "\n", "utf-8")
         temporary.replace(path)
     except OSError as error:
         raise ReportError("--write", f"cannot be written ({error.strerror})", str(path)) from None
@@ -394,18 +392,14 @@ def compare(
         if name not in candidate["scenarios"]:
             notes.append(f"{name}: in the baseline only, not compared")
     rejected = holm([c.result.p_value for c in checks], settings.alpha)
-    judged = []
-    for check, significant in zip(checks, rejected, strict=True):
-        big_enough = check.result.effect > check.threshold
-        judged.append(
-            Check(
-                **{
-                    **{k: getattr(check, k) for k in check.__dataclass_fields__},
-                    "significant": significant,
-                    "regression": significant and big_enough,
-                }
-            )
+    judged = [
+        dataclasses.replace(
+            check,
+            significant=significant,
+            regression=significant and check.result.effect > check.threshold,
         )
+        for check, significant in zip(checks, rejected, strict=True)
+    ]
     return Comparison(
         paired=paired,
         why=why,
