@@ -28,9 +28,10 @@ from fault_scenarios.campaign import (
     resolve_scenario,
     resolve_scenarios,
 )
-from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
+from fault_scenarios.campaign_runner import CampaignConfig, run_campaign, summarise, write_summary
 from fault_scenarios.campaign_store import CampaignStore
 from fault_scenarios.closed_loop import SimulationResult
+from fault_scenarios.interruption import interrupts_as_keyboard
 from fault_scenarios.registry import scenario_ids, spec
 from fault_scenarios.requirements import REQUIREMENTS
 from fault_scenarios.suites import DEFAULT_SUITE, SUITES
@@ -38,7 +39,7 @@ from reports.campaign_results import scenario_epsilon_mm
 from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
@@ -174,7 +175,8 @@ def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
 
 
 class _ProgressBar:
-    """A tqdm bar on stderr, drawn from the first finished run on (bad input draws nothing)."""
+    """A tqdm bar on stderr when it is a terminal, plain periodic lines otherwise; drawn from
+    the first finished run on (bad input draws nothing)."""
 
     def __init__(self, total: int, already: int = 0, quiet: bool = False) -> None:
         self.total, self.already, self.quiet = total, already, quiet
@@ -183,6 +185,18 @@ class _ProgressBar:
 
     def __call__(self, record: RunRecord, done: int, total: int) -> None:
         if self.quiet:
+            return
+        if math.isfinite(record.worst_true_deviation_m):
+            self.worst_mm = max(self.worst_mm, record.worst_true_deviation_m * 1e3)
+        if not sys.stderr.isatty():
+            # A pipe or a CI log: a plain line every tenth of the runs, no carriage returns.
+            step = max(1, self.total // 10)
+            if done == self.total or (done - self.already) % step == 0:
+                print(
+                    f"{done}/{self.total} runs, worst true deviation {self.worst_mm:.3f} mm",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return
         if self._bar is None:
             from tqdm import tqdm
@@ -194,8 +208,6 @@ class _ProgressBar:
                 file=sys.stderr,
                 dynamic_ncols=True,
             )
-        if math.isfinite(record.worst_true_deviation_m):
-            self.worst_mm = max(self.worst_mm, record.worst_true_deviation_m * 1e3)
         self._bar.n = done
         self._bar.set_postfix_str(f"worst true deviation {self.worst_mm:.3f} mm", refresh=False)
         self._bar.refresh()
@@ -204,6 +216,20 @@ class _ProgressBar:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+def _summarise_interrupted(directory: str) -> int:
+    """Write the summary of what an interrupted campaign stored (marked incomplete); the
+    number of runs stored."""
+    store = CampaignStore(directory)
+    if not store.exists():
+        return 0
+    with store.open():
+        done = len(store.stored_run_ids())
+        summary = summarise(store) if done else None
+    if summary is not None:
+        write_summary(directory, summary)
+    return done
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -221,20 +247,21 @@ def _run(args: argparse.Namespace) -> int:
             already = len(store.stored_run_ids())
     total = args.runs * len(refs)
     bar = _ProgressBar(total, already, args.quiet)
-    try:
-        outcome = run_campaign(config, args.out, resume=args.resume, progress=bar)
-    except KeyboardInterrupt:
-        bar.close()
-        with CampaignStore(args.out).open() as stored:
-            done = len(stored.stored_run_ids())
-        print(
-            f"rcm-bench run: interrupted; {done} of {total} runs are stored in {args.out}: "
-            f"`rcm-bench run ... --resume` runs the rest",
-            file=sys.stderr,
-        )
-        return EXIT_INTERRUPTED
-    finally:
-        bar.close()
+    with interrupts_as_keyboard() as interruption:
+        try:
+            outcome = run_campaign(config, args.out, resume=args.resume, progress=bar)
+        except KeyboardInterrupt:
+            bar.close()
+            done = _summarise_interrupted(args.out)
+            print(
+                f"rcm-bench run: interrupted ({interruption.name}); {done} of {total} runs are "
+                f"stored in {args.out} with a summary marked incomplete: `rcm-bench run ... "
+                "--resume` runs the rest",
+                file=sys.stderr,
+            )
+            return interruption.exit_code
+        finally:
+            bar.close()
     print(render_summary(outcome.summary, args.out))
     return EXIT_OK if outcome.passed else EXIT_FAILED
 
@@ -322,26 +349,29 @@ def _search(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ConfigError("--workers", f"must be at least 1, got {args.workers}")
     bar = _ProgressBar(args.budget, quiet=args.quiet)
-    try:
-        outcome = run_search(
-            ref,
-            args.budget,
-            args.seed,
-            args.out,
-            args.workers,
-            progress=bar,
-            objective=args.objective,
-        )
-    except KeyboardInterrupt:
-        bar.close()
-        print(
-            f"rcm-bench search: interrupted; the runs so far are stored in {args.out} (a search "
-            "does not resume: its next generation depends on all of the last one)",
-            file=sys.stderr,
-        )
-        return EXIT_INTERRUPTED
-    finally:
-        bar.close()
+    with interrupts_as_keyboard() as interruption:
+        try:
+            outcome = run_search(
+                ref,
+                args.budget,
+                args.seed,
+                args.out,
+                args.workers,
+                progress=bar,
+                objective=args.objective,
+            )
+        except KeyboardInterrupt:
+            bar.close()
+            done = _summarise_interrupted(args.out)
+            print(
+                f"rcm-bench search: interrupted ({interruption.name}); the {done} runs so far "
+                f"are stored in {args.out} with a summary marked incomplete (a search does not "
+                "resume: its next generation depends on all of the last one)",
+                file=sys.stderr,
+            )
+            return interruption.exit_code
+        finally:
+            bar.close()
     best = outcome.best
     print(render_summary(outcome.summary, args.out))
     point = ", ".join(

@@ -90,6 +90,7 @@ def run_campaign(
 ) -> CampaignOutcome:
     """Run every stored-missing run of ``config`` into ``directory``; summarise it."""
     store = CampaignStore(directory)
+    store.check_free()
     if store.exists() and not resume:
         raise ConfigError(
             "--out", f"{directory} already holds a campaign: pass --resume or another directory"

@@ -10,6 +10,7 @@ is refused.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sqlite3
@@ -18,9 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from fault_scenarios.campaign import RunRecord
+from reports.campaign_results import STORE_VERSION
 from safety_core.validation import ConfigError
 
 DATABASE = "campaign.sqlite"
+# The store's schema version (PRAGMA user_version), one definition with its reader's. Version 0,
+# a store written before the version was kept, has the same tables and is migrated by stamping
+# it; a newer one is refused.
+
 _COLUMNS = (
     ("run_id", "INTEGER PRIMARY KEY"),
     ("scenario", "TEXT NOT NULL"),
@@ -63,23 +69,63 @@ class CampaignStore:
     def exists(self) -> bool:
         return self.path.exists()
 
+    def check_free(self, option: str = "--out") -> None:
+        """A new campaign goes into a directory that does not exist, is empty, or holds a
+        campaign (then it is a resume's to decide): files that are not a campaign's are left
+        untouched, and the command refused."""
+        if self.exists() or not self.directory.exists():
+            return
+        if not self.directory.is_dir():
+            raise ConfigError(option, f"{self.directory} exists and is not a directory")
+        foreign = sorted(p.name for p in self.directory.iterdir())
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            raise ConfigError(
+                option,
+                f"{self.directory} holds files that are not a campaign ({shown}): nothing was "
+                "touched; choose a new or empty directory",
+            )
+
     def open(self) -> CampaignStore:
         self.directory.mkdir(parents=True, exist_ok=True)
         connection = sqlite3.connect(self.path)
-        connection.execute("PRAGMA journal_mode=WAL")
-        connection.execute("PRAGMA synchronous=NORMAL")
-        columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
-        connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
-        connection.execute("CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)")
-        connection.execute(
-            "CREATE TABLE IF NOT EXISTS traces (run_id INTEGER PRIMARY KEY, data BLOB NOT NULL)"
-        )
-        connection.commit()
+        try:
+            version = connection.execute("PRAGMA user_version").fetchone()[0]
+            if version > STORE_VERSION:
+                raise ConfigError(
+                    DATABASE,
+                    f"store version {version} is newer than this rcm-bench's {STORE_VERSION}: "
+                    "use the rcm-bench that wrote it",
+                    str(self.directory),
+                )
+            connection.execute("PRAGMA journal_mode=WAL")
+            connection.execute("PRAGMA synchronous=NORMAL")
+            columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
+            connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+            connection.execute(
+                "CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)"
+            )
+            connection.execute(
+                "CREATE TABLE IF NOT EXISTS traces (run_id INTEGER PRIMARY KEY, data BLOB NOT NULL)"
+            )
+            connection.execute(f"PRAGMA user_version = {STORE_VERSION}")
+            connection.commit()
+        except sqlite3.DatabaseError as error:
+            connection.close()
+            raise ConfigError(
+                DATABASE, f"not a readable campaign store ({error})", str(self.directory)
+            ) from None
+        except BaseException:
+            connection.close()
+            raise
         self._connection = connection
         return self
 
     def close(self) -> None:
         if self._connection is not None:
+            # Back to a single file: readers (the reports) then leave no -wal or -shm behind.
+            with contextlib.suppress(sqlite3.DatabaseError):  # a reader holds it: keep WAL
+                self._connection.execute("PRAGMA journal_mode=DELETE")
             self._connection.close()
             self._connection = None
 

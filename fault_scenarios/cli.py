@@ -36,12 +36,22 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("rcm-bench")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "unknown"
+
+
 def _build_parser() -> argparse.ArgumentParser:
     parser = _OneLineParser(
         prog="rcm-bench",
         description="Safety-verified RCM controller and fault-injection bench for a soft "
         "remote-center-of-motion eye-surgery robot.",
     )
+    parser.add_argument("--version", action="version", version=f"rcm-bench {_version()}")
     parser.add_argument(
         "--log-level",
         default=None,
@@ -176,6 +186,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             return report_commands.COMMANDS[args.command](args)
     except (ConfigError, ReportError) as error:
         print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as error:  # a path that cannot be written or read: bad input, one line
+        where = f"{error.filename}: " if error.filename else ""
+        print(
+            f"rcm-bench {args.command}: error: {where}{error.strerror or error} (finished runs "
+            "are kept)",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     except Exception as error:  # a defect, not a finding: never exit 1 ("a requirement fails")
         LOGGER.debug("internal error", exc_info=True)

@@ -242,6 +242,7 @@ def run_search(
         raise ConfigError("SCENARIO", f"{scenario.key} leaves no fault value to chance")
     params = params or CrossEntropyParams(population=max(4, min(20, budget // 4)))
     store = CampaignStore(directory)
+    store.check_free()
     if store.exists():
         raise ConfigError("--out", f"{directory} already holds results: use another directory")
     config = CampaignConfig((scenario,), budget, seed, workers=workers)

@@ -10,6 +10,7 @@ import io
 import json
 import sqlite3
 from collections.abc import Mapping, Sequence
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,9 @@ from reports.errors import ReportError
 
 SUMMARY = "summary.json"
 DATABASE = "campaign.sqlite"
+STORE_VERSION = 1
+"""The newest campaign store this package reads (``PRAGMA user_version``; 0: written before
+the version was kept, the same tables)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,13 +115,22 @@ def load_campaign(directory: str | Path) -> CampaignResults:
         if key not in summary:
             raise ReportError(key, "missing: not a campaign summary", str(summary_path))
     try:
-        connection = sqlite3.connect(f"file:{database}?mode=ro", uri=True)
-        rows = connection.execute(
-            "SELECT run_id, scenario, run_index, seed, parameters, faults, verdicts, "
-            "worst_true_deviation_m, worst_measured_deviation_m, estop_time_s, final_mode, "
-            "final_level, simulated_s, wall_s FROM runs ORDER BY run_id"
-        ).fetchall()
-        connection.close()
+        with closing(sqlite3.connect(f"file:{database}?mode=ro", uri=True)) as connection:
+            version = connection.execute("PRAGMA user_version").fetchone()[0]
+            if version > STORE_VERSION:
+                raise ReportError(
+                    DATABASE,
+                    f"store version {version} is newer than this rcm-bench reads ({STORE_VERSION})",
+                    str(directory),
+                )
+            check = connection.execute("PRAGMA quick_check").fetchone()[0]
+            if check != "ok":
+                raise ReportError(DATABASE, f"is damaged ({check})", str(directory))
+            rows = connection.execute(
+                "SELECT run_id, scenario, run_index, seed, parameters, faults, verdicts, "
+                "worst_true_deviation_m, worst_measured_deviation_m, estop_time_s, final_mode, "
+                "final_level, simulated_s, wall_s FROM runs ORDER BY run_id"
+            ).fetchall()
     except sqlite3.Error as error:
         raise ReportError(DATABASE, f"cannot be read ({error})", str(directory)) from None
     runs = tuple(

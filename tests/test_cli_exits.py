@@ -1,0 +1,181 @@
+"""Every exit path of the command line keeps what is finished, through the real CLI.
+
+Subprocesses and signals: SIGTERM to a campaign with two workers behaves as Ctrl-C (workers
+stopped and reaped, a message, the finished runs stored, a summary marked incomplete that
+``report`` and ``--resume`` accept); an unwritable path is one line and exit 2; a corrupt,
+foreign or newer store is exit 2 for every command that reads it; a directory of other files
+is refused untouched; readers leave no SQLite side files; progress in a pipe is plain lines.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+CLI = [sys.executable, "-m", "fault_scenarios.cli"]
+
+
+def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    directory = tmp_path_factory.mktemp("campaign") / "pivot"
+    done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(directory))
+    assert done.returncode == 0, done.stderr
+    return directory
+
+
+def test_version_names_the_package() -> None:
+    done = _cli("--version")
+    assert done.returncode == 0 and done.stdout.startswith("rcm-bench ")
+
+
+def _children(pid: int) -> set[int]:
+    listed = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
+    return {int(p) for p in listed.stdout.split()}
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    status = Path(f"/proc/{pid}/stat")
+    return status.exists() and status.read_text().split()[2] != "Z"
+
+
+def test_sigterm_stops_a_two_worker_campaign_and_keeps_its_runs(tmp_path: Path) -> None:
+    out = tmp_path / "stall"
+    argv = [*CLI, "run", "motor-stall-v1", "--runs", "60", "--workers", "2", "--out", str(out)]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    database = out / "campaign.sqlite"
+    deadline = time.monotonic() + 300
+    stored, workers = 0, set()
+    while time.monotonic() < deadline and stored < 2:
+        time.sleep(0.5)
+        workers |= _children(process.pid)
+        if database.exists():
+            try:
+                with sqlite3.connect(f"file:{database}?mode=ro", uri=True) as connection:
+                    stored = connection.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+            except sqlite3.Error:
+                stored = 0
+    assert stored >= 2, "the campaign never stored a run"
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 128 + signal.SIGTERM
+    assert "interrupted (SIGTERM)" in stderr and "--resume" in stderr
+    assert "Traceback" not in stderr
+    time.sleep(1)
+    assert workers and not any(_alive(pid) for pid in workers), "orphaned workers"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and summary["runs"] >= stored
+    assert _cli("report", str(out), "--format", "md").returncode == 0
+    resumed = _cli("run", "motor-stall-v1", "--runs", "60", "--out", str(out), "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((out / "summary.json").read_text())["complete"] is True
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "paper-pivot-v1", "--runs", "1", "--out", "{file}/campaign"],
+        ["replay", "{campaign}", "0", "--trace", "{file}/trace.csv"],
+        ["baseline", "{campaign}", "--write", "{file}/baseline.json"],
+        ["report", "{campaign}", "--out", "{file}/reports"],
+    ],
+)
+def test_a_path_that_cannot_be_written_is_one_line_and_exit_two(
+    argv: list[str], campaign: Path, tmp_path: Path
+) -> None:
+    regular = tmp_path / "a-file"
+    regular.write_text("not a directory\n")
+    filled = [a.format(file=regular, campaign=campaign) for a in argv]
+    done = _cli(*filled)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert regular.read_text() == "not a directory\n"
+
+
+def _copy(campaign: Path, to: Path) -> Path:
+    to.mkdir()
+    for name in ("campaign.sqlite", "summary.json"):
+        (to / name).write_bytes((campaign / name).read_bytes())
+    return to
+
+
+@pytest.mark.parametrize("damage", ["garbage", "newer"])
+def test_a_corrupt_or_newer_store_is_exit_two_for_every_reader(
+    damage: str, campaign: Path, tmp_path: Path
+) -> None:
+    directory = _copy(campaign, tmp_path / "copy")
+    database = directory / "campaign.sqlite"
+    if damage == "garbage":
+        data = bytearray(database.read_bytes())
+        data[100 : len(data)] = b"\x5a" * (len(data) - 100)
+        database.write_bytes(bytes(data))
+    else:
+        with sqlite3.connect(database) as connection:
+            connection.execute("PRAGMA user_version = 99")
+    for argv in (
+        ["report", str(directory), "--out", str(tmp_path / "r")],
+        ["baseline", str(directory), "--write", str(tmp_path / "b.json")],
+        ["run", "paper-pivot-v1", "--runs", "2", "--out", str(directory), "--resume"],
+    ):
+        done = _cli(*argv)
+        assert done.returncode == 2, (argv, done.stderr)
+        assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert not (tmp_path / "b.json").exists()
+
+
+def test_a_directory_of_other_files_is_refused_and_left_untouched(tmp_path: Path) -> None:
+    (tmp_path / "summary.json").write_text('{"mine": true}\n')
+    (tmp_path / "notes.txt").write_text("keep me\n")
+    for argv in (
+        ["run", "paper-pivot-v1", "--runs", "1", "--out", str(tmp_path)],
+        ["search", "encoder-drift-window-v1", "--budget", "4", "--out", str(tmp_path)],
+    ):
+        done = _cli(*argv)
+        assert done.returncode == 2 and "not a campaign" in done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "summary.json"]
+    assert (tmp_path / "summary.json").read_text() == '{"mine": true}\n'
+
+
+def test_the_store_is_versioned_and_readers_leave_no_side_files(
+    campaign: Path, tmp_path: Path
+) -> None:
+    with sqlite3.connect(f"file:{campaign / 'campaign.sqlite'}?mode=ro", uri=True) as connection:
+        assert connection.execute("PRAGMA user_version").fetchone()[0] == 1
+    assert _cli("report", str(campaign), "--out", str(tmp_path)).returncode == 0
+    assert _cli("baseline", str(campaign), "--write", str(tmp_path / "b.json")).returncode == 0
+    leftovers = {p.name for p in campaign.iterdir()} & {
+        "campaign.sqlite-wal",
+        "campaign.sqlite-shm",
+    }
+    assert not leftovers
+
+
+def test_an_unversioned_store_is_migrated_on_resume(campaign: Path, tmp_path: Path) -> None:
+    directory = _copy(campaign, tmp_path / "old")
+    with sqlite3.connect(directory / "campaign.sqlite") as connection:
+        connection.execute("PRAGMA user_version = 0")
+    done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(directory), "--resume")
+    assert done.returncode == 0, done.stderr
+    with sqlite3.connect(directory / "campaign.sqlite") as connection:
+        assert connection.execute("PRAGMA user_version").fetchone()[0] == 1
+
+
+def test_progress_in_a_pipe_is_plain_lines(tmp_path: Path) -> None:
+    done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(tmp_path / "c"))
+    assert "\r" not in done.stderr
+    assert "2/2 runs, worst true deviation" in done.stderr
