@@ -2,7 +2,8 @@
 
 Argument parsing and rendering only: the work is in :mod:`campaign`, :mod:`campaign_runner` and
 :mod:`campaign_store`. Exit codes: 0 every requirement holds (replay: identical), 1 some
-requirement fails (replay: the run did not reproduce), 2 bad input, 130 interrupted.
+requirement fails (replay: the run did not reproduce), 2 bad input, 128 + the signal when
+interrupted (Ctrl-C, SIGTERM, SIGHUP).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from fault_scenarios.campaign import (
 )
 from fault_scenarios.campaign_runner import CampaignConfig, run_campaign, summarise, write_summary
 from fault_scenarios.campaign_store import CampaignStore
+from fault_scenarios.cli_options import subcommand
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.interruption import interrupts_as_keyboard
 from fault_scenarios.registry import scenario_ids, spec
@@ -43,20 +45,25 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
-    scenarios = commands.add_parser(
+    scenarios = subcommand(
+        commands,
         "scenarios",
+        "rcm-bench scenarios --json",
         help="list the built-in scenarios",
         description="List the built-in scenarios: id, what it is, its parameters.",
     )
     scenarios.add_argument("--json", action="store_true", help="one JSON object")
 
-    run = commands.add_parser(
+    run = subcommand(
+        commands,
         "run",
+        "rcm-bench run motor-stall-v1 --runs 100 --workers 2 --out stall --set speed_deg_s=9",
         help="run a fault-injection campaign",
         description="Run scenarios (registered ids, suites or .toml files) --runs times each "
         "into --out, storing every run as it finishes. With no scenario, the built-in "
         f"{DEFAULT_SUITE}. Exit 0 when every requirement holds, 1 if any fails, 2 on bad "
-        "input, 130 when interrupted.",
+        "input, 128 + the signal when interrupted (130 Ctrl-C, 143 SIGTERM): the finished runs "
+        "are kept and --resume runs the rest.",
     )
     run.add_argument("scenarios", nargs="*", metavar="SCENARIO_OR_FILE")
     run.add_argument("--runs", type=int, default=8, help="runs per scenario (default 8)")
@@ -73,10 +80,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         help="override a scenario parameter (repeatable), e.g. --set lambda=0.6",
     )
     run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
-    run.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    search = commands.add_parser(
+    search = subcommand(
+        commands,
         "search",
+        "rcm-bench search encoder-drift-window-v1 --budget 40 --out worst",
         help="search a scenario's fault distributions for its worst case",
         description="Explore the supports of SCENARIO's fault distributions with a seeded "
         "cross-entropy method, maximising the worst true RCM deviation, for --budget runs "
@@ -85,11 +93,17 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     )
     search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
     search.add_argument("--budget", type=int, default=40, help="runs to spend (default 40)")
-    search.add_argument("--seed", type=int, default=0)
+    search.add_argument("--seed", type=int, default=0, help="the search's seed")
     search.add_argument("--out", default="rcm-search", help="result directory")
-    search.add_argument("--workers", type=int, default=1)
-    search.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    search.add_argument("--quiet", action="store_true", help="no progress bar")
+    search.add_argument("--workers", type=int, default=1, help="local worker processes")
+    search.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario parameter (repeatable), e.g. --set speed_deg_s=9",
+    )
     search.add_argument(
         "--objective",
         default="deviation",
@@ -97,8 +111,10 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "requirement the scenario checks, by its worst value (DEPTH-LIMIT: the deepest tip)",
     )
 
-    replay = commands.add_parser(
+    replay = subcommand(
+        commands,
         "replay",
+        "rcm-bench replay stall 7 --trace run7.csv",
         help="re-simulate one stored run bit-identically",
         description="Re-simulate run RUN_ID of the campaign in DIR, check it reproduces the "
         "stored worst values exactly, optionally write its per-loop trace as CSV. Exit 0 "

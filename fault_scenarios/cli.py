@@ -15,6 +15,7 @@ from dataclasses import asdict
 from typing import NoReturn
 
 from fault_scenarios import campaign_commands, report_commands
+from fault_scenarios.cli_options import DefaultsFormatter, add_common_options, subcommand
 from fault_scenarios.ideal_pivot import METHODS, PIVOT_AXES, PivotResult, PivotSpec, run_ideal_pivot
 from reports.errors import ReportError
 from safety_core.kinematics import RobotModel
@@ -48,20 +49,17 @@ def _version() -> str:
 def _build_parser() -> argparse.ArgumentParser:
     parser = _OneLineParser(
         prog="rcm-bench",
+        formatter_class=DefaultsFormatter,
         description="Safety-verified RCM controller and fault-injection bench for a soft "
         "remote-center-of-motion eye-surgery robot.",
     )
     parser.add_argument("--version", action="version", version=f"rcm-bench {_version()}")
-    parser.add_argument(
-        "--log-level",
-        default=None,
-        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-        help="library log level (default WARNING; ERROR for campaigns, whose faults are meant "
-        "to trip e-stops)",
-    )
+    add_common_options(parser, top_level=True)
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
-    pivot = commands.add_parser(
+    pivot = subcommand(
+        commands,
         "pivot",
+        "rcm-bench pivot --speed-deg-s 9 --lambda 0.8",
         help="the paper's 30-degree pivot on an ideal plant; prints the worst RCM deviation",
         description="Pivot the needle about the registered RCM on an ideal plant (motors reach "
         "their targets exactly) and print the worst RCM error of Algorithm 1 for each lambda "
@@ -171,7 +169,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     quiet = args.command in campaign_commands.COMMANDS
-    level = args.log_level or ("ERROR" if quiet else "WARNING")
+    level = args.log_level or (
+        "ERROR" if args.quiet else "INFO" if args.verbose else "ERROR" if quiet else "WARNING"
+    )
     args.log_level = level
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if args.command is None:

@@ -12,6 +12,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+from fault_scenarios.cli_options import subcommand
 from reports.campaign_results import load_campaign
 from reports.errors import ReportError
 from reports.regression_gate import (
@@ -37,8 +38,10 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
-    report = commands.add_parser(
+    report = subcommand(
+        commands,
         "report",
+        "rcm-bench report stall --format html,md",
         help="write a campaign's report (HTML, Markdown, JSON, JUnit)",
         description="Write the report of the campaign in DIR from its stored runs (no "
         "re-simulation): identity, requirements traceability, deviation statistics with "
@@ -50,14 +53,22 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     )
     report.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR)")
 
-    baseline = commands.add_parser(
-        "baseline", help="store a campaign's verdicts as a regression baseline"
+    baseline = subcommand(
+        commands,
+        "baseline",
+        "rcm-bench baseline stall --write baseline.json",
+        help="store a campaign's verdicts as a regression baseline",
+        description="Store the campaign in DIR as the regression gate's baseline (schema "
+        "rcm-bench-baseline/2: every run's seed, verdicts and worst values, the limits, the "
+        "residual risks and the configuration).",
     )
     baseline.add_argument("directory", metavar="DIR")
     baseline.add_argument("--write", required=True, metavar="FILE", help="baseline JSON to write")
 
-    gate = commands.add_parser(
+    gate = subcommand(
+        commands,
         "compare",
+        "rcm-bench compare changed --baseline baseline.json --junit gate.xml",
         help="the regression gate: compare a campaign with a baseline",
         description="Test per scenario x requirement whether the campaign in DIR fails more "
         "often or has larger worst values than the baseline: paired tests when both share run "

@@ -179,3 +179,36 @@ def test_progress_in_a_pipe_is_plain_lines(tmp_path: Path) -> None:
     done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(tmp_path / "c"))
     assert "\r" not in done.stderr
     assert "2/2 runs, worst true deviation" in done.stderr
+
+
+def test_the_shared_options_work_after_the_subcommand_too(tmp_path: Path) -> None:
+    after = _cli("run", "paper-pivot-v1", "--runs", "1", "--out", str(tmp_path / "a"), "-q")
+    before = _cli("-q", "run", "paper-pivot-v1", "--runs", "1", "--out", str(tmp_path / "b"))
+    assert after.returncode == before.returncode == 0
+    assert "runs, worst true deviation" not in after.stderr + before.stderr  # no progress
+    out = str(tmp_path / "c")
+    verbose = _cli(
+        "--log-level",
+        "ERROR",
+        "run",
+        "paper-pivot-v1",
+        "--runs",
+        "1",
+        "--out",
+        out,
+        "--log-level",
+        "INFO",
+    )
+    assert verbose.returncode == 0 and "INFO" in verbose.stderr  # the later one wins
+
+
+@pytest.mark.parametrize(
+    "command", ["pivot", "scenarios", "run", "search", "replay", "report", "baseline", "compare"]
+)
+def test_every_subcommand_has_help_with_defaults_and_an_example(command: str) -> None:
+    done = _cli(command, "--help")
+    assert done.returncode == 0
+    assert "\nexample: rcm-bench " + command in done.stdout
+    assert "-q, --quiet" in done.stdout and "--log-level" in done.stdout
+    if command == "run":
+        assert "(default: rcm-campaign)" in done.stdout
