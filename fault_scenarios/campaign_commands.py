@@ -80,6 +80,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         help="override a scenario parameter (repeatable), e.g. --set lambda=0.6",
     )
     run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
 
     search = subcommand(
         commands,
@@ -123,6 +124,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     replay.add_argument("directory", metavar="DIR")
     replay.add_argument("run_id", metavar="RUN_ID", type=int)
     replay.add_argument("--trace", metavar="FILE.csv", help="write the per-loop trace")
+    replay.add_argument(
+        "--json", action="store_true", help="print the replayed and stored runs as JSON"
+    )
 
 
 # -- scenarios --------------------------------------------------------------------------------
@@ -278,7 +282,10 @@ def _run(args: argparse.Namespace) -> int:
             return interruption.exit_code
         finally:
             bar.close()
-    print(render_summary(outcome.summary, args.out))
+    if args.json:
+        print(json.dumps(outcome.summary, indent=2, sort_keys=True))
+    else:
+        print(render_summary(outcome.summary, args.out))
     return EXIT_OK if outcome.passed else EXIT_FAILED
 
 
@@ -444,6 +451,28 @@ def _replay(args: argparse.Namespace) -> int:
         and _canonical(record.verdicts) == _canonical(stored.verdicts)
         and _canonical(record.faults) == _canonical(stored.faults)
     )
+    if args.trace:
+        if not isinstance(result, SimulationResult):
+            raise ConfigError("--trace", f"{run.scenario.key} has no per-loop trace")
+        write_trace_csv(result, args.trace)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "run_id": run.run_id,
+                    "scenario": run.scenario.label,
+                    "index": run.index,
+                    "seed": run.seed,
+                    "identical": same,
+                    "replayed": record.as_dict(),
+                    "stored": stored.as_dict(),
+                    "trace": args.trace,
+                },
+                indent=2,
+                default=str,
+            )
+        )
+        return EXIT_OK if same else EXIT_FAILED
     print(
         f"run {run.run_id} ({run.scenario.key} #{run.index}, seed {run.seed}): worst true "
         f"deviation {record.worst_true_deviation_m * 1e3:.6f} mm (stored "
@@ -452,9 +481,6 @@ def _replay(args: argparse.Namespace) -> int:
         + ("identical" if same else "DIFFERENT")
     )
     if args.trace:
-        if not isinstance(result, SimulationResult):
-            raise ConfigError("--trace", f"{run.scenario.key} has no per-loop trace")
-        write_trace_csv(result, args.trace)
         print(f"trace: {args.trace} ({len(result.trace.time_s)} loops)")
     return EXIT_OK if same else EXIT_FAILED
 

@@ -98,7 +98,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         help="compare campaigns of different scenarios, overrides or robots all the same",
     )
     gate.add_argument("--junit", metavar="FILE", help="also write the verdict as JUnit XML")
-    gate.add_argument("--json", metavar="FILE", help="also write the verdict as JSON")
+    gate.add_argument(
+        "--json", action="store_true", help="print the verdict as JSON instead of the table"
+    )
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -155,8 +157,9 @@ def _compare(args: argparse.Namespace) -> int:
     if args.junit:
         _write(args.junit, render_comparison_junit(comparison), "--junit")
     if args.json:
-        _write(args.json, json.dumps(comparison.as_dict(), indent=2) + "\n", "--json")
-    print(render_comparison(comparison))
+        print(json.dumps(comparison.as_dict(), indent=2))
+    else:
+        print(render_comparison(comparison))
     return EXIT_FAILED if comparison.regressions else EXIT_OK
 
 

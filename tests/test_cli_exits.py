@@ -212,3 +212,15 @@ def test_every_subcommand_has_help_with_defaults_and_an_example(command: str) ->
     assert "-q, --quiet" in done.stdout and "--log-level" in done.stdout
     if command == "run":
         assert "(default: rcm-campaign)" in done.stdout
+
+
+def test_run_replay_and_compare_print_json_when_asked(campaign: Path, tmp_path: Path) -> None:
+    out = tmp_path / "again"
+    ran = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(out), "--json")
+    assert ran.returncode == 0 and json.loads(ran.stdout)["runs"] == 2
+    replayed = _cli("replay", str(campaign), "1", "--json")
+    assert replayed.returncode == 0 and json.loads(replayed.stdout)["identical"] is True
+    baseline = tmp_path / "b.json"
+    assert _cli("baseline", str(campaign), "--write", str(baseline)).returncode == 0
+    compared = _cli("compare", str(out), "--baseline", str(baseline), "--json")
+    assert compared.returncode == 0 and json.loads(compared.stdout)["paired"] is True

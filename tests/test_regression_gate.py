@@ -287,7 +287,7 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "--allow-different" in error
     # ... and flagged when asked for, paired (same seed), with its statistics.
-    junit, verdict = tmp_path / "gate.xml", tmp_path / "gate.json"
+    junit = tmp_path / "gate.xml"
     argv = [
         "compare",
         str(pivots["reference"]),
@@ -296,13 +296,12 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
         "--allow-different",
         "--junit",
         str(junit),
-        "--json",
-        str(verdict),
     ]
     assert main(argv) == 1
     table = capsys.readouterr().out
     assert "paired: exact McNemar" in table and "REGRESSION" in table
-    result = json.loads(verdict.read_text())
+    assert main([*argv, "--json"]) == 1
+    result = json.loads(capsys.readouterr().out)
     flagged = {(c["requirement"], c["measure"]) for c in result["checks"] if c["regression"]}
     assert ("RCM-TRUE", "failures") in flagged and ("RCM-TRUE", "values") in flagged
     assert all(c["p_value"] < 0.05 for c in result["checks"] if c["regression"])
