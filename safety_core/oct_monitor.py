@@ -16,8 +16,10 @@ Outliers (a failed segmentation puts the tip tens to hundreds of um off) are kep
 estimate by a vote, and judged on the safe side:
 
 * a volume within the gate of the filter's prediction (the OCT's 16.5 um error bound plus
-  ``gate_sigmas`` of the prediction's own spread: an honest volume never falls outside) is
-  fused;
+  ``gate_sigmas`` of the prediction's own spread) is fused. An honest volume falls outside
+  only when the prediction itself is more than ``gate_sigmas`` off, for the OCT's Gaussian
+  error well under 0.3 % of volumes; it is then judged like an outlier, on the safe side
+  (below: believed at once if deeper, a candidate that moves nothing if shallower);
 * one beyond it is a *candidate* for a shift of the surface. It is fused only when
   ``confirm_volumes`` consecutive volumes (three: one and two more) agree with each other
   beyond the gate on the same side, within twice the OCT's error bound plus the slider's

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import example, given
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
@@ -242,11 +242,25 @@ def test_a_late_reading_is_placed_at_its_scan_time() -> None:
     assert estimator.predicted_distance_m(3.0) == pytest.approx(0.2e-3)
 
 
+def _within_the_gate(errors: list[float]) -> bool:
+    """Whether each still volume lies within the gate of the mean before it: the OCT's error
+    bound plus gate_sigmas of the mean's spread (sd / sqrt(n) after n volumes)."""
+    p = OctMonitorParams()
+    return all(
+        abs(errors[n] - float(np.mean(errors[:n])))
+        <= p.max_error_m + p.gate_sigmas * p.measurement_sd_m / math.sqrt(n)
+        for n in range(1, len(errors))
+    )
+
+
 @example(errors=[-16.5e-6, 16.5e-6, -16.5e-6, 16.5e-6, 16.5e-6])
 @given(errors=st.lists(st.floats(-16.5e-6, 16.5e-6), min_size=5, max_size=5))
 def test_five_still_volumes_average_their_errors(errors: list[float]) -> None:
     """The calibration: five volumes with the slider still give their mean, with a fifth of
-    one volume's variance."""
+    one volume's variance, whenever each lies within the gate of the mean before it (an honest
+    OCT, Gaussian with sd 5.5 um, falls outside in well under 0.3 % of volumes; such a volume
+    waits as a candidate, see the next test)."""
+    assume(_within_the_gate(errors))
     estimator = _estimator([(0.0, 0.01)])
     for index, error in enumerate(errors):
         estimator.record_slider(3.0 * index + 0.5, 0.01)
@@ -257,6 +271,35 @@ def test_five_still_volumes_average_their_errors(errors: list[float]) -> None:
     )
     sd = OctMonitorParams().measurement_sd_m
     assert estimator.distance_sd_m() == pytest.approx(sd / math.sqrt(5), rel=1e-6)
+
+
+CLUSTER = [1.5661666819215037e-05] * 2 + [1.1215783400855553e-05] * 2
+"""Four still volumes 13.4 um off on average: a 5-sigma cluster of the OCT's error."""
+
+
+def _calibrate(errors: list[float]) -> DepthEstimator:
+    estimator = _estimator([(0.0, 0.01)])
+    for index, error in enumerate(errors):
+        estimator.record_slider(3.0 * index + 0.5, 0.01)
+        estimator.observe(OctReading(0.3e-3 + error, 3.0 * index + 0.4), 3.0 * index + 0.5)
+    return estimator
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_still_volume_beyond_the_gate_is_judged_on_the_safe_side(sign: float) -> None:
+    """A fifth volume 25 um from the mean of four, beyond its gate (16.5 + 3 x 2.75 um), is not
+    averaged in. Deeper (the tip closer to the retina than the estimate): believed at once.
+    Shallower: held as a candidate, the estimate stays where the four put it and the
+    calibration asks for another volume."""
+    errors = [sign * e for e in CLUSTER] + [-sign * 1.1608056806592916e-05]
+    assert not _within_the_gate(errors)
+    estimator = _calibrate(errors)
+    predicted = estimator.predicted_distance_m(12.5)
+    if sign > 0:  # the fifth reads a smaller distance: deeper
+        assert predicted == pytest.approx(0.3e-3 + errors[4], abs=1e-9)
+    else:
+        assert estimator.candidates == 1
+        assert predicted == pytest.approx(0.3e-3 + float(np.mean(errors[:4])), abs=1e-9)
 
 
 def test_motor_slowed_ten_percent_by_load_is_not_a_fault() -> None:
