@@ -31,7 +31,6 @@ from fault_scenarios.campaign import (
 )
 from fault_scenarios.campaign_runner import CampaignConfig, run_campaign, summarise, write_summary
 from fault_scenarios.campaign_store import CampaignStore
-from fault_scenarios.cli_options import subcommand
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.interruption import interrupts_as_keyboard
 from fault_scenarios.registry import scenario_ids, spec
@@ -42,91 +41,6 @@ from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-def add_commands(commands: argparse._SubParsersAction) -> None:
-    scenarios = subcommand(
-        commands,
-        "scenarios",
-        "rcm-bench scenarios --json",
-        help="list the built-in scenarios",
-        description="List the built-in scenarios: id, what it is, its parameters.",
-    )
-    scenarios.add_argument("--json", action="store_true", help="one JSON object")
-
-    run = subcommand(
-        commands,
-        "run",
-        "rcm-bench run motor-stall-v1 --runs 100 --workers 2 --out stall --set speed_deg_s=9",
-        help="run a fault-injection campaign",
-        description="Run scenarios (registered ids, suites or .toml files) --runs times each "
-        "into --out, storing every run as it finishes. With no scenario, the built-in "
-        f"{DEFAULT_SUITE}. Exit 0 when every requirement holds, 1 if any fails, 2 on bad "
-        "input, 128 + the signal when interrupted (130 Ctrl-C, 143 SIGTERM): the finished runs "
-        "are kept and --resume runs the rest.",
-    )
-    run.add_argument("scenarios", nargs="*", metavar="SCENARIO_OR_FILE")
-    run.add_argument("--runs", type=int, default=8, help="runs per scenario (default 8)")
-    run.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
-    run.add_argument("--out", default="rcm-campaign", help="campaign directory")
-    run.add_argument("--workers", type=int, default=1, help="local worker processes")
-    run.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:port")
-    run.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario parameter (repeatable), e.g. --set lambda=0.6",
-    )
-    run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
-    run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
-
-    search = subcommand(
-        commands,
-        "search",
-        "rcm-bench search encoder-drift-window-v1 --budget 40 --out worst",
-        help="search a scenario's fault distributions for its worst case",
-        description="Explore the supports of SCENARIO's fault distributions with a seeded "
-        "cross-entropy method, maximising the worst true RCM deviation, for --budget runs "
-        "stored in --out like a campaign's. Exit 0 when every requirement held in every run, "
-        "1 when the search found a violation, 2 on bad input.",
-    )
-    search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
-    search.add_argument("--budget", type=int, default=40, help="runs to spend (default 40)")
-    search.add_argument("--seed", type=int, default=0, help="the search's seed")
-    search.add_argument("--out", default="rcm-search", help="result directory")
-    search.add_argument("--workers", type=int, default=1, help="local worker processes")
-    search.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario parameter (repeatable), e.g. --set speed_deg_s=9",
-    )
-    search.add_argument(
-        "--objective",
-        default="deviation",
-        help="what to maximise: deviation (the worst true RCM deviation, default) or a "
-        "requirement the scenario checks, by its worst value (DEPTH-LIMIT: the deepest tip)",
-    )
-
-    replay = subcommand(
-        commands,
-        "replay",
-        "rcm-bench replay stall 7 --trace run7.csv",
-        help="re-simulate one stored run bit-identically",
-        description="Re-simulate run RUN_ID of the campaign in DIR, check it reproduces the "
-        "stored worst values exactly, optionally write its per-loop trace as CSV. Exit 0 "
-        "identical, 1 not, 2 bad input.",
-    )
-    replay.add_argument("directory", metavar="DIR")
-    replay.add_argument("run_id", metavar="RUN_ID", type=int)
-    replay.add_argument("--trace", metavar="FILE.csv", help="write the per-loop trace")
-    replay.add_argument(
-        "--json", action="store_true", help="print the replayed and stored runs as JSON"
-    )
 
 
 # -- scenarios --------------------------------------------------------------------------------

@@ -12,15 +12,15 @@ import logging
 import sys
 from collections.abc import Sequence
 from dataclasses import asdict
-from typing import NoReturn
+from typing import TYPE_CHECKING
 
-from fault_scenarios import campaign_commands, report_commands
-from fault_scenarios.cli_options import DefaultsFormatter, add_common_options, subcommand
-from fault_scenarios.ideal_pivot import METHODS, PIVOT_AXES, PivotResult, PivotSpec, run_ideal_pivot
+from fault_scenarios.cli_parsers import build_parser
 from reports.errors import ReportError
-from safety_core.kinematics import RobotModel
-from safety_core.robot_description import load_robot_description
+from safety_core.controller_methods import METHODS
 from safety_core.validation import ConfigError
+
+if TYPE_CHECKING:
+    from fault_scenarios.ideal_pivot import PivotResult
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -28,72 +28,10 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 3
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 LOGGER = logging.getLogger("rcm-bench")
-
-
-class _OneLineParser(argparse.ArgumentParser):
-    """An argparse parser whose errors are one line and exit code 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
-def _version() -> str:
-    from importlib import metadata
-
-    try:
-        return metadata.version("rcm-bench")
-    except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
-        return "unknown"
-
-
-def _build_parser() -> argparse.ArgumentParser:
-    parser = _OneLineParser(
-        prog="rcm-bench",
-        formatter_class=DefaultsFormatter,
-        description="Safety-verified RCM controller and fault-injection bench for a soft "
-        "remote-center-of-motion eye-surgery robot.",
-    )
-    parser.add_argument("--version", action="version", version=f"rcm-bench {_version()}")
-    add_common_options(parser, top_level=True)
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
-    pivot = subcommand(
-        commands,
-        "pivot",
-        "rcm-bench pivot --speed-deg-s 9 --lambda 0.8",
-        help="the paper's 30-degree pivot on an ideal plant; prints the worst RCM deviation",
-        description="Pivot the needle about the registered RCM on an ideal plant (motors reach "
-        "their targets exactly) and print the worst RCM error of Algorithm 1 for each lambda "
-        "and method. Exit 0 when every pivot completes and the proposed method's worst e_rcm is "
-        "within eps2, else 1.",
-    )
-    pivot.add_argument(
-        "--lambda",
-        dest="lambdas",
-        type=float,
-        action="append",
-        metavar="L",
-        help="RCM ratio lambda in [0.05, 1] (repeatable; default 1.0 0.8 0.6)",
-    )
-    pivot.add_argument("--speed-deg-s", type=float, default=12.0, help="pivot rate (default 12)")
-    pivot.add_argument(
-        "--amplitude-deg",
-        type=float,
-        default=30.0,
-        help="pivot amplitude, swept from -A/2 to +A/2 (default 30)",
-    )
-    pivot.add_argument("--axis", choices=PIVOT_AXES, default="y", help="pivot axis (default y)")
-    pivot.add_argument(
-        "--method",
-        choices=(*METHODS, "all", "both"),
-        default="all",
-        help="proposed (this bench's Algorithm 1), paper (Algorithm 1 as printed), reference "
-        "(no step-size decrease) or all (default; 'both' is an older name for all)",
-    )
-    pivot.add_argument("--robot", metavar="FILE", help="robot description TOML (default nominal)")
-    pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
-    campaign_commands.add_commands(commands)
-    report_commands.add_commands(commands)
-    return parser
+CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "replay")
+"""Handled by :mod:`fault_scenarios.campaign_commands`, imported only when one runs."""
+REPORT_COMMANDS = ("report", "baseline", "compare")
+"""Handled by :mod:`fault_scenarios.report_commands`, likewise."""
 
 
 def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
@@ -122,6 +60,10 @@ def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
 
 
 def _run_pivot(args: argparse.Namespace) -> int:
+    from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
+    from safety_core.kinematics import RobotModel
+    from safety_core.robot_description import load_robot_description
+
     description = load_robot_description(args.robot)
     model = RobotModel(description)
     methods = METHODS if args.method in ("all", "both") else (args.method,)
@@ -166,9 +108,9 @@ def _run_pivot(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = _build_parser()
+    parser = build_parser()
     args = parser.parse_args(argv)
-    quiet = args.command in campaign_commands.COMMANDS
+    quiet = args.command in CAMPAIGN_COMMANDS
     level = args.log_level or (
         "ERROR" if args.quiet else "INFO" if args.verbose else "ERROR" if quiet else "WARNING"
     )
@@ -180,9 +122,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "pivot":
             return _run_pivot(args)
-        if args.command in campaign_commands.COMMANDS:
+        if args.command in CAMPAIGN_COMMANDS:
+            from fault_scenarios import campaign_commands
+
             return campaign_commands.COMMANDS[args.command](args)
-        if args.command in report_commands.COMMANDS:
+        if args.command in REPORT_COMMANDS:
+            from fault_scenarios import report_commands
+
             return report_commands.COMMANDS[args.command](args)
     except (ConfigError, ReportError) as error:
         print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)

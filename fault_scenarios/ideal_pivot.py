@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fault_scenarios.suites import PIVOT_AXES
 from safety_core.input_shaping import SpeedLimits, shape_master_input
 from safety_core.kinematics import RobotModel
 from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult
@@ -24,7 +25,6 @@ from safety_core.rcm_geometry import rcm_deviation, rcm_point
 from safety_core.supervisor import METHODS, SupervisorParams
 from safety_core.validation import ConfigError, require_choice, require_in_range, require_positive
 
-PIVOT_AXES = ("x", "y")
 PAPER_LOOP_PERIOD_S = 0.015
 # The stick is released at the shaped braking distance, so the sweep may end a little short.
 COMPLETION_TOLERANCE = 0.02

@@ -12,7 +12,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
-from fault_scenarios.cli_options import subcommand
+from fault_scenarios.cli_parsers import REPORT_FORMATS
 from reports.campaign_results import load_campaign
 from reports.errors import ReportError
 from reports.regression_gate import (
@@ -35,72 +35,7 @@ FORMATS: dict[str, tuple[str, Callable]] = {
     "junit": ("report.junit.xml", render_junit),
 }
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-def add_commands(commands: argparse._SubParsersAction) -> None:
-    report = subcommand(
-        commands,
-        "report",
-        "rcm-bench report stall --format html,md",
-        help="write a campaign's report (HTML, Markdown, JSON, JUnit)",
-        description="Write the report of the campaign in DIR from its stored runs (no "
-        "re-simulation): identity, requirements traceability, deviation statistics with "
-        "Clopper-Pearson bounds, fault coverage.",
-    )
-    report.add_argument("directory", metavar="DIR")
-    report.add_argument(
-        "--format", default="html,md,json,junit", help=f"comma-separated: {', '.join(FORMATS)}"
-    )
-    report.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR)")
-
-    baseline = subcommand(
-        commands,
-        "baseline",
-        "rcm-bench baseline stall --write baseline.json",
-        help="store a campaign's verdicts as a regression baseline",
-        description="Store the campaign in DIR as the regression gate's baseline (schema "
-        "rcm-bench-baseline/2: every run's seed, verdicts and worst values, the limits, the "
-        "residual risks and the configuration).",
-    )
-    baseline.add_argument("directory", metavar="DIR")
-    baseline.add_argument("--write", required=True, metavar="FILE", help="baseline JSON to write")
-
-    gate = subcommand(
-        commands,
-        "compare",
-        "rcm-bench compare changed --baseline baseline.json --junit gate.xml",
-        help="the regression gate: compare a campaign with a baseline",
-        description="Test per scenario x requirement whether the campaign in DIR fails more "
-        "often or has larger worst values than the baseline: paired tests when both share run "
-        "seeds (common random numbers), unpaired ones otherwise, the family-wise false-alarm "
-        "rate held at --alpha by Holm's procedure. Exit 1 on a regression, 0 otherwise, 2 on "
-        "bad input or campaigns of different configurations.",
-    )
-    gate.add_argument("directory", metavar="DIR")
-    gate.add_argument("--baseline", required=True, metavar="FILE")
-    gate.add_argument(
-        "--alpha", default="0.05", help="family-wise false-alarm rate (default: 0.05)"
-    )
-    gate.add_argument(
-        "--min-effect",
-        default="1%",
-        help="smallest worst-value increase that counts, as a fraction of the requirement's "
-        "limit (default: 1%%, 10 um of eps = 1 mm)",
-    )
-    gate.add_argument(
-        "--min-failure-increase",
-        default="0",
-        help="smallest failure-rate increase that counts, a fraction of runs (default: 0)",
-    )
-    gate.add_argument(
-        "--allow-different",
-        action="store_true",
-        help="compare campaigns of different scenarios, overrides or robots all the same",
-    )
-    gate.add_argument("--junit", metavar="FILE", help="also write the verdict as JUnit XML")
-    gate.add_argument(
-        "--json", action="store_true", help="print the verdict as JSON instead of the table"
-    )
+assert tuple(FORMATS) == REPORT_FORMATS, "the parser offers the formats this module writes"
 
 
 def _report(args: argparse.Namespace) -> int:

@@ -69,6 +69,7 @@ from fault_scenarios.requirements import (
     REQUIREMENTS,
 )
 from fault_scenarios.residual_risk import ResidualRisk, parse_residual_risks
+from fault_scenarios.suites import PIVOT_AXES
 from safety_core.supervisor import METHODS
 from safety_core.validation import ConfigError
 
@@ -76,7 +77,6 @@ SCHEMA_VERSION = 1
 PROFILES = ("pivot", "vessel-tracking", "insertion")
 TISSUE_NAMES = ("pig-eye", "phantom")
 SETUPS = ("insert", "register")
-PIVOT_AXES = ("x", "y")
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,6 +16,8 @@ from typing import Any
 
 from safety_core.validation import ConfigError
 
+PIVOT_AXES = ("x", "y")
+"""The axes a pivot sweeps about."""
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 PAPER_SPEEDS_DEG_S = (3.0, 6.0, 9.0, 12.0)
 PAPER_METHODS = ("proposed", "paper", "reference")

@@ -3,18 +3,39 @@
 Imports none of rcm-bench's other packages (the layout rule in README.md); SI units throughout.
 """
 
-from safety_core.input_shaping import ShapedInput, ShapingReason, SpeedLimits, shape_master_input
-from safety_core.kinematics import KinematicsWorkspace, RobotModel
-from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult
-from safety_core.rcm_controller import RcmController, RcmControllerParams
-from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
-from safety_core.robot_description import (
-    RobotDescription,
-    load_robot_description,
-    nominal_robot_description,
-)
-from safety_core.transmission import Transmission
-from safety_core.validation import ConfigError
+import importlib
+
+# The names load on first use (PEP 562), so that importing one light module of the package
+# (safety_core.validation, safety_core.controller_methods) does not load Pinocchio and filterpy.
+_EXPORTS = {
+    "ConfigError": "safety_core.validation",
+    "KinematicsWorkspace": "safety_core.kinematics",
+    "NeedleMotion": "safety_core.needle_motion",
+    "RcmController": "safety_core.rcm_controller",
+    "RcmControllerParams": "safety_core.rcm_controller",
+    "RobotDescription": "safety_core.robot_description",
+    "RobotModel": "safety_core.kinematics",
+    "ShapedInput": "safety_core.input_shaping",
+    "ShapingReason": "safety_core.input_shaping",
+    "SpeedLimits": "safety_core.input_shaping",
+    "StepOutcome": "safety_core.needle_motion",
+    "StepResult": "safety_core.needle_motion",
+    "Transmission": "safety_core.transmission",
+    "load_robot_description": "safety_core.robot_description",
+    "nominal_robot_description": "safety_core.robot_description",
+    "rcm_deviation": "safety_core.rcm_geometry",
+    "rcm_line_error": "safety_core.rcm_geometry",
+    "rcm_point": "safety_core.rcm_geometry",
+    "shape_master_input": "safety_core.input_shaping",
+}
+
+
+def __getattr__(name: str) -> object:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'safety_core' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
+
 
 __all__ = [
     "ConfigError",

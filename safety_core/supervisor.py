@@ -40,6 +40,7 @@ import numpy as np
 
 from safety_core.cause_clearing import ClearingFacts, explain_waiting, waiting_causes
 from safety_core.command_table import Guard
+from safety_core.controller_methods import METHODS
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
 from safety_core.encoder_monitor import EncoderMonitor, EncoderMonitorParams, EncoderReading
 from safety_core.following_error import (
@@ -76,11 +77,6 @@ LOGGER = logging.getLogger(__name__)
 SOLVER_FAILURES = frozenset({StepOutcome.HOLD_IK_NOT_CONVERGED, StepOutcome.HOLD_MIDSTEP_DEVIATION})
 _ZEROS = np.zeros(AXIS_COUNT)
 _ZEROS.setflags(write=False)
-
-
-METHODS = ("proposed", "paper", "reference")
-"""The controller configurations the bench compares (SPEC §3): this bench's proposed method, the
-paper's Algorithm 1 as printed, and the paper's reference."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -224,3 +224,22 @@ def test_run_replay_and_compare_print_json_when_asked(campaign: Path, tmp_path: 
     assert _cli("baseline", str(campaign), "--write", str(baseline)).returncode == 0
     compared = _cli("compare", str(out), "--baseline", str(baseline), "--json")
     assert compared.returncode == 0 and json.loads(compared.stdout)["paired"] is True
+
+
+def test_help_loads_nothing_of_the_simulator() -> None:
+    """`rcm-bench --help` and a subcommand's help are parser work only: numpy, Pinocchio,
+    filterpy, scipy and matplotlib stay unloaded (their import took 1.9 s of 1.95)."""
+    heavy = ("numpy", "pinocchio", "filterpy", "scipy", "matplotlib", "numba")
+    for argv in (["--help"], ["run", "--help"], ["compare", "--help"]):
+        code = (
+            "import sys\n"
+            "from fault_scenarios.cli import main\n"
+            "try:\n"
+            f"    main({argv!r})\n"
+            "except SystemExit:\n"
+            "    pass\n"
+            f"print(sorted(m for m in {heavy!r} if m in sys.modules))\n"
+        )
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.strip().splitlines()[-1] == "[]", (argv, done.stdout[-200:])

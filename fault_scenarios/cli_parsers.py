@@ -1,0 +1,236 @@
+"""The ``rcm-bench`` argument parser: every command, option, default and example, and nothing
+of the simulator, so that ``rcm-bench --help`` and a mistyped option answer at once. The
+commands' work is imported only once the arguments are read (:mod:`fault_scenarios.cli`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import NoReturn
+
+from fault_scenarios.cli_options import DefaultsFormatter, add_common_options, subcommand
+from fault_scenarios.suites import DEFAULT_SUITE, PIVOT_AXES
+from safety_core.controller_methods import METHODS
+
+EXIT_BAD_INPUT = 2
+REPORT_FORMATS = ("html", "md", "json", "junit")
+"""What ``rcm-bench report --format`` writes (:mod:`fault_scenarios.report_commands`)."""
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("rcm-bench")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(
+        prog="rcm-bench",
+        formatter_class=DefaultsFormatter,
+        description="Safety-verified RCM controller and fault-injection bench for a soft "
+        "remote-center-of-motion eye-surgery robot.",
+    )
+    parser.add_argument("--version", action="version", version=f"rcm-bench {_version()}")
+    add_common_options(parser, top_level=True)
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
+    pivot = subcommand(
+        commands,
+        "pivot",
+        "rcm-bench pivot --speed-deg-s 9 --lambda 0.8",
+        help="the paper's 30-degree pivot on an ideal plant; prints the worst RCM deviation",
+        description="Pivot the needle about the registered RCM on an ideal plant (motors reach "
+        "their targets exactly) and print the worst RCM error of Algorithm 1 for each lambda "
+        "and method. Exit 0 when every pivot completes and the proposed method's worst e_rcm is "
+        "within eps2, else 1.",
+    )
+    pivot.add_argument(
+        "--lambda",
+        dest="lambdas",
+        type=float,
+        action="append",
+        metavar="L",
+        help="RCM ratio lambda in [0.05, 1] (repeatable; default 1.0 0.8 0.6)",
+    )
+    pivot.add_argument("--speed-deg-s", type=float, default=12.0, help="pivot rate (default 12)")
+    pivot.add_argument(
+        "--amplitude-deg",
+        type=float,
+        default=30.0,
+        help="pivot amplitude, swept from -A/2 to +A/2 (default 30)",
+    )
+    pivot.add_argument("--axis", choices=PIVOT_AXES, default="y", help="pivot axis (default y)")
+    pivot.add_argument(
+        "--method",
+        choices=(*METHODS, "all", "both"),
+        default="all",
+        help="proposed (this bench's Algorithm 1), paper (Algorithm 1 as printed), reference "
+        "(no step-size decrease) or all (default; 'both' is an older name for all)",
+    )
+    pivot.add_argument("--robot", metavar="FILE", help="robot description TOML (default nominal)")
+    pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
+    _add_campaign_commands(commands)
+    _add_report_commands(commands)
+    return parser
+
+
+def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
+    scenarios = subcommand(
+        commands,
+        "scenarios",
+        "rcm-bench scenarios --json",
+        help="list the built-in scenarios",
+        description="List the built-in scenarios: id, what it is, its parameters.",
+    )
+    scenarios.add_argument("--json", action="store_true", help="one JSON object")
+
+    run = subcommand(
+        commands,
+        "run",
+        "rcm-bench run motor-stall-v1 --runs 100 --workers 2 --out stall --set speed_deg_s=9",
+        help="run a fault-injection campaign",
+        description="Run scenarios (registered ids, suites or .toml files) --runs times each "
+        "into --out, storing every run as it finishes. With no scenario, the built-in "
+        f"{DEFAULT_SUITE}. Exit 0 when every requirement holds, 1 if any fails, 2 on bad "
+        "input, 128 + the signal when interrupted (130 Ctrl-C, 143 SIGTERM): the finished runs "
+        "are kept and --resume runs the rest.",
+    )
+    run.add_argument("scenarios", nargs="*", metavar="SCENARIO_OR_FILE")
+    run.add_argument("--runs", type=int, default=8, help="runs per scenario (default 8)")
+    run.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    run.add_argument("--out", default="rcm-campaign", help="campaign directory")
+    run.add_argument("--workers", type=int, default=1, help="local worker processes")
+    run.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:port")
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario parameter (repeatable), e.g. --set lambda=0.6",
+    )
+    run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
+
+    search = subcommand(
+        commands,
+        "search",
+        "rcm-bench search encoder-drift-window-v1 --budget 40 --out worst",
+        help="search a scenario's fault distributions for its worst case",
+        description="Explore the supports of SCENARIO's fault distributions with a seeded "
+        "cross-entropy method, maximising the worst true RCM deviation, for --budget runs "
+        "stored in --out like a campaign's. Exit 0 when every requirement held in every run, "
+        "1 when the search found a violation, 2 on bad input.",
+    )
+    search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
+    search.add_argument("--budget", type=int, default=40, help="runs to spend (default 40)")
+    search.add_argument("--seed", type=int, default=0, help="the search's seed")
+    search.add_argument("--out", default="rcm-search", help="result directory")
+    search.add_argument("--workers", type=int, default=1, help="local worker processes")
+    search.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario parameter (repeatable), e.g. --set speed_deg_s=9",
+    )
+    search.add_argument(
+        "--objective",
+        default="deviation",
+        help="what to maximise: deviation (the worst true RCM deviation, default) or a "
+        "requirement the scenario checks, by its worst value (DEPTH-LIMIT: the deepest tip)",
+    )
+
+    replay = subcommand(
+        commands,
+        "replay",
+        "rcm-bench replay stall 7 --trace run7.csv",
+        help="re-simulate one stored run bit-identically",
+        description="Re-simulate run RUN_ID of the campaign in DIR, check it reproduces the "
+        "stored worst values exactly, optionally write its per-loop trace as CSV. Exit 0 "
+        "identical, 1 not, 2 bad input.",
+    )
+    replay.add_argument("directory", metavar="DIR")
+    replay.add_argument("run_id", metavar="RUN_ID", type=int)
+    replay.add_argument("--trace", metavar="FILE.csv", help="write the per-loop trace")
+    replay.add_argument(
+        "--json", action="store_true", help="print the replayed and stored runs as JSON"
+    )
+
+
+def _add_report_commands(commands: argparse._SubParsersAction) -> None:
+    report = subcommand(
+        commands,
+        "report",
+        "rcm-bench report stall --format html,md",
+        help="write a campaign's report (HTML, Markdown, JSON, JUnit)",
+        description="Write the report of the campaign in DIR from its stored runs (no "
+        "re-simulation): identity, requirements traceability, deviation statistics with "
+        "Clopper-Pearson bounds, fault coverage.",
+    )
+    report.add_argument("directory", metavar="DIR")
+    report.add_argument(
+        "--format",
+        default="html,md,json,junit",
+        help=f"comma-separated: {', '.join(REPORT_FORMATS)}",
+    )
+    report.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR)")
+
+    baseline = subcommand(
+        commands,
+        "baseline",
+        "rcm-bench baseline stall --write baseline.json",
+        help="store a campaign's verdicts as a regression baseline",
+        description="Store the campaign in DIR as the regression gate's baseline (schema "
+        "rcm-bench-baseline/2: every run's seed, verdicts and worst values, the limits, the "
+        "residual risks and the configuration).",
+    )
+    baseline.add_argument("directory", metavar="DIR")
+    baseline.add_argument("--write", required=True, metavar="FILE", help="baseline JSON to write")
+
+    gate = subcommand(
+        commands,
+        "compare",
+        "rcm-bench compare changed --baseline baseline.json --junit gate.xml",
+        help="the regression gate: compare a campaign with a baseline",
+        description="Test per scenario x requirement whether the campaign in DIR fails more "
+        "often or has larger worst values than the baseline: paired tests when both share run "
+        "seeds (common random numbers), unpaired ones otherwise, the family-wise false-alarm "
+        "rate held at --alpha by Holm's procedure. Exit 1 on a regression, 0 otherwise, 2 on "
+        "bad input or campaigns of different configurations.",
+    )
+    gate.add_argument("directory", metavar="DIR")
+    gate.add_argument("--baseline", required=True, metavar="FILE")
+    gate.add_argument(
+        "--alpha", default="0.05", help="family-wise false-alarm rate (default: 0.05)"
+    )
+    gate.add_argument(
+        "--min-effect",
+        default="1%",
+        help="smallest worst-value increase that counts, as a fraction of the requirement's "
+        "limit (default: 1%%, 10 um of eps = 1 mm)",
+    )
+    gate.add_argument(
+        "--min-failure-increase",
+        default="0",
+        help="smallest failure-rate increase that counts, a fraction of runs (default: 0)",
+    )
+    gate.add_argument(
+        "--allow-different",
+        action="store_true",
+        help="compare campaigns of different scenarios, overrides or robots all the same",
+    )
+    gate.add_argument("--junit", metavar="FILE", help="also write the verdict as JUnit XML")
+    gate.add_argument(
+        "--json", action="store_true", help="print the verdict as JSON instead of the table"
+    )
