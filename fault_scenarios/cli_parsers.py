@@ -83,6 +83,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _add_overrides(parser: argparse.ArgumentParser, example: str) -> None:
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override a scenario parameter (repeatable), e.g. --set {example}",
+    )
+
+
 def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     scenarios = subcommand(
         commands,
@@ -110,14 +121,7 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     run.add_argument("--out", default="rcm-campaign", help="campaign directory")
     run.add_argument("--workers", type=int, default=1, help="local worker processes")
     run.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:port")
-    run.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario parameter (repeatable), e.g. --set lambda=0.6",
-    )
+    _add_overrides(run, "lambda=0.6")
     run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
     run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
 
@@ -136,14 +140,7 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     search.add_argument("--seed", type=int, default=0, help="the search's seed")
     search.add_argument("--out", default="rcm-search", help="result directory")
     search.add_argument("--workers", type=int, default=1, help="local worker processes")
-    search.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario parameter (repeatable), e.g. --set speed_deg_s=9",
-    )
+    _add_overrides(search, "speed_deg_s=9")
     search.add_argument(
         "--objective",
         default="deviation",
