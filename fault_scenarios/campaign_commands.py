@@ -29,7 +29,13 @@ from fault_scenarios.campaign import (
     resolve_scenario,
     resolve_scenarios,
 )
-from fault_scenarios.campaign_runner import CampaignConfig, run_campaign, summarise, write_summary
+from fault_scenarios.campaign_runner import (
+    CampaignConfig,
+    resume_extends,
+    run_campaign,
+    summarise,
+    write_summary,
+)
 from fault_scenarios.campaign_store import CampaignStore
 from fault_scenarios.closed_loop import SimulationResult
 from fault_scenarios.interruption import interrupts_as_keyboard
@@ -177,7 +183,8 @@ def _run(args: argparse.Namespace) -> int:
     already = 0
     if args.resume and store.exists():
         with store.open():
-            store.check_same_campaign(config.config_hash)
+            if not resume_extends(store, config):
+                store.check_same_campaign(config.config_hash)
             already = len(store.stored_run_ids())
     total = args.runs * len(refs)
     bar = _ProgressBar(total, already, args.quiet)

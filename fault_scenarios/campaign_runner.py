@@ -100,6 +100,8 @@ def run_campaign(
     started = time.perf_counter()
     try:
         with store.open():
+            if resume_extends(store, config):
+                _extend(store, config)
             store.check_same_campaign(config.config_hash, package_version(), _git_revision())
             if not store.identity():
                 store.write_identity(_identity(config))
@@ -121,6 +123,46 @@ def run_campaign(
             client.close()
     write_summary(directory, summary)
     return CampaignOutcome(summary, len(pending))
+
+
+def resume_extends(store: CampaignStore, config: CampaignConfig) -> bool:
+    """Whether resuming ``config`` into the open ``store`` extends the campaign stored there
+    (the same scenarios, seed and settings with more runs per scenario). Fewer runs than
+    stored is refused: a campaign is never cut down (its report would silently lose runs)."""
+    identity = store.identity()
+    stored_runs = identity.get("runs_per_scenario")
+    if not identity or not isinstance(stored_runs, int) or identity.get("kind") == "search":
+        return False
+    if config_hash(config.scenarios, stored_runs, config.seed) != identity.get("config_hash"):
+        return False  # another campaign altogether: check_same_campaign says so
+    if config.runs < stored_runs:
+        raise ConfigError(
+            "--runs",
+            f"{store.directory} holds {stored_runs} runs per scenario; --runs {config.runs} "
+            f"would drop some: resume with --runs {stored_runs} or more",
+        )
+    return config.runs > stored_runs
+
+
+def _extend(store: CampaignStore, config: CampaignConfig) -> None:
+    """Renumber the stored runs into the larger plan. A run's seed depends on the campaign
+    seed, its scenario and its index only (:func:`run_seed`), so the stored runs are exactly
+    the runs the larger campaign would have run; only their scenario-major ids move."""
+    identity = store.identity()
+    stored_runs = int(identity["runs_per_scenario"])
+    new_ids = {(r.scenario.key, r.index): r.run_id for r in plan(config.scenarios, config.runs, 0)}
+    old = plan(config.scenarios, stored_runs, 0)
+    LOGGER.info(
+        "extending %s from %d to %d runs per scenario", store.directory, stored_runs, config.runs
+    )
+    store.renumber_runs(
+        {r.run_id: new_ids[(r.scenario.key, r.index)] for r in old},
+        {
+            "runs_per_scenario": config.runs,
+            "config_hash": config.config_hash,
+            "extended_from": [*identity.get("extended_from", []), stored_runs],
+        },
+    )
 
 
 def _execute(
@@ -270,6 +312,7 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "machine": identity.get("machine"),
         "configuration": configuration_of(identity),
         "runs_per_scenario": identity.get("runs_per_scenario"),
+        "extended_from": identity.get("extended_from", []),
         "requested": identity.get("requested"),
         "kind": identity.get("kind", "campaign"),
         "search": identity.get("search"),

@@ -206,6 +206,27 @@ class CampaignStore:
                     "INSERT OR REPLACE INTO traces VALUES (?, ?)", (record.run_id, record.trace)
                 )
 
+    def renumber_runs(self, new_ids: Mapping[int, int], identity: Mapping[str, Any]) -> None:
+        """Give stored runs new run ids (an extended campaign's plan numbers them anew) and
+        write ``identity``, in one transaction: an interruption leaves the old campaign or the
+        extended one, never a mixture. ``new_ids`` must not lower any id (it never does when
+        a scenario-major plan grows), so moving the highest first never collides."""
+        if any(new < old for old, new in new_ids.items()):
+            raise ValueError("renumbering may only raise run ids")
+        with self.connection:
+            for old in sorted(new_ids, reverse=True):
+                new = new_ids[old]
+                if new != old:
+                    for table in ("runs", "traces"):
+                        self.connection.execute(
+                            f"UPDATE {table} SET run_id = ? WHERE run_id = ?", (new, old)
+                        )
+            for key, value in identity.items():
+                self.connection.execute(
+                    "INSERT OR REPLACE INTO campaign (key, value) VALUES (?, ?)",
+                    (key, _json(value)),
+                )
+
     def stored_run_ids(self) -> set[int]:
         return {row[0] for row in self.connection.execute("SELECT run_id FROM runs")}
 

@@ -122,7 +122,12 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     run.add_argument("--workers", type=int, default=1, help="local worker processes")
     run.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:port")
     _add_overrides(run, "lambda=0.6")
-    run.add_argument("--resume", action="store_true", help="finish an interrupted campaign")
+    run.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish an interrupted campaign, or extend one with a larger --runs (its runs "
+        "keep their seeds)",
+    )
     run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
 
     search = subcommand(

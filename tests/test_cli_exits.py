@@ -175,6 +175,40 @@ def test_an_unversioned_store_is_migrated_on_resume(campaign: Path, tmp_path: Pa
         assert connection.execute("PRAGMA user_version").fetchone()[0] == 1
 
 
+def _stored_runs(directory: Path) -> list[tuple]:
+    with sqlite3.connect(directory / "campaign.sqlite") as connection:
+        return connection.execute(
+            "SELECT run_id, scenario, run_index, seed, worst_true_deviation_m, verdicts "
+            "FROM runs ORDER BY run_id"
+        ).fetchall()
+
+
+def test_resume_with_more_runs_extends_the_campaign_to_what_a_fresh_one_gives(
+    tmp_path: Path,
+) -> None:
+    """The runs already stored keep their seeds and results; the extended campaign equals one
+    run with the larger --runs from the start (run ids, seeds, deviations, verdicts), and a
+    renumbered run still replays identically."""
+    scenarios = ["motor-stall-v1", "encoder-stuck-v1"]
+    grown, fresh = tmp_path / "grown", tmp_path / "fresh"
+    assert _cli("run", *scenarios, "--runs", "2", "--out", str(grown)).returncode == 0
+    before = {(row[1], row[2]): row[3:] for row in _stored_runs(grown)}
+    extended = _cli("run", *scenarios, "--runs", "3", "--out", str(grown), "--resume", "--json")
+    assert extended.returncode == 0, extended.stderr
+    summary = json.loads(extended.stdout)
+    assert summary["runs"] == 6 and summary["complete"] and summary["extended_from"] == [2]
+    assert _cli("run", *scenarios, "--runs", "3", "--out", str(fresh)).returncode == 0
+    assert _stored_runs(grown) == _stored_runs(fresh)
+    after = {(row[1], row[2]): row[3:] for row in _stored_runs(grown)}
+    assert all(after[key] == value for key, value in before.items())
+    # encoder-stuck #1 was run 3 of the 2-run campaign and is run 4 of the 3-run one
+    replayed = _cli("replay", str(grown), "4", "--json")
+    assert replayed.returncode == 0 and json.loads(replayed.stdout)["identical"] is True
+    shrunk = _cli("run", *scenarios, "--runs", "1", "--out", str(grown), "--resume")
+    assert shrunk.returncode == 2 and "--runs" in shrunk.stderr
+    assert shrunk.stderr.count("\n") == 1 and "Traceback" not in shrunk.stderr
+
+
 def test_progress_in_a_pipe_is_plain_lines(tmp_path: Path) -> None:
     done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(tmp_path / "c"))
     assert "\r" not in done.stderr
