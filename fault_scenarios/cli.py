@@ -30,6 +30,8 @@ PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 LOGGER = logging.getLogger("rcm-bench")
 CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "replay")
 """Handled by :mod:`fault_scenarios.campaign_commands`, imported only when one runs."""
+SIMULATING_COMMANDS = ("run", "search", "replay")
+"""Commands that run the compiled kernels (announced before they first compile)."""
 REPORT_COMMANDS = ("report", "baseline", "compare")
 """Handled by :mod:`fault_scenarios.report_commands`, likewise."""
 
@@ -107,6 +109,14 @@ def _run_pivot(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_FAILED
 
 
+def _announce_compilation(args: argparse.Namespace) -> None:
+    from fault_scenarios.kernel_cache import compile_notice, uncompiled_kernels
+
+    notice = compile_notice(uncompiled_kernels())
+    if notice is not None and not args.quiet:
+        print(notice, file=sys.stderr, flush=True)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -121,10 +131,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     try:
         if args.command == "pivot":
+            import fault_scenarios.ideal_pivot  # noqa: F401  (its kernels, for the notice)
+
+            _announce_compilation(args)
             return _run_pivot(args)
         if args.command in CAMPAIGN_COMMANDS:
             from fault_scenarios import campaign_commands
 
+            if args.command in SIMULATING_COMMANDS:
+                _announce_compilation(args)
             return campaign_commands.COMMANDS[args.command](args)
         if args.command in REPORT_COMMANDS:
             from fault_scenarios import report_commands

@@ -260,6 +260,25 @@ def test_run_replay_and_compare_print_json_when_asked(campaign: Path, tmp_path: 
     assert compared.returncode == 0 and json.loads(compared.stdout)["paired"] is True
 
 
+def test_the_first_run_announces_the_kernel_compilation_once(tmp_path: Path) -> None:
+    """An empty numba cache (NUMBA_CACHE_DIR) is a fresh install: the first run prints one
+    line with the expected time before it compiles; the next run, cached, prints none."""
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+
+    def run(out: str) -> subprocess.CompletedProcess[str]:
+        arguments = ["run", "paper-pivot-v1", "--runs", "1", "--out", str(tmp_path / out)]
+        return subprocess.run(
+            [*CLI, *arguments], capture_output=True, text=True, env=environment, timeout=600
+        )
+
+    first, second = run("a"), run("b")
+    assert first.returncode == second.returncode == 0, first.stderr
+    notices = [line for line in first.stderr.splitlines() if "compiling" in line]
+    assert len(notices) == 1 and "numerical kernels for first use (about" in notices[0]
+    assert first.stderr.index("compiling") < first.stderr.index("1/1 runs")
+    assert "compiling" not in second.stderr
+
+
 def test_help_loads_nothing_of_the_simulator() -> None:
     """`rcm-bench --help` and a subcommand's help are parser work only: numpy, Pinocchio,
     filterpy, scipy and matplotlib stay unloaded (their import took 1.9 s of 1.95)."""
