@@ -11,6 +11,7 @@ environment at a directory about to be deleted (``.ci/run`` runs the install its
 README's test command, which this test leaves to it). A command
 ending in ``&`` starts a background process, stopped when its block ends.
 
+Run with ``-s`` it prints each command's wall time, to keep the documents' timings true.
 Slow (about 20 minutes on two cores): deselected by default, run with
 ``python -m pytest -m slow tests/test_docs_run.py``.
 """
@@ -98,8 +99,13 @@ def test_every_documented_command_runs_as_written(tmp_path: Path) -> None:
                         process.wait(timeout=20)
                     except subprocess.TimeoutExpired:
                         process.kill()
+    # What the commands wrote lands in folders git ignores (runs/), never among the sources.
+    stray = subprocess.run(
+        ["git", "status", "--porcelain"], cwd=clone, capture_output=True, text=True, check=True
+    ).stdout
     shutil.rmtree(clone, ignore_errors=True)
     assert not failures, "\n\n".join(failures)
+    assert not stray, f"documented commands left files git does not ignore:\n{stray}"
 
 
 def _run(command: str, cwd: Path, background: list[subprocess.Popen]) -> str | None:
@@ -119,9 +125,11 @@ def _run(command: str, cwd: Path, background: list[subprocess.Popen]) -> str | N
         )
         time.sleep(1)
         return None
+    started = time.perf_counter()
     done = subprocess.run(
         ["bash", "-c", runnable], cwd=cwd, capture_output=True, text=True, timeout=3600
     )
+    print(f"{time.perf_counter() - started:7.1f} s  {runnable}")  # shown with -s: the timings
     if done.returncode == code:
         return None
     return f"exit {done.returncode}, expected {code}\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
