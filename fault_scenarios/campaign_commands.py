@@ -317,6 +317,17 @@ def _search(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     best = outcome.best
+    if args.json:
+        worst_case = {
+            "run_id": best.run_id,
+            "objective": outcome.objective,
+            "score": score(best, outcome.objective),
+            "worst_true_deviation_m": best.worst_true_deviation_m,
+            "point": best.parameters.get("search_point", {}),
+            "replay": f"rcm-bench replay {args.out} {best.run_id}",
+        }
+        print(json.dumps({**outcome.summary, "worst_case": worst_case}, indent=2, sort_keys=True))
+        return EXIT_OK if outcome.summary["passed"] else EXIT_FAILED
     print(render_summary(outcome.summary, args.out))
     point = ", ".join(
         f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}"

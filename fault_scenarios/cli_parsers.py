@@ -107,7 +107,7 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     run = subcommand(
         commands,
         "run",
-        "rcm-bench run motor-stall-v1 --runs 100 --workers 2 --out stall --set speed_deg_s=9",
+        "rcm-bench run motor-stall-v1 --runs 100 --workers 2 --out runs/stall --set speed_deg_s=9",
         help="run a fault-injection campaign",
         description="Run scenarios (registered ids, suites or .toml files) --runs times each "
         "into --out, storing every run as it finishes. With no scenario, the built-in "
@@ -133,7 +133,7 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     search = subcommand(
         commands,
         "search",
-        "rcm-bench search encoder-drift-window-v1 --budget 40 --out worst",
+        "rcm-bench search encoder-drift-window-v1 --budget 40 --out runs/worst",
         help="search a scenario's fault distributions for its worst case",
         description="Explore the supports of SCENARIO's fault distributions with a seeded "
         "cross-entropy method, maximising the worst true RCM deviation, for --budget runs "
@@ -152,11 +152,14 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         help="what to maximise: deviation (the worst true RCM deviation, default) or a "
         "requirement the scenario checks, by its worst value (DEPTH-LIMIT: the deepest tip)",
     )
+    search.add_argument(
+        "--json", action="store_true", help="print the summary and the worst case as JSON"
+    )
 
     replay = subcommand(
         commands,
         "replay",
-        "rcm-bench replay stall 7 --trace run7.csv",
+        "rcm-bench replay runs/stall 7 --trace runs/run7.csv",
         help="re-simulate one stored run bit-identically",
         description="Re-simulate run RUN_ID of the campaign in DIR, check it reproduces the "
         "stored worst values exactly, optionally write its per-loop trace as CSV. Exit 0 "
@@ -174,7 +177,7 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     report = subcommand(
         commands,
         "report",
-        "rcm-bench report stall --format html,md",
+        "rcm-bench report runs/stall --format html,md",
         help="write a campaign's report (HTML, Markdown, JSON, JUnit)",
         description="Write the report of the campaign in DIR from its stored runs (no "
         "re-simulation): identity, requirements traceability, deviation statistics with "
@@ -187,11 +190,12 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         help=f"comma-separated: {', '.join(REPORT_FORMATS)}",
     )
     report.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR)")
+    report.add_argument("--json", action="store_true", help="print the files written as JSON")
 
     baseline = subcommand(
         commands,
         "baseline",
-        "rcm-bench baseline stall --write baseline.json",
+        "rcm-bench baseline runs/stall --write runs/baseline.json",
         help="store a campaign's verdicts as a regression baseline",
         description="Store the campaign in DIR as the regression gate's baseline (schema "
         "rcm-bench-baseline/2: every run's seed, verdicts and worst values, the limits, the "
@@ -199,11 +203,12 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     )
     baseline.add_argument("directory", metavar="DIR")
     baseline.add_argument("--write", required=True, metavar="FILE", help="baseline JSON to write")
+    baseline.add_argument("--json", action="store_true", help="print the file written as JSON")
 
     gate = subcommand(
         commands,
         "compare",
-        "rcm-bench compare changed --baseline baseline.json --junit gate.xml",
+        "rcm-bench compare runs/changed --baseline runs/baseline.json --junit runs/gate.xml",
         help="the regression gate: compare a campaign with a baseline",
         description="Test per scenario x requirement whether the campaign in DIR fails more "
         "often or has larger worst values than the baseline: paired tests when both share run "
@@ -220,7 +225,7 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         "--min-effect",
         default="1%",
         help="smallest worst-value increase that counts, as a fraction of the requirement's "
-        "limit (default: 1%%, 10 um of eps = 1 mm)",
+        "limit (default: 1%%, 10 µm of eps = 1 mm)",
     )
     gate.add_argument(
         "--min-failure-increase",

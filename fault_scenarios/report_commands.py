@@ -47,6 +47,7 @@ def _report(args: argparse.Namespace) -> int:
     report = build_report(results)
     out = Path(args.out or args.directory)
     out.mkdir(parents=True, exist_ok=True)
+    written = {}
     for name in formats:
         filename, render = FORMATS[name]
         path = out / filename
@@ -54,13 +55,20 @@ def _report(args: argparse.Namespace) -> int:
         temporary = path.with_name(path.name + ".tmp")
         temporary.write_text(text, encoding="utf-8")
         temporary.replace(path)
-        print(f"{name}: {path}")
+        written[name] = str(path)
+        if not args.json:
+            print(f"{name}: {path}")
+    if args.json:
+        print(json.dumps({"directory": str(args.directory), "written": written}, indent=2))
     return EXIT_OK
 
 
 def _baseline(args: argparse.Namespace) -> int:
     path = write_baseline(load_campaign(args.directory), args.write)
-    print(f"baseline: {path}")
+    if args.json:
+        print(json.dumps({"directory": str(args.directory), "baseline": str(path)}, indent=2))
+    else:
+        print(f"baseline: {path}")
     return EXIT_OK
 
 

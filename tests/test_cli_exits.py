@@ -248,7 +248,7 @@ def test_every_subcommand_has_help_with_defaults_and_an_example(command: str) ->
         assert "(default: rcm-campaign)" in done.stdout
 
 
-def test_run_replay_and_compare_print_json_when_asked(campaign: Path, tmp_path: Path) -> None:
+def test_every_result_command_prints_json_when_asked(campaign: Path, tmp_path: Path) -> None:
     out = tmp_path / "again"
     ran = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(out), "--json")
     assert ran.returncode == 0 and json.loads(ran.stdout)["runs"] == 2
@@ -258,6 +258,23 @@ def test_run_replay_and_compare_print_json_when_asked(campaign: Path, tmp_path: 
     assert _cli("baseline", str(campaign), "--write", str(baseline)).returncode == 0
     compared = _cli("compare", str(out), "--baseline", str(baseline), "--json")
     assert compared.returncode == 0 and json.loads(compared.stdout)["paired"] is True
+    written = _cli("baseline", str(campaign), "--write", str(tmp_path / "c.json"), "--json")
+    assert json.loads(written.stdout)["baseline"] == str(tmp_path / "c.json")
+    reported = _cli("report", str(out), "--format", "md,json", "--json")
+    files = json.loads(reported.stdout)["written"]
+    assert reported.returncode == 0 and sorted(files) == ["json", "md"]
+    assert all(Path(path).is_file() for path in files.values())
+
+
+def test_search_prints_its_summary_and_worst_case_as_json(tmp_path: Path) -> None:
+    out = tmp_path / "worst"
+    done = _cli("search", "encoder-stuck-v1", "--budget", "4", "--out", str(out), "--json")
+    assert done.returncode in (0, 1), done.stderr
+    result = json.loads(done.stdout)
+    assert result["kind"] == "search" and result["runs"] == 4
+    worst = result["worst_case"]
+    assert worst["replay"] == f"rcm-bench replay {out} {worst['run_id']}"
+    assert worst["objective"] == "deviation" and worst["score"] == worst["worst_true_deviation_m"]
 
 
 def test_the_first_run_announces_the_kernel_compilation_once(tmp_path: Path) -> None:
