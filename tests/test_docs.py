@@ -1,8 +1,12 @@
-"""The generated parts of the docs match the code they are generated from."""
+"""The docs match the code: generated sections are current, the example scenario file runs."""
 
 from __future__ import annotations
 
 import importlib.util
+import json
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,3 +28,24 @@ def test_generated_doc_sections_are_current(page: str) -> None:
     path = tool.DOCS / page
     text = path.read_text(encoding="utf-8")
     assert tool.render(path, text) == text, f"docs/{page} is stale: run python tools/update_docs.py"
+
+
+def test_the_documented_example_scenario_file_holds_its_requirements(tmp_path: Path) -> None:
+    """docs/scenarios.md's example file, copied as a reader would, is a valid scenario whose
+    requirements hold in a small campaign (6 runs at a seed nobody tuned the example to)."""
+    text = (TOOL.parent.parent / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    example = re.search(r"```toml\n(.*?)```", text, re.S)
+    assert example is not None, "docs/scenarios.md has no example scenario file"
+    path = tmp_path / "my-scenario.toml"
+    path.write_text(example.group(1), encoding="utf-8")
+    arguments = [str(path), "--runs", "6", "--seed", "4242", "--out", str(tmp_path / "c")]
+    done = subprocess.run(
+        [sys.executable, "-m", "fault_scenarios.cli", "run", *arguments, "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    requirements = summary["scenarios"]["my-encoder-fault-v1"]["requirements"]
+    assert set(requirements) == {"RCM-TRUE", "FAULT-ESTOP", "ESTOP-STOPS"}
