@@ -1,7 +1,7 @@
 """Every exit path of the command line keeps what is finished, through the real CLI.
 
-Subprocesses and signals: SIGTERM to a campaign with two workers behaves as Ctrl-C (workers
-stopped and reaped, a message, the finished runs stored, a summary marked incomplete that
+Subprocesses and signals: SIGTERM or SIGHUP to a campaign with two workers behaves as Ctrl-C
+(workers stopped and reaped, a message, the finished runs stored, a summary marked incomplete that
 ``report`` and ``--resume`` accept); an unwritable path is one line and exit 2; a corrupt,
 foreign or newer store is exit 2 for every command that reads it; a directory of other files
 is refused untouched; readers leave no SQLite side files; progress in a pipe is plain lines.
@@ -54,7 +54,11 @@ def _alive(pid: int) -> bool:
     return status.exists() and status.read_text().split()[2] != "Z"
 
 
-def test_sigterm_stops_a_two_worker_campaign_and_keeps_its_runs(tmp_path: Path) -> None:
+@pytest.mark.parametrize("signal_number", [signal.SIGTERM, signal.SIGHUP], ids=["TERM", "HUP"])
+def test_a_signal_stops_a_two_worker_campaign_and_keeps_its_runs(
+    signal_number: int, tmp_path: Path
+) -> None:
+    name = signal.Signals(signal_number).name
     out = tmp_path / "stall"
     argv = [*CLI, "run", "motor-stall-v1", "--runs", "60", "--workers", "2", "--out", str(out)]
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -71,10 +75,10 @@ def test_sigterm_stops_a_two_worker_campaign_and_keeps_its_runs(tmp_path: Path) 
             except sqlite3.Error:
                 stored = 0
     assert stored >= 2, "the campaign never stored a run"
-    process.send_signal(signal.SIGTERM)
+    process.send_signal(signal_number)
     _, stderr = process.communicate(timeout=120)
-    assert process.returncode == 128 + signal.SIGTERM
-    assert "interrupted (SIGTERM)" in stderr and "--resume" in stderr
+    assert process.returncode == 128 + signal_number
+    assert f"interrupted ({name})" in stderr and "--resume" in stderr
     assert "Traceback" not in stderr
     time.sleep(1)
     assert workers and not any(_alive(pid) for pid in workers), "orphaned workers"
@@ -213,6 +217,36 @@ def test_progress_in_a_pipe_is_plain_lines(tmp_path: Path) -> None:
     done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(tmp_path / "c"))
     assert "\r" not in done.stderr
     assert "2/2 runs, worst true deviation" in done.stderr
+
+
+def test_progress_on_a_terminal_is_a_bar(tmp_path: Path) -> None:
+    """On a terminal (a pseudo-terminal here) progress is tqdm's bar, redrawn with carriage
+    returns, instead of the plain lines a pipe gets."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    out = str(tmp_path / "t")
+    argv = [*CLI, "run", "paper-pivot-v1", "--runs", "2", "--out", out]
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # 100 columns
+    process = subprocess.Popen(argv, stdin=follower, stdout=follower, stderr=follower)
+    os.close(follower)
+    captured = b""
+    while True:
+        try:
+            chunk = os.read(leader, 65536)
+        except OSError:  # the terminal closes when the process exits
+            break
+        if not chunk:
+            break
+        captured += chunk
+    os.close(leader)
+    assert process.wait(timeout=600) == 0
+    text = captured.decode(errors="replace")
+    assert "2/2 [" in text and "\r" in text.replace("\r\n", "")  # redrawn in place
+    assert "2/2 runs, worst true deviation" not in text  # not the plain lines
 
 
 def test_the_shared_options_work_after_the_subcommand_too(tmp_path: Path) -> None:
