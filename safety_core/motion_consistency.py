@@ -12,24 +12,26 @@ forgiven loop by loop. The monitor trips when a motor's innovation stays beyond 
 slowed by load is not a fault) for longer than ``latency_s``, or at once when a motor commanded
 to hold strays more than ``hold_tolerance_m`` from where its hold began.
 
-The five motors are independent; one 5-state filter with diagonal matrices is exactly five
-per-motor filters, at a fifth of the Python overhead.
+The five motors are independent: the filter of record is filterpy's ``KalmanFilter`` with
+F = H = B = I and diagonal Q, R and P (:func:`reference_filter`), which is exactly five scalar
+filters. The loop runs those scalar equations, with the limits, timers and hold anchors, in one
+compiled kernel (:func:`consistency_update_kernel`): the same arithmetic as filterpy's
+``predict`` and ``update`` (Joseph form), without its per-call matrix allocations.
+``tests/test_motion_consistency.py`` holds the kernel to filterpy on the same inputs.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
+from numba import njit
 
 from safety_core.validation import require_positive
 
 MOTORS = 5
-
-
-def _diagonal_inverse(matrix: np.ndarray) -> np.ndarray:
-    return np.diag(1.0 / np.diagonal(matrix))
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -77,40 +79,108 @@ class ConsistencyCheck:
         return bool(self.tripped_motors)
 
 
+def reference_filter(params: MotionConsistencyParams, anchor_m: np.ndarray) -> Any:
+    """The filter of record: filterpy's ``KalmanFilter`` over the five motors, anchored at
+    ``anchor_m``, as the monitor's kernel runs it (its ``Q`` is set per loop from dt)."""
+    from filterpy.kalman import KalmanFilter
+
+    eye = np.eye(MOTORS)
+    kf = KalmanFilter(dim_x=MOTORS, dim_z=MOTORS, dim_u=MOTORS)
+    kf.F, kf.H, kf.B = eye.copy(), eye.copy(), eye.copy()
+    kf.R = eye * params.measurement_noise_m**2
+    kf.x = np.asarray(anchor_m, dtype=float).copy()
+    kf.P = eye * params.measurement_noise_m**2
+    return kf
+
+
+@njit(cache=True)
+def consistency_update_kernel(
+    state: np.ndarray,
+    measured: np.ndarray,
+    displacement: np.ndarray,
+    dt_s: float,
+    settings: np.ndarray,
+    innovation: np.ndarray,
+    drift: np.ndarray,
+    tripped: np.ndarray,
+) -> float:
+    """One loop of the monitor, in place. ``state`` (4, 5): the estimate x, its variance P,
+    the time beyond the limit, the hold anchor (NaN: not holding). ``settings``: process
+    variance rate, measurement variance, innovation limit, shortfall fraction, latency, hold
+    tolerance. Fills ``innovation`` (measured - predicted), ``drift`` and ``tripped``; returns
+    the largest |innovation|.
+
+    Per motor, filterpy's predict (x += u; P = F P F' + Q) and update (y = z - x; S = P + R;
+    K = P / S; x += K y; P = (1 - K) P (1 - K) + K R K), then the limit on y widened by the
+    shortfall a steady loss of the commanded displacement gives (|u| / K)."""
+    q_variance = settings[0] * dt_s
+    r_variance, limit_m, shortfall, latency_s, hold_tolerance_m = (
+        settings[1],
+        settings[2],
+        settings[3],
+        settings[4],
+        settings[5],
+    )
+    worst = 0.0
+    for i in range(state.shape[1]):
+        u = displacement[i]
+        x = state[0, i] + u
+        p = state[1, i] + q_variance
+        y = measured[i] - x
+        k = p / (p + r_variance)
+        state[0, i] = x + k * y
+        state[1, i] = (1.0 - k) * p * (1.0 - k) + k * r_variance * k
+        innovation[i] = y
+        if abs(y) > limit_m + shortfall * abs(u) / k:
+            state[2, i] += dt_s
+        else:
+            state[2, i] = 0.0
+        if u == 0.0:
+            if math.isnan(state[3, i]):
+                state[3, i] = measured[i]
+            drift[i] = abs(measured[i] - state[3, i])
+        else:
+            state[3, i] = math.nan
+            drift[i] = 0.0
+        tripped[i] = state[2, i] >= latency_s or drift[i] > hold_tolerance_m
+        worst = max(worst, abs(y))
+    return worst
+
+
 class MotionConsistencyMonitor:
     """One filter over the five motors; :meth:`reset` re-anchors it at measured positions."""
 
-    __slots__ = ("_beyond_s", "_eye", "_filter", "_hold_anchor", "_last_worst", "_zeros", "params")
+    __slots__ = ("_anchored", "_last_worst", "_settings", "_state", "params")
 
     def __init__(self, params: MotionConsistencyParams | None = None) -> None:
         self.params = params or MotionConsistencyParams()
-        self._eye = np.eye(MOTORS)
-        self._zeros = np.zeros(MOTORS)
-        kf = KalmanFilter(dim_x=MOTORS, dim_z=MOTORS, dim_u=MOTORS)
-        kf.F = self._eye.copy()
-        kf.H = self._eye.copy()
-        kf.B = self._eye.copy()
-        kf.R = self._eye * self.params.measurement_noise_m**2
-        # Every matrix is diagonal, so the innovation covariance is too: invert it as such
-        # (filterpy lets the inverse be replaced; a general 5x5 inverse is half its update).
-        kf.inv = _diagonal_inverse
-        self._filter = kf
-        self._beyond_s = np.zeros(MOTORS)
-        self._hold_anchor = np.full(MOTORS, np.nan)
+        p = self.params
+        self._settings = np.array(
+            [
+                p.process_noise_m_per_sqrt_s**2,
+                p.measurement_noise_m**2,
+                p.innovation_limit_m,
+                p.shortfall_fraction,
+                p.latency_s,
+                p.hold_tolerance_m,
+            ]
+        )
+        self._state = np.zeros((4, MOTORS))
+        self._anchored = False
         self._last_worst = 0.0
-        self._filter.x = None  # type: ignore[assignment]
 
     @property
     def anchored(self) -> bool:
-        return self._filter.x is not None
+        return self._anchored
 
     def reset(self, measured_m: np.ndarray) -> None:
         """Anchor the filter at ``measured_m`` with no accumulated disagreement."""
-        kf = self._filter
-        kf.x = np.asarray(measured_m, dtype=float).copy()
-        kf.P = self._eye * self.params.measurement_noise_m**2
-        self._beyond_s[:] = 0.0
-        self._hold_anchor[:] = np.nan
+        state = self._state
+        state[0] = np.asarray(measured_m, dtype=float)
+        state[1] = self.params.measurement_noise_m**2
+        state[2] = 0.0
+        state[3] = np.nan
+        self._anchored = True
 
     @property
     def worst_innovation_m(self) -> float:
@@ -122,29 +192,21 @@ class MotionConsistencyMonitor:
     ) -> ConsistencyCheck:
         """Predict by the displacement the last command asked for over ``dt_s``, correct with
         ``measured_m``."""
-        params = self.params
         measured = np.asarray(measured_m, dtype=float)
-        if not self.anchored:
+        if not self._anchored:
             self.reset(measured)
-            return ConsistencyCheck(
-                self._zeros.copy(), self._beyond_s.copy(), (), self._zeros.copy()
-            )
-        kf = self._filter
-        displacement = np.asarray(expected_displacement_m, dtype=float)
-        kf.Q = self._eye * (params.process_noise_m_per_sqrt_s**2 * dt_s)
-        kf.predict(u=displacement)
-        innovation = measured - kf.x
-        kf.update(measured)
-        gain = np.diagonal(kf.K)
-        limit = params.innovation_limit_m + params.shortfall_fraction * np.abs(displacement) / gain
-        beyond = np.abs(innovation) > limit
-        self._beyond_s = np.where(beyond, self._beyond_s + dt_s, 0.0)
-        holding = displacement == 0.0
-        self._hold_anchor = np.where(
-            holding, np.where(np.isnan(self._hold_anchor), measured, self._hold_anchor), np.nan
+            return ConsistencyCheck(np.zeros(MOTORS), np.zeros(MOTORS), (), np.zeros(MOTORS))
+        innovation, drift = np.empty(MOTORS), np.empty(MOTORS)
+        tripped = np.zeros(MOTORS, dtype=np.bool_)
+        self._last_worst = consistency_update_kernel(
+            self._state,
+            measured,
+            np.asarray(expected_displacement_m, dtype=float),
+            float(dt_s),
+            self._settings,
+            innovation,
+            drift,
+            tripped,
         )
-        drift = np.where(holding, np.abs(measured - self._hold_anchor), 0.0)
-        tripped_mask = (self._beyond_s >= params.latency_s) | (drift > params.hold_tolerance_m)
-        tripped = tuple(int(i) for i in np.flatnonzero(tripped_mask))
-        self._last_worst = float(np.max(np.abs(innovation)))
-        return ConsistencyCheck(innovation, self._beyond_s.copy(), tripped, drift)
+        motors = tuple(int(i) for i in np.flatnonzero(tripped))
+        return ConsistencyCheck(innovation, self._state[2].copy(), motors, drift)

@@ -3,6 +3,12 @@
 ``J = [J_tip; J_base]`` is the stacked 6x5 translational Jacobian. Iterations stop when the
 stacked error is within the tolerance (eps1) or after a bounded number of updates; a system that
 cannot be solved (non-finite, singular) ends the iterations as not converged, never raises.
+
+The iterations run in one compiled kernel (:func:`newton_kernel`) over the model's chain arrays
+(:mod:`safety_core.chain_kinematics`, held to Pinocchio by the tests), solving each update's
+normal equations by a Cholesky factorisation: J has full column rank over the workspace
+(``tests/test_kinematics.py``), so J^T J is positive definite, and a pivot that is not (a
+singular or non-finite system) ends the iterations as not converged.
 """
 
 from __future__ import annotations
@@ -11,7 +17,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from safety_core.chain_kinematics import needle_points_and_jacobian_into
 from safety_core.kinematics import KinematicsWorkspace, RobotModel
 from safety_core.needle_motion import StepOutcome
 
@@ -38,27 +46,117 @@ def solve_needle_ik(
     max_iterations: int,
 ) -> IkSolution:
     """Newton iterations from ``q + dq`` towards the tip and base targets."""
+    chain = workspace.model.chain
+    solution = np.array(dq, dtype=float)
+    points = np.empty((2, 3))
+    iterations, error = newton_kernel(
+        np.asarray(q, dtype=float),
+        solution,
+        np.asarray(tip_target, dtype=float),
+        np.asarray(base_target, dtype=float),
+        float(tolerance_m),
+        int(max_iterations),
+        chain.joints,
+        chain.needle_m,
+        points,
+    )
+    converged = error <= tolerance_m
+    if not converged:
+        return IkSolution(np.zeros(5), points[0], points[1], max_iterations, error, False)
+    return IkSolution(solution, points[0], points[1], iterations, error, True)
+
+
+@njit(cache=True)
+def newton_kernel(
+    q: np.ndarray,
+    dq: np.ndarray,
+    tip_target: np.ndarray,
+    base_target: np.ndarray,
+    tolerance_m: float,
+    max_iterations: int,
+    joints: np.ndarray,
+    needle: np.ndarray,
+    points: np.ndarray,
+) -> tuple[int, float]:
+    """Newton iterations on ``dq`` in place: (updates made, stacked error at the last
+    iterate). ``points`` receives the needle tip and base at ``q + dq``. Converged when the
+    error is within ``tolerance_m``; otherwise the error is that of the last iterate (inf if it
+    was not finite or the system was singular)."""
+    n = q.shape[0]
+    frames = np.empty((n, 6))
+    jacobian = np.empty((6, n))
     residual = np.empty(6)
-    dq = dq.copy()
+    normal = np.empty((n, n))
+    rhs = np.empty(n)
+    at = np.empty(n)
     error = math.inf
-    tip = base = tip_target
     for updates in range(max_iterations + 1):
-        tip, base, jac = workspace.needle_points_and_jacobian(q + dq)
-        np.subtract(tip_target, tip, out=residual[:3])
-        np.subtract(base_target, base, out=residual[3:])
-        error = math.sqrt(float(residual @ residual))
+        for i in range(n):
+            at[i] = q[i] + dq[i]
+        needle_points_and_jacobian_into(at, joints, needle, frames, points, jacobian)
+        total = 0.0
+        for k in range(3):
+            residual[k] = tip_target[k] - points[0, k]
+            residual[3 + k] = base_target[k] - points[1, k]
+        for k in range(6):
+            total += residual[k] * residual[k]
+        error = math.sqrt(total)
         if error <= tolerance_m:
-            return IkSolution(dq, tip, base, updates, error, True)
+            return updates, error
         if updates == max_iterations or not math.isfinite(error):
             break
-        jt = jac.T
-        # J has full column rank over the workspace (tests/test_kinematics.py), so the
-        # normal equations give J's pseudo-inverse solution at a fraction of an SVD's cost.
-        try:
-            dq += np.linalg.solve(jt @ jac, jt @ residual)
-        except np.linalg.LinAlgError:
-            break
-    return IkSolution(np.zeros(5), tip, base, max_iterations, error, False)
+        # The normal equations J^T J step = J^T r, by Cholesky (J^T J is positive definite).
+        for i in range(n):
+            acc = 0.0
+            for k in range(6):
+                acc += jacobian[k, i] * residual[k]
+            rhs[i] = acc
+            for j in range(i + 1):
+                acc = 0.0
+                for k in range(6):
+                    acc += jacobian[k, i] * jacobian[k, j]
+                normal[i, j] = acc
+        if not _cholesky_solve_in_place(normal, rhs):
+            return updates, math.inf
+        for i in range(n):
+            dq[i] += rhs[i]
+    return max_iterations, error
+
+
+SINGULAR_PIVOT = 1e-10
+
+
+@njit(cache=True)
+def _cholesky_solve_in_place(lower: np.ndarray, rhs: np.ndarray) -> bool:
+    """Solve A x = rhs for symmetric positive definite A given by its lower triangle in
+    ``lower`` (overwritten with the factor); x replaces ``rhs``. False if A is singular (not
+    positive definite to within :data:`SINGULAR_PIVOT`) or not finite."""
+    n = rhs.shape[0]
+    for j in range(n):
+        pivot = lower[j, j]
+        for k in range(j):
+            pivot -= lower[j, k] * lower[j, k]
+        # Relative to the diagonal: on the workspace cond(J) <= 129, so a pivot under 1e-10 of
+        # its diagonal entry (cond(J^T J) beyond 1e10) is a singular system, not round-off.
+        if not pivot > SINGULAR_PIVOT * lower[j, j] or not math.isfinite(pivot):
+            return False
+        lower[j, j] = math.sqrt(pivot)
+        for i in range(j + 1, n):
+            acc = lower[i, j]
+            for k in range(j):
+                acc -= lower[i, k] * lower[j, k]
+            lower[i, j] = acc / lower[j, j]
+    for i in range(n):  # forward: L y = rhs
+        acc = rhs[i]
+        for k in range(i):
+            acc -= lower[i, k] * rhs[k]
+        rhs[i] = acc / lower[i, i]
+    for i in range(n - 1, -1, -1):  # backward: L^T x = y
+        acc = rhs[i]
+        for k in range(i + 1, n):
+            acc -= lower[k, i] * rhs[k]
+        rhs[i] = acc / lower[i, i]
+    return True
 
 
 @dataclass(frozen=True, slots=True)

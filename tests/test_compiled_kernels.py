@@ -1,0 +1,143 @@
+"""The safety core's compiled kernels against their references of record, on the same inputs.
+
+The motion-consistency monitor runs filterpy's Kalman equations in a kernel; here filterpy's own
+``KalmanFilter`` (F = H = B = I, the monitor's Q and R) runs beside it, and the monitor's rules
+(SPEC §5: an innovation beyond its widened limit for ``latency_s``, a holding motor straying
+``hold_tolerance_m``) are applied to filterpy's figures, independently of the kernel. The
+Newton solve of eq. 6 runs on the compiled chain kinematics; Pinocchio says where its solution
+puts the needle, and a Newton solve on Pinocchio's kinematics is its reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from safety_core.kinematics import RobotModel
+from safety_core.motion_consistency import (
+    MOTORS,
+    MotionConsistencyMonitor,
+    MotionConsistencyParams,
+    reference_filter,
+)
+from safety_core.needle_ik import newton_kernel, solve_needle_ik
+from safety_core.rcm_controller import RcmControllerParams
+
+position = st.floats(-5e-3, 5e-3)
+step = st.one_of(st.just(0.0), st.floats(-2e-4, 2e-4))
+noise = st.floats(-3e-4, 3e-4)
+loop = st.tuples(
+    st.lists(step, min_size=MOTORS, max_size=MOTORS),
+    st.lists(noise, min_size=MOTORS, max_size=MOTORS),
+    st.floats(0.005, 0.03),
+)
+
+
+@given(
+    anchor=st.lists(position, min_size=MOTORS, max_size=MOTORS),
+    loops=st.lists(loop, min_size=1, max_size=40),
+)
+def test_the_consistency_kernel_is_filterpys_kalman_filter_and_the_monitors_rules(
+    anchor: list[float], loops: list[tuple[list[float], list[float], float]]
+) -> None:
+    params = MotionConsistencyParams()
+    monitor = MotionConsistencyMonitor(params)
+    monitor.update(np.array(anchor), np.zeros(MOTORS), 0.015)  # anchors
+    kf = reference_filter(params, np.array(anchor))
+    truth = np.array(anchor)
+    beyond = np.zeros(MOTORS)
+    hold_anchor = np.full(MOTORS, np.nan)
+    for displacement, error, dt in loops:
+        u = np.array(displacement)
+        truth = truth + u + np.array(error)
+        check = monitor.update(truth, u, dt)
+
+        kf.Q = np.eye(MOTORS) * (params.process_noise_m_per_sqrt_s**2 * dt)
+        kf.predict(u=u)
+        innovation = truth - kf.x
+        kf.update(truth)
+        gain = np.diagonal(kf.K)
+        np.testing.assert_allclose(check.innovation_m, innovation, rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(monitor._state[0], kf.x, rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(monitor._state[1], np.diagonal(kf.P), rtol=1e-12)
+        assert np.count_nonzero(kf.P - np.diag(np.diagonal(kf.P))) == 0  # stays diagonal
+
+        limit = params.innovation_limit_m + params.shortfall_fraction * np.abs(u) / gain
+        beyond = np.where(np.abs(innovation) > limit, beyond + dt, 0.0)
+        holding = u == 0.0
+        hold_anchor = np.where(holding, np.where(np.isnan(hold_anchor), truth, hold_anchor), np.nan)
+        drift = np.where(holding, np.abs(truth - hold_anchor), 0.0)
+        expected = (beyond >= params.latency_s) | (drift > params.hold_tolerance_m)
+        np.testing.assert_allclose(check.beyond_s, beyond, rtol=1e-12)
+        np.testing.assert_allclose(check.hold_drift_m, drift, rtol=1e-12, atol=1e-18)
+        assert check.tripped_motors == tuple(int(i) for i in np.flatnonzero(expected))
+        assert monitor.worst_innovation_m == pytest.approx(np.max(np.abs(innovation)), rel=1e-12)
+
+
+NOMINAL = RobotModel.nominal()
+
+
+def _pinocchio_newton(
+    q: np.ndarray, tip_target: np.ndarray, base_target: np.ndarray, tolerance: float, most: int
+) -> tuple[np.ndarray, int, bool]:
+    """Eq. 6's Newton iterations with Pinocchio's kinematics and numpy's solver: the reference."""
+    workspace = NOMINAL.create_workspace()
+    dq = np.zeros(5)
+    for updates in range(most + 1):
+        tip, base, jacobian = workspace.needle_points_and_jacobian(q + dq)
+        residual = np.concatenate([tip_target - tip, base_target - base])
+        if np.linalg.norm(residual) <= tolerance:
+            return dq, updates, True
+        if updates == most:
+            break
+        dq = dq + np.linalg.lstsq(jacobian, residual, rcond=None)[0]
+    return dq, most, False
+
+
+joint_fraction = st.floats(0.15, 0.85)
+
+
+@given(
+    start=st.lists(joint_fraction, min_size=5, max_size=5),
+    offset=st.lists(st.floats(-0.02, 0.02), min_size=5, max_size=5),
+)
+def test_the_newton_kernel_reaches_what_pinocchio_says_and_as_pinocchios_newton_does(
+    start: list[float], offset: list[float]
+) -> None:
+    """Targets are Pinocchio's needle points at a nearby pose; the kernel's solution puts
+    Pinocchio's needle on them within eps1, after as many updates as a Newton solve on
+    Pinocchio's kinematics needs, with the same joint change."""
+    lower, upper = NOMINAL.joint_lower, NOMINAL.joint_upper
+    q = lower + np.array(start) * (upper - lower)
+    goal = q + np.array(offset) * (upper - lower)
+    workspace = NOMINAL.create_workspace()
+    tip_target, base_target = workspace.needle_points(goal)
+    tolerance = RcmControllerParams().tip_tolerance_m
+    most = RcmControllerParams().max_newton_iterations
+    solved = solve_needle_ik(workspace, q, np.zeros(5), tip_target, base_target, tolerance, most)
+    reference, updates, converged = _pinocchio_newton(q, tip_target, base_target, tolerance, most)
+    assert solved.converged == converged
+    if converged:
+        assert solved.iterations == updates
+        np.testing.assert_allclose(solved.dq, reference, rtol=0.0, atol=1e-12)
+        tip, base = workspace.needle_points(q + solved.dq)
+        assert np.linalg.norm(np.concatenate([tip - tip_target, base - base_target])) <= tolerance
+        np.testing.assert_allclose(solved.tip, tip, rtol=0.0, atol=1e-13)
+        np.testing.assert_allclose(solved.base, base, rtol=0.0, atol=1e-13)
+
+
+def test_a_singular_newton_system_ends_unconverged_without_raising() -> None:
+    """A degenerate chain (all joints prismatic along one axis: J^T J singular) is not solved."""
+    joints = np.zeros((5, 7))
+    joints[:, 3] = 1.0  # every axis along x, prismatic (kind 0)
+    needle = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.03]])
+    dq, points = np.zeros(5), np.empty((2, 3))
+    target = np.array([0.0, 1e-3, 0.0])
+    updates, error = newton_kernel(
+        np.zeros(5), dq, target, target + needle[1], 1e-9, 5, joints, needle, points
+    )
+    assert error == math.inf and updates == 0 and not dq.any()
