@@ -2,40 +2,91 @@
 a command prints before the first run compiles them.
 
 The kernels (``@njit(cache=True)`` in safety_core and plant_models) compile on their first call
-after an install or a change of their source, about half a second each on this machine, and are
-loaded from ``__pycache__`` afterwards. Without a notice the first campaign is silent for that
-long. Whether a kernel is cached is read from numba's own index file, which also records the
-source it was compiled from, so an edited kernel counts as uncompiled.
+after an install or a change of their source (some 10 s on this machine) and are loaded from
+``__pycache__`` afterwards; without a notice the first campaign is silent for that long.
+Whether a kernel is cached is read from numba's own index file, which also records the source
+it was compiled from, so an edited kernel counts as uncompiled.
 """
 
 from __future__ import annotations
 
+import importlib
+import inspect
 import logging
+import pkgutil
 import sys
+from typing import Any
 
 LOGGER = logging.getLogger(__name__)
 OUR_PACKAGES = ("safety_core.", "plant_models.", "fault_scenarios.")
-SECONDS_PER_KERNEL = 0.45
-"""Measured: 13 kernels compiled in 6.0 s on this machine (2 cores; the first run after a clone
-7.8 s, the next 1.8 s)."""
+SECONDS_PER_LINE = 0.0127
+"""Measured: a cold start compiles the four outermost kernels, 820 source lines with what they
+call, in 10.4 s on this machine (2 cores; the first run of a one-run campaign 12.2 s, the next
+1.8 s)."""
 
 
 def uncompiled_kernels() -> list[str]:
-    """The cached kernels of every loaded module of ours that have no usable cache entry."""
+    """The kernels of every loaded module of ours that Python calls (not only other kernels)
+    and that have no usable cache entry."""
+    kernels = _our_kernels()
+    inner = {id(called) for kernel in kernels.values() for called in _callees(kernel)}
+    return sorted(
+        label
+        for label, kernel in kernels.items()
+        if id(kernel) not in inner and not _cached(kernel)
+    )
+
+
+def compile_seconds(labels: list[str]) -> float:
+    """The expected time to compile the kernels ``labels`` with every kernel they call: numba's
+    compile time grows with the code compiled, so by source lines, at the measured rate."""
+    kernels = _our_kernels()
+    seen: dict[int, object] = {}
+    pending = [kernels[label] for label in labels if label in kernels]
+    while pending:
+        kernel = pending.pop()
+        if id(kernel) not in seen:
+            seen[id(kernel)] = kernel
+            pending.extend(_callees(kernel))
+    lines = sum(len(inspect.getsourcelines(k.py_func)[0]) for k in seen.values())  # type: ignore[attr-defined]
+    return lines * SECONDS_PER_LINE
+
+
+def _our_kernels() -> dict[str, Any]:
+    """Every kernel of safety_core and plant_models (all their modules are imported, 30 ms,
+    so that a kernel's callers are known even where the command has not loaded them)."""
     try:
         from numba.core.registry import CPUDispatcher
     except ImportError:  # pragma: no cover - numba is a dependency
-        return []
-    pending = []
+        return {}
+    import plant_models
+    import safety_core
+
+    for package in (safety_core, plant_models):
+        for found in pkgutil.iter_modules(package.__path__, f"{package.__name__}."):
+            importlib.import_module(found.name)
+    kernels = {}
     for name, module in list(sys.modules.items()):
         if module is None or not name.startswith(OUR_PACKAGES):
             continue
         for attribute, value in list(vars(module).items()):
-            if not isinstance(value, CPUDispatcher) or value.py_func.__module__ != name:
-                continue
-            if not _cached(value):
-                pending.append(f"{name}.{attribute}")
-    return sorted(pending)
+            if isinstance(value, CPUDispatcher) and value.py_func.__module__ == name:
+                kernels[f"{name}.{attribute}"] = value
+    return kernels
+
+
+def _callees(kernel: Any) -> list[Any]:
+    """The kernels ``kernel`` calls. A kernel another kernel calls is compiled into its caller,
+    and cached with it, never on its own: only the outermost ones have cache entries."""
+    from numba.core.registry import CPUDispatcher
+
+    function = kernel.py_func
+    return [
+        called
+        for used in function.__code__.co_names
+        if isinstance(called := function.__globals__.get(used), CPUDispatcher)
+        and called is not kernel
+    ]
 
 
 def _cached(dispatcher: object) -> bool:
@@ -54,7 +105,7 @@ def compile_notice(kernels: list[str]) -> str | None:
     """The notice for ``kernels`` still to compile, or None when there are none."""
     if not kernels:
         return None
-    seconds = max(1, round(len(kernels) * SECONDS_PER_KERNEL))
+    seconds = max(1, round(compile_seconds(kernels)))
     return (
         f"rcm-bench: compiling {len(kernels)} numerical kernels for first use (about {seconds} s, "
         "once after an install or a change; cached afterwards)"

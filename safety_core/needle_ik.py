@@ -22,6 +22,7 @@ from numba import njit
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
 from safety_core.kinematics import KinematicsWorkspace, RobotModel
 from safety_core.needle_motion import StepOutcome
+from safety_core.transmission import motors_from_joints_into
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,17 +182,64 @@ def check_move(
     max_motor_speeds_m_s: np.ndarray,
 ) -> CheckedMove:
     """Limits and speeds of moving from ``q`` to ``q + dq`` within one loop."""
-    q_new = q + dq
-    motors_new = model.transmission.motors_from_joints(q_new)
-    speeds = np.abs(motors_new - motors_now_m) / loop_period_s
-    limit = None
-    if not model.joints_within_limits(q_new):
-        limit = StepOutcome.HOLD_JOINT_LIMIT
-    elif not model.motors_within_limits(motors_new):
-        limit = StepOutcome.HOLD_MOTOR_LIMIT
-    return CheckedMove(
-        limit, q_new, motors_new, speeds, float(np.max(speeds / max_motor_speeds_m_s))
+    joints, motors, speeds = np.empty(5), np.empty(5), np.empty(5)
+    code, overspeed = check_move_kernel(
+        np.asarray(q, dtype=float),
+        np.asarray(dq, dtype=float),
+        np.asarray(motors_now_m, dtype=float),
+        float(loop_period_s),
+        np.asarray(max_motor_speeds_m_s, dtype=float),
+        model.transmission.unit_spacing_m,
+        model.joint_lower,
+        model.joint_upper,
+        model.motor_lower_m,
+        model.motor_upper_m,
+        joints,
+        motors,
+        speeds,
     )
+    limit = LIMIT_OUTCOMES[code]
+    return CheckedMove(limit, joints, motors, speeds, overspeed)
+
+
+LIMIT_OUTCOMES = (None, StepOutcome.HOLD_JOINT_LIMIT, StepOutcome.HOLD_MOTOR_LIMIT)
+""":func:`check_move_kernel`'s codes: within limits, a joint limit, a motor limit."""
+
+
+@njit(cache=True)
+def check_move_kernel(
+    q: np.ndarray,
+    dq: np.ndarray,
+    motors_now: np.ndarray,
+    loop_period_s: float,
+    max_speeds: np.ndarray,
+    unit_spacing_m: float,
+    joint_lower: np.ndarray,
+    joint_upper: np.ndarray,
+    motor_lower: np.ndarray,
+    motor_upper: np.ndarray,
+    joints: np.ndarray,
+    motors: np.ndarray,
+    speeds: np.ndarray,
+) -> tuple[int, float]:
+    """Fill ``joints`` (q + dq), ``motors`` and ``speeds`` (to arrive at the end of the loop);
+    return the limit code (:data:`LIMIT_OUTCOMES`; joints are checked first) and the largest
+    ratio of a commanded motor speed to its limit."""
+    n = q.shape[0]
+    for i in range(n):
+        joints[i] = q[i] + dq[i]
+    motors_from_joints_into(joints, unit_spacing_m, motors)
+    overspeed = -math.inf
+    joint_limit = motor_limit = False
+    for i in range(n):
+        speeds[i] = abs(motors[i] - motors_now[i]) / loop_period_s
+        overspeed = max(overspeed, speeds[i] / max_speeds[i])
+        # Written as "not within" so that a NaN is outside its limits.
+        if not (joint_lower[i] <= joints[i] <= joint_upper[i]):
+            joint_limit = True
+        if not (motor_lower[i] <= motors[i] <= motor_upper[i]):
+            motor_limit = True
+    return (1 if joint_limit else 2 if motor_limit else 0), overspeed
 
 
 def max_motor_speeds(model: RobotModel, fraction: float = 1.0) -> np.ndarray:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
+from numba import njit
 
 from safety_core.kinematics import RobotModel
 
@@ -113,24 +114,23 @@ class StepResult:
         return self.outcome.moved
 
 
+@njit(cache=True)
 def rotate_about(
     point: np.ndarray, center: np.ndarray, rho: tuple[float, float, float]
 ) -> np.ndarray:
     """Rotate ``point`` about ``center`` by rotation vector ``rho`` (Rodrigues' formula)."""
-    angle = math.hypot(*rho)
+    angle = math.sqrt(rho[0] * rho[0] + rho[1] * rho[1] + rho[2] * rho[2])
     if angle == 0.0:
         return point.copy()
     kx, ky, kz = rho[0] / angle, rho[1] / angle, rho[2] / angle
-    vx, vy, vz = (float(point[i] - center[i]) for i in range(3))
+    vx, vy, vz = point[0] - center[0], point[1] - center[1], point[2] - center[2]
     c, s = math.cos(angle), math.sin(angle)
     dot = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
-    return np.array(
-        [
-            center[0] + vx * c + (ky * vz - kz * vy) * s + kx * dot,
-            center[1] + vy * c + (kz * vx - kx * vz) * s + ky * dot,
-            center[2] + vz * c + (kx * vy - ky * vx) * s + kz * dot,
-        ]
-    )
+    rotated = np.empty(3)
+    rotated[0] = center[0] + vx * c + (ky * vz - kz * vy) * s + kx * dot
+    rotated[1] = center[1] + vy * c + (kz * vx - kx * vz) * s + ky * dot
+    rotated[2] = center[2] + vz * c + (kx * vy - ky * vx) * s + kz * dot
+    return rotated
 
 
 def hold_result(

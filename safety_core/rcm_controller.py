@@ -54,16 +54,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safety_core.algorithm1 import OUTCOMES, SETTINGS, rcm_step_kernel
 from safety_core.kinematics import RobotModel
-from safety_core.needle_ik import check_move, max_motor_speeds, solve_needle_ik
-from safety_core.needle_motion import (
-    NeedleMotion,
-    StepOutcome,
-    StepResult,
-    hold_result,
-    rotate_about,
-)
-from safety_core.rcm_geometry import rcm_line_error, rcm_point
+from safety_core.needle_ik import max_motor_speeds
+from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult, hold_result
 from safety_core.validation import (
     ConfigError,
     require_in_range,
@@ -162,15 +156,27 @@ def _vector(value: object, length: int) -> np.ndarray | None:
 
 
 class RcmController:
-    """Algorithm 1 for one robot model. Holds a private kinematics workspace (not thread-safe)."""
+    """Algorithm 1 for one robot model: validates a step's inputs and runs the compiled step
+    (:func:`safety_core.algorithm1.rcm_step_kernel`)."""
 
-    __slots__ = ("_max_motor_speeds", "_workspace", "model", "params")
+    __slots__ = ("_robot", "_settings", "model", "params")
 
     def __init__(self, model: RobotModel, params: RcmControllerParams | None = None) -> None:
         self.model = model
         self.params = params or RcmControllerParams()
-        self._workspace = model.create_workspace()
-        self._max_motor_speeds = max_motor_speeds(model, self.params.motor_speed_fraction)
+        self._settings = np.array([float(getattr(self.params, name)) for name in SETTINGS])
+        chain = model.chain
+        self._robot = (
+            chain.joints,
+            chain.needle_m,
+            float(model.needle_length_m),
+            float(model.transmission.unit_spacing_m),
+            model.joint_lower,
+            model.joint_upper,
+            model.motor_lower_m,
+            model.motor_upper_m,
+            max_motor_speeds(model, self.params.motor_speed_fraction),
+        )
 
     # -- public -------------------------------------------------------------------------------
 
@@ -206,177 +212,47 @@ class RcmController:
             bad_q = q_vec if q_vec is not None else np.full(5, math.nan)
             bad_lambda = lam if lam is not None else math.nan
             return hold_result(self.model, bad_q, bad_lambda, StepOutcome.HOLD_BAD_INPUT)
-        q, x_rcm = q_vec, x_rcm_vec
-        max_speeds = self._max_motor_speeds * fraction_of_limit
-        tip, base = self._workspace.needle_points(q)
-        e_now = rcm_line_error(x_rcm, tip, base)
-        if motion.is_zero:
-            return hold_result(self.model, q, lam, StepOutcome.NO_MOTION_REQUESTED, e_now)
-
-        length = self.model.needle_length_m
-        direction_now = (base - tip) / length
-        remainder = self._uncorrected_deviation(x_rcm, lam, tip, base, fraction_of_limit)
-        motors_now = self.model.transmission.motors_from_joints(q)
-        min_cos_tilt = math.cos(params.max_step_tilt_rad)
-        fraction = 1.0
-        dq_guess = np.zeros(5)
-        iterations = 0
-        e_mid = math.nan
-        refusal = StepOutcome.HOLD_MIDSTEP_DEVIATION
-        for reductions in range(params.max_halvings + 1):
-            targets = self._targets(direction_now, x_rcm, lam, motion, fraction)
-            if isinstance(targets, StepOutcome):
-                return hold_result(
-                    self.model, q, lam, targets, e_now, iterations=iterations, halvings=reductions
-                )
-            tip_target, base_target, new_lambda = targets
-            tip_target -= remainder
-            base_target -= remainder
-            direction_target = (base_target - tip_target) / length
-            tilt_cos = min(
-                float(direction_target @ direction_now),
-                math.cos(min(motion.rotation_angle_rad * fraction, math.pi)),
-            )
-            if tilt_cos < min_cos_tilt:
-                refusal = StepOutcome.HOLD_STEP_TOO_LARGE
-            else:
-                solved = solve_needle_ik(
-                    self._workspace,
-                    q,
-                    dq_guess,
-                    tip_target,
-                    base_target,
-                    params.tip_tolerance_m,
-                    params.max_newton_iterations,
-                )
-                iterations += solved.iterations
-                if not solved.converged:
-                    return hold_result(
-                        self.model,
-                        q,
-                        lam,
-                        StepOutcome.HOLD_IK_NOT_CONVERGED,
-                        e_now,
-                        iterations=iterations,
-                        halvings=reductions,
-                        target_error=solved.error,
-                    )
-                move = check_move(self.model, q, solved.dq, motors_now, dt, max_speeds)
-                if move.limit is not None:
-                    return hold_result(
-                        self.model,
-                        q,
-                        lam,
-                        move.limit,
-                        e_now,
-                        iterations=iterations,
-                        halvings=reductions,
-                    )
-                q_new, motors_new, speeds, overspeed = (
-                    move.joints,
-                    move.motors_m,
-                    move.speeds_m_s,
-                    move.overspeed,
-                )
-                e_end = rcm_line_error(x_rcm, solved.tip, solved.base)
-                q_mid = self.model.transmission.joints_from_motors(0.5 * (motors_now + motors_new))
-                e_mid = rcm_line_error(x_rcm, *self._workspace.needle_points(q_mid))
-                excess = e_mid - 0.5 * (e_now + e_end)
-                if not params.step_size_decrease or (
-                    overspeed <= 1.0 and excess <= params.rcm_tolerance_m
-                ):
-                    saturated = overspeed > 1.0
-                    return StepResult(
-                        outcome=StepOutcome.MOVED if reductions == 0 else StepOutcome.MOVED_REDUCED,
-                        joint_targets=q_new,
-                        motor_targets_m=motors_new,
-                        motor_speeds_m_s=(np.minimum(speeds, max_speeds) if saturated else speeds),
-                        lambda_ratio=new_lambda,
-                        applied_fraction=fraction,
-                        newton_iterations=iterations,
-                        halvings=reductions,
-                        target_error_m=solved.error,
-                        rcm_error_end_m=e_end,
-                        rcm_error_mid_m=e_mid,
-                        motor_speed_saturated=saturated,
-                    )
-                dq_guess = 0.5 * solved.dq
-                if excess <= params.rcm_tolerance_m:
-                    # Only too fast: scale straight to what the slowest-to-arrive motor can do.
-                    refusal = StepOutcome.HOLD_MOTOR_SPEED
-                    scale = 0.999 / overspeed
-                    fraction *= scale
-                    dq_guess = scale * solved.dq
-                    continue
-                refusal = StepOutcome.HOLD_MIDSTEP_DEVIATION
-            if not params.step_size_decrease:
-                break
-            fraction *= 0.5
-        return hold_result(
-            self.model,
-            q,
+        joints, motors, speeds, figures = np.empty(5), np.empty(5), np.empty(5), np.empty(9)
+        code = rcm_step_kernel(
+            q_vec,
+            x_rcm_vec,
             lam,
-            refusal,
-            e_now,
-            iterations=iterations,
-            halvings=params.max_halvings,
-            e_mid=e_mid,
+            dt,
+            fraction_of_limit,
+            np.array(motion.tip_translation_m, dtype=float),
+            np.array(motion.pivot_rotation_rad, dtype=float),
+            self._settings,
+            self._robot,
+            joints,
+            motors,
+            speeds,
+            figures,
         )
-
-    # -- internals ----------------------------------------------------------------------------
-
-    def _uncorrected_deviation(
-        self, x_rcm: np.ndarray, lam: float, tip: np.ndarray, base: np.ndarray, speed_scale: float
-    ) -> np.ndarray:
-        """The part of the measured deviation this loop leaves for later loops.
-
-        The measured needle shifted by ``t = x_rcm - p_rcm`` (the d_rcm vector) is the ideal
-        needle through ``x_rcm``; this loop corrects at most ``max_correction_m`` of ``t``,
-        scaled like every commanded speed by the Vmax reset's ``speed_scale``, and returns the
-        rest, a rigid shift of both targets.
-        """
-        shift = x_rcm - np.array(rcm_point(lam, tip, base))
-        distance = math.sqrt(float(shift @ shift))
-        limit = self.params.max_correction_m * speed_scale
-        if distance <= limit:
-            return np.zeros(3)
-        return shift * (1.0 - limit / distance)
-
-    def _targets(
-        self,
-        direction: np.ndarray,
-        x_rcm: np.ndarray,
-        lambda_ratio: float,
-        motion: NeedleMotion,
-        fraction: float,
-    ) -> tuple[np.ndarray, np.ndarray, float] | StepOutcome:
-        """Ideal tip and base targets and the new lambda for ``fraction`` of ``motion``.
-
-        The ideal needle has the measured ``direction`` and passes through ``x_rcm`` at the
-        tracked lambda (SPEC §3.1 applied to the ideal rather than the measured needle; the
-        caller shifts both targets back by the deviation it does not correct this loop).
-        """
-        length = self.model.needle_length_m
-        new_lambda = lambda_ratio
-        dx = motion.tip_translation_m
-        if any(dx):
-            tip_goal = x_rcm - ((1.0 - lambda_ratio) * length) * direction
-            tip_goal += fraction * np.array(dx)
-            to_rcm = x_rcm - tip_goal
-            if float(to_rcm @ direction) < 0.0:
-                # The new tip would lie outside the trocar: RCM mode cannot follow it there.
-                return StepOutcome.HOLD_TIP_LEAVES_TROCAR
-            distance = math.sqrt(float(to_rcm @ to_rcm))
-            new_lambda = 1.0 - distance / length
-            if new_lambda < self.params.min_lambda:
-                return StepOutcome.HOLD_BEYOND_OPERATIVE_SEGMENT
-            if distance > 1e-12:
-                direction = to_rcm / distance
-        rho = motion.pivot_rotation_rad
-        if any(rho):
-            direction = rotate_about(
-                direction, np.zeros(3), (rho[0] * fraction, rho[1] * fraction, rho[2] * fraction)
+        outcome = OUTCOMES[code]
+        lam_after, fraction, iterations, halvings, error, e_end, e_mid, e_now, saturated = figures
+        if not outcome.moved:
+            return hold_result(
+                self.model,
+                q_vec,
+                lam,
+                outcome,
+                float(e_now),
+                iterations=int(iterations),
+                halvings=int(halvings),
+                target_error=float(error),
+                e_mid=float(e_mid),
             )
-        tip_target = x_rcm - ((1.0 - new_lambda) * length) * direction
-        base_target = x_rcm + (new_lambda * length) * direction
-        return tip_target, base_target, new_lambda
+        return StepResult(
+            outcome=outcome,
+            joint_targets=joints,
+            motor_targets_m=motors,
+            motor_speeds_m_s=speeds,
+            lambda_ratio=float(lam_after),
+            applied_fraction=float(fraction),
+            newton_iterations=int(iterations),
+            halvings=int(halvings),
+            target_error_m=float(error),
+            rcm_error_end_m=float(e_end),
+            rcm_error_mid_m=float(e_mid),
+            motor_speed_saturated=bool(saturated),
+        )

@@ -8,8 +8,9 @@ tip (needle just entering the trocar), smaller values mean a deeper needle.
   needle from the base, used by the safety monitor: it also sees axial slip of the needle through
   the trocar, which ``e_rcm`` cannot.
 
-Written with scalar arithmetic on 3-vectors: these run several times per control loop, where
-``np.cross`` and friends cost more than the arithmetic.
+Written with scalar arithmetic on 3-vectors and compiled (numba): these run several times per
+control loop, from Python (the monitors) and inside Algorithm 1's compiled step, one definition
+for both. Points are 3-element arrays or tuples of floats.
 """
 
 from __future__ import annotations
@@ -17,9 +18,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from numba import njit
+
 Vector = Sequence[float]
 
 
+@njit(cache=True)
 def rcm_line_error(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float:
     """e_rcm (eq. 10): |(x_rcm - x_tip) x (x_tip - x_base)| / |x_tip - x_base|, in metres."""
     ax, ay, az = x_rcm[0] - x_tip[0], x_rcm[1] - x_tip[1], x_rcm[2] - x_tip[2]
@@ -29,6 +33,7 @@ def rcm_line_error(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float:
     return math.sqrt(cx * cx + cy * cy + cz * cz) / length
 
 
+@njit(cache=True)
 def rcm_point(lambda_ratio: float, x_tip: Vector, x_base: Vector) -> tuple[float, float, float]:
     """p_rcm: the point at fraction ``lambda`` along the needle from the base (eq. 7 solved)."""
     return (
@@ -38,6 +43,7 @@ def rcm_point(lambda_ratio: float, x_tip: Vector, x_base: Vector) -> tuple[float
     )
 
 
+@njit(cache=True)
 def rcm_deviation(x_rcm: Vector, lambda_ratio: float, x_tip: Vector, x_base: Vector) -> float:
     """d_rcm (eq. 13): |x_rcm - p_rcm| with p_rcm from the (measured) needle points, in metres."""
     px, py, pz = rcm_point(lambda_ratio, x_tip, x_base)

@@ -8,9 +8,8 @@ is a virtual prismatic joint and their difference a virtual rotation:
 
 Motor vector ``L = [L1..L5]`` (unit A = motors 1-2, unit B = motors 3-4, slider = motor 5) maps
 to joints ``q = [q1..q5]`` (unit A -> q1, q2; unit B -> q3, q4; slider -> q5). The functions work
-on plain 5-vectors with scalar math: they sit in the control loop, where numpy's per-call
-overhead on 5 elements would dominate. The ``*_kernel`` functions are the same maps compiled
-for the plant's and the solver's inner loops.
+on plain 5-vectors with scalar math, compiled (``*_into``): the plant's and Algorithm 1's
+compiled loops call them directly, and :class:`Transmission`'s methods call them from Python.
 """
 
 from __future__ import annotations
@@ -35,15 +34,15 @@ class Transmission:
 
     def joints_from_motors(self, motors: np.ndarray) -> np.ndarray:
         """Joint vector q for motor positions L (eq. 1-2)."""
-        l1, l2, l3, l4, l5 = (float(v) for v in motors)
-        d = self.unit_spacing_m
-        return np.array([l1, math.atan((l2 - l1) / d), l3, math.atan((l4 - l3) / d), l5])
+        q = np.empty(5)
+        joints_from_motors_into(_five(motors), self.unit_spacing_m, q)
+        return q
 
     def motors_from_joints(self, joints: np.ndarray) -> np.ndarray:
         """Motor positions L for joint vector q (inverse of eq. 1-2)."""
-        q1, q2, q3, q4, q5 = (float(v) for v in joints)
-        d = self.unit_spacing_m
-        return np.array([q1, q1 + d * math.tan(q2), q3, q3 + d * math.tan(q4), q5])
+        motors = np.empty(5)
+        motors_from_joints_into(_five(joints), self.unit_spacing_m, motors)
+        return motors
 
     def joint_jacobian(self, motors: np.ndarray) -> np.ndarray:
         """dq/dL at motor positions L (5x5, block diagonal)."""
@@ -68,9 +67,25 @@ class Transmission:
         return jac
 
 
+def _five(values: object) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != (5,):
+        raise ValueError(f"a transmission maps 5 values, got shape {array.shape}")
+    return array
+
+
+@njit(cache=True)
+def motors_from_joints_into(joints: np.ndarray, unit_spacing_m: float, motors: np.ndarray) -> None:
+    """Motor positions L for joint vector q (inverse of eq. 1-2), into ``motors``."""
+    d = unit_spacing_m
+    motors[0], motors[2], motors[4] = joints[0], joints[2], joints[4]
+    motors[1] = joints[0] + d * math.tan(joints[1])
+    motors[3] = joints[2] + d * math.tan(joints[3])
+
+
 @njit(cache=True)
 def joints_from_motors_into(motors: np.ndarray, unit_spacing_m: float, q: np.ndarray) -> None:
-    """:meth:`Transmission.joints_from_motors` compiled, into ``q``."""
+    """Joint vector q for motor positions L (eq. 1-2), into ``q``."""
     d = unit_spacing_m
     q[0], q[2], q[4] = motors[0], motors[2], motors[4]
     q[1] = math.atan((motors[1] - motors[0]) / d)
