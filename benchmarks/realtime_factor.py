@@ -2,14 +2,18 @@
 
 Runs the paper's pivot (30 deg at 12 deg/s, lambda 0.8, proposed method) through the closed loop
 of plant and safety core at the default fidelity and at the 10 kHz reference, and prints the
-real-time factor of each (``--json``: one JSON object), with where a loop's wall time goes: the
-safety core (``SafetySupervisor.step``), the plant (one command's servo sub-steps) and the rest
-(encoder readings, trace). A warm-up run first loads the compiled kernels (numba's on-disk
-cache; the first run after an install compiles them, which is reported as ``warmup_s``).
+real-time factor of each (``--json``: one JSON object), with where a loop's wall time goes,
+measured in the same runs so that the parts add up to the whole: the safety core
+(``SafetySupervisor.step``), the plant (one command's servo sub-steps, ``_Plant.run``) and the
+rest (encoder readings, faults, the operator, the trace). The best of a few runs is reported
+(the least disturbed by the rest of the machine). A warm-up run first loads the compiled
+kernels (numba's on-disk cache; the first run after an install compiles them, reported as
+``warmup_s``). Also: the plant alone, replaying the recorded commands.
 
     python benchmarks/realtime_factor.py [--seed 0] [--json]
 
-Bar (issue 4): default >= 300x real time on the 2-core development machine.
+Bar (issue 14): the default >= 150x real time on one core of the 2-core development machine;
+the aim beyond that is 1000x. Exits 1 when the bar is missed.
 """
 
 from __future__ import annotations
@@ -59,21 +63,24 @@ class _Timed:
         setattr(self.owner, self.name, self.original)
 
 
-REPEATS = 3
+REPEATS = 5
+BAR = 150.0
 
 
 def measure(substep_hz: float, seed: int) -> dict[str, float]:
     spec = SimulationSpec(plant=PlantParams(substep_hz=substep_hz), lambda_ratio=0.8, seed=seed)
-    walls = []
-    for _ in range(REPEATS):  # the best of a few: the least disturbed by the rest of the machine
-        start = time.perf_counter()
-        result = simulate(spec, PivotProfile())
-        walls.append(time.perf_counter() - start)
-    wall = min(walls)
-    loops = result.summary.loops
+    best: tuple[float, float, float, int] | None = None
+    for _ in range(REPEATS):
+        with _Timed(SafetySupervisor, "step") as core, _Timed(closed_loop._Plant, "run") as plant:
+            start = time.perf_counter()
+            result = simulate(spec, PivotProfile())
+            wall = time.perf_counter() - start
+        if best is None or wall < best[0]:
+            best = (wall, core.seconds, plant.seconds, result.summary.loops)
+    assert best is not None
+    wall, core_s, plant_s, loops = best
     simulated = loops * spec.supervisor.loop_period_s
-    # A second, instrumented run for the breakdown (the timers add a little overhead), which
-    # also records the commands the plant ran.
+    # A further run records the commands the plant ran, for the plant alone.
     commands: list[tuple[np.ndarray, np.ndarray, float, float]] = []
     original_run = closed_loop._Plant.run
 
@@ -84,21 +91,22 @@ def measure(substep_hz: float, seed: int) -> dict[str, float]:
 
     closed_loop._Plant.run = recording  # type: ignore[method-assign]
     try:
-        with _Timed(SafetySupervisor, "step") as core:
-            simulate(spec, PivotProfile())
+        simulate(spec, PivotProfile())
     finally:
         closed_loop._Plant.run = original_run  # type: ignore[method-assign]
-    plant_wall = _replay_plant(spec, commands)
+    plant_alone = _replay_plant(spec, commands)
+    per_loop = 1e6 / loops
     return {
         "substep_hz": substep_hz,
         "simulated_s": simulated,
         "wall_s": wall,
         "realtime_factor": simulated / wall,
         "loops": loops,
-        "safety_core_us_per_loop": core.seconds / loops * 1e6,
-        "plant_us_per_loop": plant_wall / loops * 1e6,
-        "plant_realtime_factor": simulated / plant_wall,
-        "total_us_per_loop": wall / loops * 1e6,
+        "total_us_per_loop": wall * per_loop,
+        "safety_core_us_per_loop": core_s * per_loop,
+        "plant_us_per_loop": plant_s * per_loop,
+        "rest_us_per_loop": (wall - core_s - plant_s) * per_loop,
+        "plant_alone_realtime_factor": simulated / plant_alone,
     }
 
 
@@ -140,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         "reference": measure(REFERENCE_SUBSTEP_HZ, args.seed),
     }
     spec_period_us = SupervisorParams().loop_period_s * 1e6
+    met = figures["default"]["realtime_factor"] >= BAR
+    figures["bar"] = {"default_realtime_factor_at_least": BAR, "met": met}
     if args.json:
         print(json.dumps(figures))
     else:
@@ -147,17 +157,17 @@ def main(argv: list[str] | None = None) -> int:
             f = figures[name]
             print(
                 f"{name:9s} {f['substep_hz']:>7.0f} Hz sub-steps: {f['simulated_s']:.1f} s "
-                f"simulated in {f['wall_s']:.2f} s wall = {f['realtime_factor']:.1f}x real time"
+                f"simulated in {f['wall_s']:.3f} s wall = {f['realtime_factor']:.1f}x real time"
             )
             print(
-                f"          per loop: safety core {f['safety_core_us_per_loop']:.0f} us, plant "
-                f"{f['plant_us_per_loop']:.0f} us, all {f['total_us_per_loop']:.0f} us "
-                f"(300x needs {spec_period_us / 300:.0f} us); the plant alone: "
-                f"{f['plant_realtime_factor']:.0f}x real time"
+                f"          per loop {f['total_us_per_loop']:.0f} us = safety core "
+                f"{f['safety_core_us_per_loop']:.0f} + plant {f['plant_us_per_loop']:.0f} + rest "
+                f"{f['rest_us_per_loop']:.0f} us ({BAR:.0f}x needs {spec_period_us / BAR:.0f} "
+                f"us); the plant alone: {f['plant_alone_realtime_factor']:.0f}x real time"
             )
         print(f"warm-up run (loads or compiles the kernels): {figures['warmup_s']:.1f} s")
-        print("bar: default >= 300x")
-    return 0
+        print(f"bar: default >= {BAR:.0f}x real time: {'met' if met else 'MISSED'}")
+    return 0 if met else 1
 
 
 if __name__ == "__main__":
