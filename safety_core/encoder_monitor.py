@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import EStopCause
@@ -79,6 +80,17 @@ class EncoderCheck:
         return self.positions_m is not None
 
 
+CAUSES = (
+    None,
+    EStopCause.ENCODER_MISSING,
+    EStopCause.ENCODER_NON_FINITE,
+    EStopCause.ENCODER_FROZEN,
+    EStopCause.ENCODER_IMPLAUSIBLE,
+)
+""":func:`classify_readings_kernel`'s verdicts, by code (0: the reading passes)."""
+PASSES, MISSING, NON_FINITE, FROZEN, IMPLAUSIBLE = range(len(CAUSES))
+
+
 class EncoderMonitor:
     """Checks each loop's readings against the previous accepted ones."""
 
@@ -89,19 +101,25 @@ class EncoderMonitor:
         "_lower",
         "_max_speeds",
         "_reach",
+        "_settings",
         "_upper",
         "params",
     )
 
     def __init__(self, model: RobotModel, params: EncoderMonitorParams | None = None) -> None:
         self.params = params or EncoderMonitorParams()
+        p = self.params
         motors = model.description.motors
-        self._max_speeds = [m.unloaded_speed_m_s * self.params.speed_margin for m in motors]
-        self._lower = [m.lower_m - self.params.stroke_margin_m for m in motors]
-        self._upper = [m.upper_m + self.params.stroke_margin_m for m in motors]
-        self._last_positions: list[float | None] = [None] * len(motors)
-        self._last_times: list[float | None] = [None] * len(motors)
-        self._reach: list[float] = [0.0] * len(motors)
+        self._max_speeds = np.array([m.unloaded_speed_m_s * p.speed_margin for m in motors])
+        self._lower = np.array([m.lower_m - p.stroke_margin_m for m in motors])
+        self._upper = np.array([m.upper_m + p.stroke_margin_m for m in motors])
+        self._settings = np.array(
+            [p.max_age_s, p.future_tolerance_s, p.slip_allowance_m + p.jump_allowance_m]
+        )
+        # NaN: no accepted sample yet (an accepted one is always finite).
+        self._last_positions = np.full(len(motors), np.nan)
+        self._last_times = np.full(len(motors), np.nan)
+        self._reach = np.zeros(len(motors))
         """How far each motor's commands allowed it to move since its last accepted sample."""
         self._last_check_s: float | None = None
 
@@ -117,10 +135,8 @@ class EncoderMonitor:
         if commanded_speeds_m_s is None:
             commanded = self._max_speeds
         else:
-            commanded = [
-                min(float(v) * self.params.speed_margin, cap)
-                for v, cap in zip(commanded_speeds_m_s, self._max_speeds, strict=True)
-            ]
+            speeds = np.asarray(commanded_speeds_m_s, dtype=float)
+            commanded = np.minimum(speeds * self.params.speed_margin, self._max_speeds)
         # Each motor may have moved as far as its commands allowed over the loop just ended;
         # the allowance sums over the loops since its last good sample.
         elapsed = 0.0
@@ -128,99 +144,146 @@ class EncoderMonitor:
             elapsed = max(0.0, now_s - self._last_check_s)
         if math.isfinite(now_s):
             self._last_check_s = now_s
-        self._reach = [r + v * elapsed for r, v in zip(self._reach, commanded, strict=True)]
-        if (
-            not isinstance(readings, Sequence)
-            or isinstance(readings, str | bytes)
-            or (len(readings) != count)
-        ):
+        self._reach += commanded * elapsed
+        values = self._arrays(readings)
+        if values is None:
             return EncoderCheck(None, frozenset({EStopCause.ENCODER_MISSING}), tuple(range(count)))
-        causes: set[EStopCause] = set()
-        faulty: list[int] = []
-        accepted: list[tuple[float, float]] = []
-        for index, reading in enumerate(readings):
-            verdict = self._check_one(index, reading, now_s, self._reach[index])
-            if isinstance(verdict, EStopCause):
-                causes.add(verdict)
-                faulty.append(index)
-            else:
-                accepted.append(verdict)
-        if faulty:
-            # Only readings that pass become the reference for the next jump check.
-            for index, reading in enumerate(readings):
-                if index not in faulty:
-                    self._accept(index, *self._values(reading))  # type: ignore[misc]
-            return EncoderCheck(None, frozenset(causes), tuple(faulty))
-        for index, (position, stamp) in enumerate(accepted):
-            self._accept(index, position, stamp)
-        return EncoderCheck(np.array([position for position, _ in accepted]), frozenset(), ())
-
-    def _accept(self, index: int, position: float, stamp: float) -> None:
-        self._last_positions[index] = position
-        self._last_times[index] = stamp
-        self._reach[index] = 0.0
+        positions, stamps, present = values
+        codes = self._classify(positions, stamps, present, now_s, self._reach, baseline=True)
+        passed = codes == PASSES
+        # Only readings that pass become the reference for the next jump check.
+        self._last_positions[passed] = positions[passed]
+        self._last_times[passed] = stamps[passed]
+        self._reach[passed] = 0.0
+        if not passed.all():
+            causes = frozenset(CAUSES[code] for code in codes[~passed])
+            return EncoderCheck(None, causes, tuple(int(i) for i in np.flatnonzero(~passed)))
+        return EncoderCheck(positions, frozenset(), ())
 
     def readable(self, readings: object, now_s: float) -> bool:
         """Every reading present, finite, fresh and within its stroke: what a baseline needs."""
-        if (
-            not isinstance(readings, Sequence)
-            or isinstance(readings, str | bytes)
-            or len(readings) != len(self._max_speeds)
-        ):
+        values = self._arrays(readings)
+        if values is None:
             return False
-        return all(
-            not isinstance(self._check_one(i, r, now_s, math.inf, baseline=False), EStopCause)
-            for i, r in enumerate(readings)
-        )
+        reach = np.full(len(self._max_speeds), math.inf)
+        return bool((self._classify(*values, now_s, reach, baseline=False) == PASSES).all())
 
     def rebaseline(self, readings: Sequence[EncoderReading], now_s: float) -> np.ndarray:
         """Take the current readings as every channel's baseline (they must be
         :meth:`readable`): the operator's explicit act, in idle with the motors unpowered.
         Returns the new baseline positions."""
-        positions = []
-        for index, reading in enumerate(readings):
-            values = self._values(reading)
-            assert values is not None
-            self._accept(index, *values)
-            positions.append(values[0])
-        return np.array(positions)
+        values = self._arrays(readings)
+        assert values is not None and values[2].all()
+        positions, stamps, _ = values
+        self._last_positions[:] = positions
+        self._last_times[:] = stamps
+        self._reach[:] = 0.0
+        return positions.copy()
 
-    @staticmethod
-    def _values(reading: object) -> tuple[float, float] | None:
-        """(position, stamp) as floats if ``reading`` is an :class:`EncoderReading` of real
-        numbers, else None."""
-        if not isinstance(reading, EncoderReading):
-            return None
-        position, stamp = reading.position_m, reading.timestamp_s
-        if not all(
-            isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (position, stamp)
+    def _classify(
+        self,
+        positions: np.ndarray,
+        stamps: np.ndarray,
+        present: np.ndarray,
+        now_s: float,
+        reach: np.ndarray,
+        *,
+        baseline: bool,
+    ) -> np.ndarray:
+        codes = np.empty(len(positions), dtype=np.int64)
+        classify_readings_kernel(
+            positions,
+            stamps,
+            present,
+            float(now_s),
+            reach,
+            self._last_positions,
+            self._last_times,
+            baseline,
+            self._lower,
+            self._upper,
+            self._settings,
+            codes,
+        )
+        return codes
+
+    def _arrays(self, readings: object) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The readings' positions, stamps and whether each is a reading of real numbers; None
+        when ``readings`` is not one entry per motor."""
+        count = len(self._max_speeds)
+        if (
+            not isinstance(readings, Sequence)
+            or isinstance(readings, str | bytes)
+            or len(readings) != count
         ):
             return None
-        try:
-            return float(position), float(stamp)
-        except (OverflowError, ValueError):
-            return math.inf, math.inf
+        positions, stamps = np.zeros(count), np.zeros(count)
+        present = np.zeros(count, dtype=np.bool_)
+        for index, reading in enumerate(readings):
+            values = _values(reading)
+            if values is not None:
+                positions[index], stamps[index] = values
+                present[index] = True
+        return positions, stamps, present
 
-    def _check_one(
-        self, index: int, reading: object, now_s: float, reach_m: float, baseline: bool = True
-    ) -> EStopCause | tuple[float, float]:
-        values = self._values(reading)
-        if values is None:
-            return EStopCause.ENCODER_MISSING
-        position, stamp = values
-        if not (math.isfinite(position) and math.isfinite(stamp)):
-            return EStopCause.ENCODER_NON_FINITE
-        if not math.isfinite(now_s) or now_s - stamp > self.params.max_age_s:
-            return EStopCause.ENCODER_FROZEN
-        if stamp > now_s + self.params.future_tolerance_s:
-            return EStopCause.ENCODER_IMPLAUSIBLE  # a sample from the future
-        if not self._lower[index] <= position <= self._upper[index]:
-            return EStopCause.ENCODER_IMPLAUSIBLE
-        last_position, last_time = self._last_positions[index], self._last_times[index]
-        if baseline and last_position is not None and last_time is not None:
-            if stamp < last_time:
-                return EStopCause.ENCODER_IMPLAUSIBLE
-            reach = reach_m + self.params.slip_allowance_m + self.params.jump_allowance_m
-            if abs(position - last_position) > reach:
-                return EStopCause.ENCODER_IMPLAUSIBLE
-        return position, stamp
+
+def _values(reading: object) -> tuple[float, float] | None:
+    """(position, stamp) as floats if ``reading`` is an :class:`EncoderReading` of real
+    numbers, else None."""
+    if type(reading) is EncoderReading:
+        position, stamp = reading.position_m, reading.timestamp_s
+        if type(position) is float and type(stamp) is float:  # the common case, without ABCs
+            return position, stamp
+    if not isinstance(reading, EncoderReading):
+        return None
+    position, stamp = reading.position_m, reading.timestamp_s
+    if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in (position, stamp)):
+        return None
+    try:
+        return float(position), float(stamp)
+    except (OverflowError, ValueError):
+        return math.inf, math.inf
+
+
+@njit(cache=True)
+def classify_readings_kernel(
+    positions: np.ndarray,
+    stamps: np.ndarray,
+    present: np.ndarray,
+    now_s: float,
+    reach_m: np.ndarray,
+    last_positions: np.ndarray,
+    last_times: np.ndarray,
+    baseline: bool,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    settings: np.ndarray,
+    codes: np.ndarray,
+) -> None:
+    """Each reading's verdict (:data:`CAUSES`) into ``codes``: missing, non-finite, frozen,
+    implausible (from the future, outside its stroke, or, against its baseline when
+    ``baseline``, older than it or further from it than ``reach_m`` plus the slip and jump
+    allowances). ``settings``: max age, future tolerance, slip + jump allowance."""
+    max_age, future, allowance = settings[0], settings[1], settings[2]
+    for i in range(positions.shape[0]):
+        position, stamp = positions[i], stamps[i]
+        if not present[i]:
+            codes[i] = MISSING
+        elif not (math.isfinite(position) and math.isfinite(stamp)):
+            codes[i] = NON_FINITE
+        elif not math.isfinite(now_s) or now_s - stamp > max_age:
+            codes[i] = FROZEN
+        elif stamp > now_s + future:
+            codes[i] = IMPLAUSIBLE  # a sample from the future
+        elif not lower[i] <= position <= upper[i]:  # noqa: SIM114 (a reason of its own)
+            codes[i] = IMPLAUSIBLE
+        elif (
+            baseline
+            and not math.isnan(last_positions[i])
+            and (
+                stamp < last_times[i] or abs(position - last_positions[i]) > reach_m[i] + allowance
+            )
+        ):
+            codes[i] = IMPLAUSIBLE
+        else:
+            codes[i] = PASSES

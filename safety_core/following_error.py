@@ -37,6 +37,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.validation import (
     ConfigError,
@@ -111,23 +112,35 @@ class FollowingCheck:
 class FollowingErrorMonitor:
     """Per-motor following errors and their accumulated effect on the guarded point."""
 
-    __slots__ = ("_accumulated", "_previous", "_streaks", "params")
+    __slots__ = ("_accumulated", "_anchored", "_previous", "_settings", "_streaks", "params")
 
     def __init__(self, params: FollowingErrorParams | None = None) -> None:
         self.params = params or FollowingErrorParams()
-        self._previous: np.ndarray | None = None
-        self._streaks = np.zeros(MOTORS, dtype=int)
+        p = self.params
+        self._settings = np.array(
+            [
+                p.follow_fraction,
+                p.floor_m,
+                float(p.streak_loops),
+                p.lag_fraction,
+                p.leak_m,
+                1.0 if p.guard_point else 0.0,
+            ]
+        )
+        self._previous = np.zeros(MOTORS)
+        self._anchored = False
+        self._streaks = np.zeros(MOTORS, dtype=np.int64)
         self._accumulated = np.zeros(3)
 
     def reset(self) -> None:
         """Forget everything: the next update only anchors (a gap in the readings, a reset)."""
-        self._previous = None
+        self._anchored = False
         self._streaks[:] = 0
         self._accumulated[:] = 0.0
 
     def skip(self) -> None:
         """This loop had no valid readings: the next displacement spans a gap, so re-anchor."""
-        self._previous = None
+        self._anchored = False
 
     @property
     def accumulated_m(self) -> float:
@@ -142,46 +155,83 @@ class FollowingErrorMonitor:
     ) -> FollowingCheck:
         """One loop: ``measured_m`` now, the displacement the last command asked for, the
         guarded point's lateral motion per metre of each motor (3 x 5) and the budget."""
-        params = self.params
-        previous, self._previous = self._previous, np.array(measured_m, dtype=float)
-        if previous is None:
+        measured = np.asarray(measured_m, dtype=float)
+        if not self._anchored:
+            self._previous[:] = measured
+            self._anchored = True
             return FollowingCheck(np.zeros(MOTORS), (), self.accumulated_m, False)
-        commanded = np.asarray(expected_displacement_m, dtype=float)
-        error = (self._previous - previous) - commanded
-        allowance = params.follow_fraction * np.abs(commanded) + params.floor_m
-        astray = np.abs(error) > allowance
-        self._streaks = np.where(astray, self._streaks + 1, 0)
-        point_error = sensitivity @ error
-        path = sensitivity @ commanded
-        path_norm = math.hypot(*path)
-        if path_norm > MIN_PATH_M:
-            along = float(point_error @ path) / path_norm
-            if along < 0.0:
-                # Falling behind along the commanded path is slow, not astray, as far as healthy
-                # motors lag; a motor that fails to deliver (the correction, say) is not excused.
-                excused = max(along, -params.lag_fraction * path_norm)
-                point_error = point_error - (excused / path_norm) * path
-        total = self._accumulated + point_error
-        size = math.hypot(*total)
-        keep = max(0.0, size - params.leak_m)
-        self._accumulated = total * (keep / size) if size > 0.0 else total
-        accumulated = keep
-        tripped = bool(np.any(self._streaks >= params.streak_loops)) or (
-            params.guard_point and accumulated + math.hypot(*point_error) >= budget_m
+        error, astray = np.empty(MOTORS), np.zeros(MOTORS, dtype=np.bool_)
+        accumulated, tripped = following_update_kernel(
+            self._previous,
+            self._streaks,
+            self._accumulated,
+            measured,
+            np.asarray(expected_displacement_m, dtype=float),
+            np.asarray(sensitivity, dtype=float),
+            float(budget_m),
+            self._settings,
+            error,
+            astray,
         )
         not_following = tuple(int(i) for i in np.flatnonzero(astray))
-        if tripped:
-            # The e-stop latches the cause; the monitor starts over, so that in the hold that
-            # follows only new errors count.
-            self._streaks[:] = 0
-            self._accumulated[:] = 0.0
         return FollowingCheck(error, not_following, accumulated, tripped)
 
 
+@njit(cache=True)
+def following_update_kernel(
+    previous: np.ndarray,
+    streaks: np.ndarray,
+    accumulated: np.ndarray,
+    measured: np.ndarray,
+    commanded: np.ndarray,
+    sensitivity: np.ndarray,
+    budget_m: float,
+    settings: np.ndarray,
+    error: np.ndarray,
+    astray: np.ndarray,
+) -> tuple[float, bool]:
+    """One loop of both rules, in place (``previous`` becomes ``measured``; ``streaks`` and
+    ``accumulated`` advance). ``settings``: follow fraction, floor, streak loops, lag
+    fraction, leak, guard point (0/1). Fills ``error`` and ``astray``; returns the accumulated
+    error at the guarded point and whether the monitor trips."""
+    follow, floor, streak_loops = settings[0], settings[1], settings[2]
+    lag, leak, guard = settings[3], settings[4], settings[5] != 0.0
+    long_streak = False
+    for i in range(measured.shape[0]):
+        error[i] = (measured[i] - previous[i]) - commanded[i]
+        previous[i] = measured[i]
+        astray[i] = abs(error[i]) > follow * abs(commanded[i]) + floor
+        streaks[i] = streaks[i] + 1 if astray[i] else 0
+        long_streak = long_streak or streaks[i] >= streak_loops
+    point_error = sensitivity @ error
+    path = sensitivity @ commanded
+    path_norm = math.sqrt(float(path @ path))
+    if path_norm > MIN_PATH_M:
+        along = float(point_error @ path) / path_norm
+        if along < 0.0:
+            # Falling behind along the commanded path is slow, not astray, as far as healthy
+            # motors lag; a motor that fails to deliver (the correction, say) is not excused.
+            excused = max(along, -lag * path_norm)
+            point_error = point_error - (excused / path_norm) * path
+    total = accumulated + point_error
+    size = math.sqrt(float(total @ total))
+    keep = max(0.0, size - leak)
+    accumulated[:] = total * (keep / size) if size > 0.0 else total
+    point_size = math.sqrt(float(point_error @ point_error))
+    tripped = long_streak or (guard and keep + point_size >= budget_m)
+    if tripped:
+        # The e-stop latches the cause; the monitor starts over, so that in the hold that
+        # follows only new errors count.
+        streaks[:] = 0
+        accumulated[:] = 0.0
+    return keep, tripped
+
+
+@njit(cache=True)
 def lateral_sensitivity(
     point_jacobian: np.ndarray, joint_jacobian: np.ndarray, needle_axis: np.ndarray
 ) -> np.ndarray:
     """The guarded point's motion across the needle per metre of each motor (3 x 5), from its
     joint-space Jacobian (3 x 5), the transmission's dq/dL and the needle's unit axis."""
     across = np.eye(3) - np.outer(needle_axis, needle_axis)
-    return across @ point_jacobian @ joint_jacobian
+    return (across @ point_jacobian) @ joint_jacobian

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
+from numba import njit
 
 from safety_core.validation import require_positive
 
@@ -150,34 +151,58 @@ def shape_master_input(
     prev = _as_floats(previous)
     if prev is None or not all(math.isfinite(v) for v in prev):
         prev = _ZERO
+    speeds = np.empty(AXIS_COUNT)
+    dominant, clamped, limited = shape_kernel(
+        np.array(m),
+        np.array(prev),
+        limits.vmax_translation_m_s,
+        limits.vmax_rotation_rad_s,
+        limits.amax_translation_m_s2 * loop_period_s,
+        limits.amax_rotation_rad_s2 * loop_period_s,
+        vmax_scale,
+        speeds,
+    )
+    reason = ShapingReason.MOVING if speeds.any() else ShapingReason.IDLE
+    return ShapedInput(speeds, None if dominant < 0 else dominant, reason, clamped, limited)
 
-    dominant: int | None = None
-    best = 0.0
+
+@njit(cache=True)
+def shape_kernel(
+    master: np.ndarray,
+    previous: np.ndarray,
+    vmax_translation: float,
+    vmax_rotation: float,
+    step_translation: float,
+    step_rotation: float,
+    vmax_scale: float,
+    speeds: np.ndarray,
+) -> tuple[int, bool, bool]:
+    """Steps 1-4 on validated input, into ``speeds``: returns the dominant axis (-1: none),
+    whether a Vmax clamp and whether the Amax limit acted. ``step_*``: Amax times the loop
+    period, the largest change of a speed in one loop."""
+    dominant, best = -1, 0.0
     for axis in range(AXIS_COUNT):
-        deflection = abs(m[axis]) / limits.vmax(axis)
+        full_scale = vmax_translation if axis < 3 else vmax_rotation
+        deflection = abs(master[axis]) / full_scale
         if deflection > best:
             dominant, best = axis, deflection
-
-    speeds = [0.0] * AXIS_COUNT
     clamped = limited = False
     for axis in range(AXIS_COUNT):
-        vmax = limits.vmax(axis) * vmax_scale
+        vmax = (vmax_translation if axis < 3 else vmax_rotation) * vmax_scale
         wanted = 0.0
         if axis == dominant:
-            wanted = min(max(m[axis], -vmax), vmax)
-            clamped = clamped or wanted != m[axis]
-        step = limits.amax(axis) * loop_period_s
-        change = wanted - prev[axis]
+            wanted = min(max(master[axis], -vmax), vmax)
+            clamped = clamped or wanted != master[axis]
+        step = step_translation if axis < 3 else step_rotation
+        change = wanted - previous[axis]
         if change > step:
             change, limited = step, True
         elif change < -step:
             change, limited = -step, True
-        speed = prev[axis] + change
+        speed = previous[axis] + change
         if speed > vmax:
             speed, clamped = vmax, True
         elif speed < -vmax:
             speed, clamped = -vmax, True
         speeds[axis] = speed
-
-    reason = ShapingReason.MOVING if any(speeds) else ShapingReason.IDLE
-    return ShapedInput(np.array(speeds), dominant, reason, clamped, limited)
+    return dominant, clamped, limited

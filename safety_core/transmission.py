@@ -46,15 +46,7 @@ class Transmission:
 
     def joint_jacobian(self, motors: np.ndarray) -> np.ndarray:
         """dq/dL at motor positions L (5x5, block diagonal)."""
-        l1, l2, l3, l4, _ = (float(v) for v in motors)
-        d = self.unit_spacing_m
-        jac = np.eye(5)
-        for row, first, second in ((1, l1, l2), (3, l3, l4)):
-            ratio = (second - first) / d
-            slope = 1.0 / (d * (1.0 + ratio * ratio))
-            jac[row, row - 1] = -slope
-            jac[row, row] = slope
-        return jac
+        return joint_jacobian_of(_five(motors), self.unit_spacing_m)
 
     def motor_jacobian(self, joints: np.ndarray) -> np.ndarray:
         """dL/dq at joint vector q (5x5, block diagonal; the inverse of :meth:`joint_jacobian`)."""
@@ -72,6 +64,19 @@ def _five(values: object) -> np.ndarray:
     if array.shape != (5,):
         raise ValueError(f"a transmission maps 5 values, got shape {array.shape}")
     return array
+
+
+@njit(cache=True)
+def joint_jacobian_of(motors: np.ndarray, unit_spacing_m: float) -> np.ndarray:
+    """dq/dL at motor positions L (5x5, block diagonal)."""
+    d = unit_spacing_m
+    jac = np.eye(5)
+    for row in (1, 3):
+        ratio = (motors[row] - motors[row - 1]) / d
+        slope = 1.0 / (d * (1.0 + ratio * ratio))
+        jac[row, row - 1] = -slope
+        jac[row, row] = slope
+    return jac
 
 
 @njit(cache=True)
