@@ -199,6 +199,9 @@ class _Plant:
         tip, base = self.workspace.needle_points(model.home_q)
         self.trocar_rest = base - trocar_lambda * (base - tip)
         self.cannula_axis = (base - tip) / np.linalg.norm(base - tip)
+        # What the kernel takes of the trocar and the eye, rebuilt only when a fault moves them.
+        self._trocar_pose = np.array([self.trocar_rest, self.cannula_axis])
+        self._eye_table = self.eye.table
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
@@ -217,10 +220,12 @@ class _Plant:
     def move_trocar(self, offset_m: np.ndarray) -> None:
         """Put the trocar off its registered place (a registration-offset fault)."""
         self.trocar_rest = self.trocar_rest + np.asarray(offset_m, dtype=float)
+        self._trocar_pose = np.array([self.trocar_rest, self.cannula_axis])
 
     def jerk_eye(self, time_s: float, displacement_m: np.ndarray) -> None:
         """A sudden step of the eye from ``time_s`` on (an eye-jerk fault)."""
         self.eye = self.eye.with_jerk(time_s, displacement_m)
+        self._eye_table = self.eye.table
 
     def readings(self) -> list[EncoderReading]:
         values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
@@ -245,7 +250,7 @@ class _Plant:
         targets = np.asarray(targets, dtype=float)
         speeds = np.asarray(speeds, dtype=float)
         forced = _NO_FORCE
-        trocar_constants, eye_table = self._trocar_constants, self.eye.table
+        trocar_constants, eye_table = self._trocar_constants, self._eye_table
         segments = [(targets, speeds, period_s)]
         if overrides is not None:
             factors = factors * overrides.speed_factor
@@ -289,7 +294,7 @@ class _Plant:
                 self.bank.table,
                 self._motor_constants,
                 trocar_constants,
-                np.array([self.trocar_rest, self.cannula_axis]),
+                self._trocar_pose,
                 eye_table,
                 self.eye.jerk,
                 self._eye_rotation_constants,

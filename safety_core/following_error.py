@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from safety_core.transmission import joint_jacobian_of
 from safety_core.validation import (
     ConfigError,
     require_in_range,
@@ -235,3 +236,24 @@ def lateral_sensitivity(
     joint-space Jacobian (3 x 5), the transmission's dq/dL and the needle's unit axis."""
     across = np.eye(3) - np.outer(needle_axis, needle_axis)
     return (across @ point_jacobian) @ joint_jacobian
+
+
+@njit(cache=True)
+def guarded_point_sensitivity(
+    jacobian: np.ndarray,
+    tip: np.ndarray,
+    base: np.ndarray,
+    motors: np.ndarray,
+    unit_spacing_m: float,
+    tip_weight: float,
+) -> np.ndarray:
+    """:func:`lateral_sensitivity` of the point ``tip_weight`` of the way from the base to the
+    tip (1: the tip; lambda: the RCM point), from the stacked needle Jacobian [J_tip; J_base]
+    (6 x 5) at the measured pose and motors."""
+    axis = base - tip
+    axis = axis / math.sqrt(float(axis @ axis))
+    if tip_weight == 1.0:
+        point = jacobian[:3].copy()
+    else:
+        point = tip_weight * jacobian[:3] + (1.0 - tip_weight) * jacobian[3:]
+    return lateral_sensitivity(point, joint_jacobian_of(motors, unit_spacing_m), axis)

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from safety_core.cause_clearing import ClearingFacts, explain_waiting, waiting_causes
+from safety_core.chain_kinematics import needle_points_and_jacobian
 from safety_core.command_table import Guard
 from safety_core.controller_methods import METHODS
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
@@ -46,7 +47,7 @@ from safety_core.encoder_monitor import EncoderMonitor, EncoderMonitorParams, En
 from safety_core.following_error import (
     FollowingErrorMonitor,
     FollowingErrorParams,
-    lateral_sensitivity,
+    guarded_point_sensitivity,
 )
 from safety_core.free_motion import FreeMotionController
 from safety_core.input_shaping import (
@@ -259,7 +260,7 @@ class SafetySupervisor:
         self.machine = SafetyStateMachine()
         self._rcm = RcmController(model, p.controller)
         self._free = FreeMotionController(model, p.controller)
-        self._workspace = model.create_workspace()
+        self._chain = model.chain
         self._encoders = EncoderMonitor(model, p.encoders)
         self._consistency = MotionConsistencyMonitor(p.motion)
         self._following = FollowingErrorMonitor(p.following)
@@ -373,7 +374,7 @@ class SafetySupervisor:
         good.encoders = _GoodLoops.count(good.encoders, encoders.valid)
         if seen.motors is not None:
             seen.q = self.model.transmission.joints_from_motors(seen.motors)
-            seen.tip, seen.base, seen.jacobian = self._workspace.needle_points_and_jacobian(seen.q)
+            seen.tip, seen.base, seen.jacobian = needle_points_and_jacobian(seen.q, self._chain)
             elapsed = loop_time if loop_time is not None and loop_time > 0.0 else p.loop_period_s
             reach = self._speeds * elapsed
             expected = np.clip(self._targets - self._command_origin, -reach, reach)
@@ -419,18 +420,21 @@ class SafetySupervisor:
         p = self.params
         assert seen.jacobian is not None and seen.motors is not None
         assert seen.tip is not None and seen.base is not None
-        joint_jacobian = self.model.transmission.joint_jacobian(seen.motors)
-        axis = (seen.base - seen.tip) / np.linalg.norm(seen.base - seen.tip)
-        tip_jacobian, base_jacobian = seen.jacobian[:3], seen.jacobian[3:]
         budget = p.following.budget_fraction * p.deviation.tolerance_m
+        tip_weight = 1.0
         if self.machine.mode is Mode.INSERTION:
-            point, budget = tip_jacobian, p.following.insertion_budget_m
+            budget = p.following.insertion_budget_m
         elif self._x_rcm is not None:
-            lam = self._lambda
-            point = lam * tip_jacobian + (1.0 - lam) * base_jacobian
-        else:
-            point = tip_jacobian
-        return lateral_sensitivity(point, joint_jacobian, axis), budget
+            tip_weight = self._lambda
+        sensitivity = guarded_point_sensitivity(
+            seen.jacobian,
+            seen.tip,
+            seen.base,
+            seen.motors,
+            self.model.transmission.unit_spacing_m,
+            tip_weight,
+        )
+        return sensitivity, budget
 
     def _clock_period(self, now: float) -> float | None:
         """The period the loop's own clock measured since the previous loop (None: none yet)."""
