@@ -229,7 +229,8 @@ class _Plant:
 
     def readings(self) -> list[EncoderReading]:
         values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
-        return [EncoderReading(float(v), self.sample_time) for v in values]
+        stamp = float(self.sample_time)
+        return [EncoderReading(v, stamp) for v in values.tolist()]
 
     def run(
         self,

@@ -149,15 +149,13 @@ class EncoderMonitor:
         if values is None:
             return EncoderCheck(None, frozenset({EStopCause.ENCODER_MISSING}), tuple(range(count)))
         positions, stamps, present = values
-        codes = self._classify(positions, stamps, present, now_s, self._reach, baseline=True)
-        passed = codes == PASSES
-        # Only readings that pass become the reference for the next jump check.
-        self._last_positions[passed] = positions[passed]
-        self._last_times[passed] = stamps[passed]
-        self._reach[passed] = 0.0
-        if not passed.all():
-            causes = frozenset(CAUSES[code] for code in codes[~passed])
-            return EncoderCheck(None, causes, tuple(int(i) for i in np.flatnonzero(~passed)))
+        # Only readings that pass become the reference for the next jump check (accepted).
+        codes, failed = self._classify(
+            positions, stamps, present, now_s, self._reach, baseline=True, accept=True
+        )
+        if failed:
+            causes = frozenset(CAUSES[code] for code in codes if code != PASSES)
+            return EncoderCheck(None, causes, tuple(i for i, c in enumerate(codes) if c != PASSES))
         return EncoderCheck(positions, frozenset(), ())
 
     def readable(self, readings: object, now_s: float) -> bool:
@@ -166,7 +164,7 @@ class EncoderMonitor:
         if values is None:
             return False
         reach = np.full(len(self._max_speeds), math.inf)
-        return bool((self._classify(*values, now_s, reach, baseline=False) == PASSES).all())
+        return self._classify(*values, now_s, reach, baseline=False, accept=False)[1] == 0
 
     def rebaseline(self, readings: Sequence[EncoderReading], now_s: float) -> np.ndarray:
         """Take the current readings as every channel's baseline (they must be
@@ -189,9 +187,10 @@ class EncoderMonitor:
         reach: np.ndarray,
         *,
         baseline: bool,
-    ) -> np.ndarray:
+        accept: bool,
+    ) -> tuple[np.ndarray, int]:
         codes = np.empty(len(positions), dtype=np.int64)
-        classify_readings_kernel(
+        failed = classify_readings_kernel(
             positions,
             stamps,
             present,
@@ -200,22 +199,22 @@ class EncoderMonitor:
             self._last_positions,
             self._last_times,
             baseline,
+            accept,
             self._lower,
             self._upper,
             self._settings,
             codes,
         )
-        return codes
+        return codes, failed
 
     def _arrays(self, readings: object) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The readings' positions, stamps and whether each is a reading of real numbers; None
         when ``readings`` is not one entry per motor."""
         count = len(self._max_speeds)
-        if (
-            not isinstance(readings, Sequence)
-            or isinstance(readings, str | bytes)
-            or len(readings) != count
-        ):
+        common = type(readings) is list or type(readings) is tuple  # without the ABC check
+        if not common and (not isinstance(readings, Sequence) or isinstance(readings, str | bytes)):
+            return None
+        if len(readings) != count:  # type: ignore[arg-type]
             return None
         positions, stamps = np.zeros(count), np.zeros(count)
         present = np.zeros(count, dtype=np.bool_)
@@ -255,16 +254,20 @@ def classify_readings_kernel(
     last_positions: np.ndarray,
     last_times: np.ndarray,
     baseline: bool,
+    accept: bool,
     lower: np.ndarray,
     upper: np.ndarray,
     settings: np.ndarray,
     codes: np.ndarray,
-) -> None:
+) -> int:
     """Each reading's verdict (:data:`CAUSES`) into ``codes``: missing, non-finite, frozen,
     implausible (from the future, outside its stroke, or, against its baseline when
     ``baseline``, older than it or further from it than ``reach_m`` plus the slip and jump
-    allowances). ``settings``: max age, future tolerance, slip + jump allowance."""
+    allowances). With ``accept``, each reading that passes becomes its motor's baseline (its
+    reach starts over). ``settings``: max age, future tolerance, slip + jump allowance.
+    Returns how many readings failed."""
     max_age, future, allowance = settings[0], settings[1], settings[2]
+    failed = 0
     for i in range(positions.shape[0]):
         position, stamp = positions[i], stamps[i]
         if not present[i]:
@@ -287,3 +290,8 @@ def classify_readings_kernel(
             codes[i] = IMPLAUSIBLE
         else:
             codes[i] = PASSES
+        if codes[i] != PASSES:
+            failed += 1
+        elif accept:
+            last_positions[i], last_times[i], reach_m[i] = position, stamps[i], 0.0
+    return failed
