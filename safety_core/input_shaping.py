@@ -27,6 +27,7 @@ from enum import StrEnum
 import numpy as np
 from numba import njit
 
+from safety_core.array_checks import all_finite
 from safety_core.validation import require_positive
 
 AXIS_COUNT = 5
@@ -111,6 +112,9 @@ def _to_float(value: float) -> float:
 
 def _as_floats(values: Sequence[float] | np.ndarray) -> tuple[float, ...] | None:
     """Five real numbers as floats (numpy scalars welcome); None for anything else."""
+    common = type(values) is tuple and len(values) == AXIS_COUNT
+    if common and all(type(v) is float for v in values):  # without the ABC checks
+        return values  # type: ignore[return-value]
     if type(values) is np.ndarray:
         if values.shape != (AXIS_COUNT,) or values.dtype.kind not in "fiu":
             return None
@@ -146,15 +150,20 @@ def shape_master_input(
     m = _as_floats(master)
     if m is None:
         return _stopped(ShapingReason.MALFORMED_INPUT)
-    if not all(math.isfinite(v) for v in m):
+    master_array = np.array(m)
+    if not all_finite(master_array):
         return _stopped(ShapingReason.NON_FINITE_INPUT)
-    prev = _as_floats(previous)
-    if prev is None or not all(math.isfinite(v) for v in prev):
-        prev = _ZERO
+    if type(previous) is np.ndarray and previous.dtype == np.float64 and previous.shape == (5,):
+        previous_array = previous  # the supervisor's own last shaped speeds
+    else:
+        prev = _as_floats(previous)
+        previous_array = np.array(_ZERO if prev is None else prev, dtype=float)
+    if not all_finite(previous_array):
+        previous_array = np.zeros(AXIS_COUNT)
     speeds = np.empty(AXIS_COUNT)
     dominant, clamped, limited = shape_kernel(
-        np.array(m),
-        np.array(prev),
+        master_array,
+        previous_array,
         limits.vmax_translation_m_s,
         limits.vmax_rotation_rad_s,
         limits.amax_translation_m_s2 * loop_period_s,

@@ -63,6 +63,14 @@ class NeedleMotion:
     def is_valid(self) -> bool:
         """Three real, finite numbers each, at most a metre and a quarter turn: anything else
         is a corrupted request, not a motion."""
+        values6 = (*self.tip_translation_m, *self.pivot_rotation_rad)
+        if len(values6) == 6 and all(type(v) is float for v in values6):  # the common case
+            return (
+                len(self.tip_translation_m) == 3
+                and all(math.isfinite(v) for v in values6)
+                and math.hypot(*values6[:3]) <= MAX_TRANSLATION_M
+                and math.hypot(*values6[3:]) <= MAX_ROTATION_RAD
+            )
         try:
             values = [float(v) for v in (*self.tip_translation_m, *self.pivot_rotation_rad)]
         except (TypeError, ValueError):

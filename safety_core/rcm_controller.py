@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from safety_core.algorithm1 import OUTCOMES, SETTINGS, rcm_step_kernel
+from safety_core.array_checks import all_finite
 from safety_core.kinematics import RobotModel
 from safety_core.needle_ik import max_motor_speeds
 from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult, hold_result
@@ -139,6 +140,8 @@ class RcmControllerParams:
 
 def _real(value: object) -> float | None:
     """``value`` as a float if it is a real number (numpy scalars included, bool excluded)."""
+    if type(value) is float:  # the common case, without the ABC check
+        return value  # type: ignore[return-value]
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return None
     return float(value)
@@ -150,7 +153,7 @@ def _vector(value: object, length: int) -> np.ndarray | None:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         return None
-    if array.shape != (length,) or not np.isfinite(array).all():
+    if array.shape != (length,) or not all_finite(array):
         return None
     return array
 
@@ -229,30 +232,32 @@ class RcmController:
             figures,
         )
         outcome = OUTCOMES[code]
-        lam_after, fraction, iterations, halvings, error, e_end, e_mid, e_now, saturated = figures
+        lam_after, fraction, iterations, halvings, error, e_end, e_mid, e_now, saturated = (
+            figures.tolist()
+        )
         if not outcome.moved:
             return hold_result(
                 self.model,
                 q_vec,
                 lam,
                 outcome,
-                float(e_now),
+                e_now,
                 iterations=int(iterations),
                 halvings=int(halvings),
-                target_error=float(error),
-                e_mid=float(e_mid),
+                target_error=error,
+                e_mid=e_mid,
             )
         return StepResult(
             outcome=outcome,
             joint_targets=joints,
             motor_targets_m=motors,
             motor_speeds_m_s=speeds,
-            lambda_ratio=float(lam_after),
-            applied_fraction=float(fraction),
+            lambda_ratio=lam_after,
+            applied_fraction=fraction,
             newton_iterations=int(iterations),
             halvings=int(halvings),
-            target_error_m=float(error),
-            rcm_error_end_m=float(e_end),
-            rcm_error_mid_m=float(e_mid),
-            motor_speed_saturated=bool(saturated),
+            target_error_m=error,
+            rcm_error_end_m=e_end,
+            rcm_error_mid_m=e_mid,
+            motor_speed_saturated=saturated != 0.0,
         )
