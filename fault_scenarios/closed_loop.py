@@ -202,6 +202,7 @@ class _Plant:
         # What the kernel takes of the trocar and the eye, rebuilt only when a fault moves them.
         self._trocar_pose = np.array([self.trocar_rest, self.cannula_axis])
         self._eye_table = self.eye.table
+        self._bank_table = self.bank.table
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
         self.previous_along: float | None = None
@@ -292,7 +293,7 @@ class _Plant:
                 self.model.chain.joints,
                 self.model.chain.needle_m,
                 self.model.transmission.unit_spacing_m,
-                self.bank.table,
+                self._bank_table,
                 self._motor_constants,
                 trocar_constants,
                 self._trocar_pose,

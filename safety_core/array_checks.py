@@ -16,3 +16,12 @@ def all_finite(values: np.ndarray) -> bool:
         if not math.isfinite(value):
             return False
     return True
+
+
+@njit(cache=True)
+def all_non_negative(values: np.ndarray) -> bool:
+    """Whether every element of the float array ``values`` is finite and at least zero."""
+    for value in values.flat:  # noqa: SIM110 (a generator in all() does not compile)
+        if not (math.isfinite(value) and value >= 0.0):
+            return False
+    return True

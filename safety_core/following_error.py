@@ -174,7 +174,7 @@ class FollowingErrorMonitor:
             error,
             astray,
         )
-        not_following = tuple(int(i) for i in np.flatnonzero(astray))
+        not_following = tuple(int(i) for i in np.flatnonzero(astray)) if astray.any() else ()
         return FollowingCheck(error, not_following, accumulated, tripped)
 
 

@@ -208,5 +208,5 @@ class MotionConsistencyMonitor:
             drift,
             tripped,
         )
-        motors = tuple(int(i) for i in np.flatnonzero(tripped))
+        motors = tuple(int(i) for i in np.flatnonzero(tripped)) if tripped.any() else ()
         return ConsistencyCheck(innovation, self._state[2].copy(), motors, drift)

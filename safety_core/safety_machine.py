@@ -120,6 +120,11 @@ def _build(mode_model: object, level_model: object) -> tuple[Machine, Machine]:
     return mode_machine, level_machine
 
 
+_MODES = {mode.value: mode for mode in Mode}
+_LEVELS = {level.value: level for level in SafetyLevel}
+"""The machines' state names to their enums (a lookup: the loop asks several times a loop)."""
+
+
 class SafetyStateMachine:
     """Mode and safety level, changed only through table-checked commands and monitor events."""
 
@@ -132,11 +137,11 @@ class SafetyStateMachine:
 
     @property
     def mode(self) -> Mode:
-        return Mode(self._mode.mode)
+        return _MODES[self._mode.mode]
 
     @property
     def level(self) -> SafetyLevel:
-        return SafetyLevel(self._level.level)
+        return _LEVELS[self._level.level]
 
     def check(
         self,

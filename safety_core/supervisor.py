@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from safety_core.array_checks import all_finite, all_non_negative
 from safety_core.cause_clearing import ClearingFacts, explain_waiting, waiting_causes
 from safety_core.chain_kinematics import needle_points_and_jacobian
 from safety_core.command_table import Guard
@@ -328,11 +329,7 @@ class SafetySupervisor:
         previous_shaped = self._shaped
         shaping_reason, outcome, fraction = self._motion(loop, now, seen, previous_shaped)
 
-        if not (
-            np.isfinite(self._targets).all()
-            and np.isfinite(self._speeds).all()
-            and (self._speeds >= 0.0).all()
-        ):
+        if not (all_finite(self._targets) and all_non_negative(self._speeds)):
             LOGGER.error("non-finite motor command replaced by a hold at t=%.3f s", now)
             self._targets = self._fallback_targets(seen.motors)
             self._speeds = np.zeros(5)
@@ -377,7 +374,7 @@ class SafetySupervisor:
             seen.tip, seen.base, seen.jacobian = needle_points_and_jacobian(seen.q, self._chain)
             elapsed = loop_time if loop_time is not None and loop_time > 0.0 else p.loop_period_s
             reach = self._speeds * elapsed
-            expected = np.clip(self._targets - self._command_origin, -reach, reach)
+            expected = np.minimum(np.maximum(self._targets - self._command_origin, -reach), reach)
             consistency = self._consistency.update(seen.motors, expected, elapsed)
             if consistency.tripped:
                 seen.present.add(EStopCause.MOTION_INCONSISTENT)
