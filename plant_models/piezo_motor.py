@@ -207,11 +207,32 @@ def step_noise_factors(
     ``step_noise / sqrt(steps)``. Drawn once per control loop, so that the sample path does not
     depend on how finely the servo sub-steps are integrated.
     """
-    steps = np.maximum(
-        1.0, np.abs(speeds_m_s) / bank.unloaded_speed_m_s * bank.params.step_rate_hz * duration_s
+    factors = rng.standard_normal(MOTORS)
+    step_noise_into(
+        np.asarray(speeds_m_s, dtype=float),
+        bank.unloaded_speed_m_s,
+        bank.params.step_rate_hz,
+        duration_s,
+        bank.params.step_noise,
+        factors,
     )
-    spread = bank.params.step_noise / np.sqrt(steps)
-    return np.maximum(0.0, 1.0 + spread * rng.standard_normal(MOTORS))
+    return factors
+
+
+@njit(cache=True)
+def step_noise_into(
+    speeds_m_s: np.ndarray,
+    unloaded_speed_m_s: np.ndarray,
+    step_rate_hz: float,
+    duration_s: float,
+    step_noise: float,
+    normal_draws: np.ndarray,
+) -> None:
+    """:func:`step_noise_factors`' arithmetic, in place on its standard normal draws."""
+    for i in range(normal_draws.shape[0]):
+        steps = max(1.0, abs(speeds_m_s[i]) / unloaded_speed_m_s[i] * step_rate_hz * duration_s)
+        spread = step_noise / math.sqrt(steps)
+        normal_draws[i] = max(0.0, 1.0 + spread * normal_draws[i])
 
 
 def motor_step(

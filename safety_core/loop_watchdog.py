@@ -43,6 +43,8 @@ class WatchdogParams:
 
 def finite_real(value: object) -> float | None:
     """``value`` as a finite float if it is a real number (bool excluded), else None."""
+    if type(value) is float:  # the common case, without the ABC check
+        return value if math.isfinite(value) else None  # type: ignore[return-value]
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return None
     try:
