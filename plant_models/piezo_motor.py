@@ -219,7 +219,7 @@ def step_noise_factors(
     return factors
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step_noise_into(
     speeds_m_s: np.ndarray,
     unloaded_speed_m_s: np.ndarray,
@@ -230,9 +230,10 @@ def step_noise_into(
 ) -> None:
     """:func:`step_noise_factors`' arithmetic, in place on its standard normal draws."""
     for i in range(normal_draws.shape[0]):
-        steps = max(1.0, abs(speeds_m_s[i]) / unloaded_speed_m_s[i] * step_rate_hz * duration_s)
-        spread = step_noise / math.sqrt(steps)
-        normal_draws[i] = max(0.0, 1.0 + spread * normal_draws[i])
+        steps = abs(speeds_m_s[i]) / unloaded_speed_m_s[i] * step_rate_hz * duration_s
+        steps = steps if steps >= 1.0 or math.isnan(steps) else 1.0  # np.maximum: NaN wins
+        factor = 1.0 + step_noise / math.sqrt(steps) * normal_draws[i]
+        normal_draws[i] = factor if factor >= 0.0 or math.isnan(factor) else 0.0
 
 
 def motor_step(

@@ -13,9 +13,10 @@ far more as Python calls than as arithmetic. Its steps, in the order of the algo
    joint, motor and speed limits; the mid-step ``e_rcm`` check; accept, scale to the motors'
    speed, or halve.
 
-The kinematics are the compiled chain of :mod:`safety_core.chain_kinematics`, held to
-Pinocchio by the tests; the geometry is :mod:`safety_core.rcm_geometry`'s, the same functions
-the monitors call.
+Its arithmetic follows numpy's rules (``error_model="numpy"``: a division by zero gives inf or
+NaN, as the numpy code it replaced did, and never raises). The kinematics are the compiled
+chain of :mod:`safety_core.chain_kinematics`, held to Pinocchio by the tests; the geometry is
+:mod:`safety_core.rcm_geometry`'s, the same functions the monitors call.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from numba import njit
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
 from safety_core.needle_ik import check_move_kernel, newton_kernel
 from safety_core.needle_motion import StepOutcome, rotate_about
-from safety_core.rcm_geometry import rcm_line_error, rcm_point
+from safety_core.rcm_geometry import rcm_line_error_kernel, rcm_point_kernel
 from safety_core.transmission import joints_from_motors_into, motors_from_joints_into
 
 OUTCOMES = (
@@ -85,7 +86,7 @@ FIGURES = (
 """The order of the kernel's ``figures`` output."""
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rcm_step_kernel(
     q: np.ndarray,
     x_rcm: np.ndarray,
@@ -115,7 +116,7 @@ def rcm_step_kernel(
 
     # 1. The measured needle and its RCM error.
     tip, base = _needle_points(q, joints, needle)
-    e_now = rcm_line_error(x_rcm, tip, base)
+    e_now = rcm_line_error_kernel(x_rcm, tip, base)
     figures[7] = figures[5] = e_now
     if not (tip_translation != 0.0).any() and not (pivot_rotation != 0.0).any():
         return NO_MOTION
@@ -124,7 +125,7 @@ def rcm_step_kernel(
     remainder = _uncorrected_deviation(x_rcm, lambda_ratio, tip, base, settings[7] * speed_scale)
     motors_now = np.empty(5)
     motors_from_joints_into(q, spacing, motors_now)
-    rotation_angle = math.sqrt(float(pivot_rotation @ pivot_rotation))
+    rotation_angle = math.hypot(math.hypot(pivot_rotation[0], pivot_rotation[1]), pivot_rotation[2])
     min_cos_tilt = math.cos(max_tilt)
     fraction, iterations, e_mid = 1.0, 0, math.nan
     dq_guess = np.zeros(5)
@@ -180,7 +181,7 @@ def rcm_step_kernel(
             if limit != 0:
                 figures[2], figures[3] = iterations, reductions
                 return JOINT_LIMIT if limit == 1 else MOTOR_LIMIT
-            e_end = rcm_line_error(x_rcm, points[0], points[1])
+            e_end = rcm_line_error_kernel(x_rcm, points[0], points[1])
             e_mid = _midstep_error(x_rcm, motors_now, motor_targets, spacing, joints, needle)
             excess = e_mid - 0.5 * (e_now + e_end)
             if not decrease or (overspeed <= 1.0 and excess <= rcm_tolerance):
@@ -212,7 +213,7 @@ def rcm_step_kernel(
     return refusal
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _needle_points(q: np.ndarray, joints: np.ndarray, needle: np.ndarray) -> tuple:
     """The needle tip and base in the world at joints ``q``."""
     n = q.shape[0]
@@ -221,14 +222,14 @@ def _needle_points(q: np.ndarray, joints: np.ndarray, needle: np.ndarray) -> tup
     return points[0].copy(), points[1].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _uncorrected_deviation(
     x_rcm: np.ndarray, lambda_ratio: float, tip: np.ndarray, base: np.ndarray, limit_m: float
 ) -> np.ndarray:
     """The measured needle shifted by ``t = x_rcm - p_rcm`` (the d_rcm vector) is the ideal
     needle through ``x_rcm``; this loop corrects at most ``limit_m`` of ``t`` and returns the
     rest, a rigid shift of both targets (SPEC §3, interpretation 2)."""
-    p_rcm = rcm_point(lambda_ratio, tip, base)
+    p_rcm = rcm_point_kernel(lambda_ratio, tip, base)
     shift = np.empty(3)
     for k in range(3):
         shift[k] = x_rcm[k] - p_rcm[k]
@@ -238,7 +239,7 @@ def _uncorrected_deviation(
     return shift * (1.0 - limit_m / distance)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ideal_targets(
     direction: np.ndarray,
     x_rcm: np.ndarray,
@@ -279,7 +280,7 @@ def _ideal_targets(
     return TARGETS_OK, tip_target, base_target, new_lambda
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _tilt_cosine(
     tip_target: np.ndarray,
     base_target: np.ndarray,
@@ -293,7 +294,7 @@ def _tilt_cosine(
     return min(float(direction_target @ direction_now), math.cos(min(rotation_rad, math.pi)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _midstep_error(
     x_rcm: np.ndarray,
     motors_now: np.ndarray,
@@ -307,4 +308,4 @@ def _midstep_error(
     q_mid = np.empty(5)
     joints_from_motors_into(0.5 * (motors_now + motor_targets), spacing, q_mid)
     tip, base = _needle_points(q_mid, joints, needle)
-    return rcm_line_error(x_rcm, tip, base)
+    return rcm_line_error_kernel(x_rcm, tip, base)

@@ -136,6 +136,10 @@ class EncoderMonitor:
             commanded = self._max_speeds
         else:
             speeds = np.asarray(commanded_speeds_m_s, dtype=float)
+            if speeds.shape != (count,):
+                raise ValueError(
+                    f"commanded_speeds_m_s: one per motor ({count}), got {speeds.shape}"
+                )
             commanded = np.minimum(speeds * self.params.speed_margin, self._max_speeds)
         # Each motor may have moved as far as its commands allowed over the loop just ended;
         # the allowance sums over the loops since its last good sample.

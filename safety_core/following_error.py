@@ -157,6 +157,12 @@ class FollowingErrorMonitor:
         """One loop: ``measured_m`` now, the displacement the last command asked for, the
         guarded point's lateral motion per metre of each motor (3 x 5) and the budget."""
         measured = np.asarray(measured_m, dtype=float)
+        commanded = np.asarray(expected_displacement_m, dtype=float)
+        sensitivity = np.asarray(sensitivity, dtype=float)
+        if measured.shape != (MOTORS,) or commanded.shape != (MOTORS,):
+            raise ValueError(f"one reading and one displacement per motor ({MOTORS})")
+        if sensitivity.shape != (3, MOTORS):
+            raise ValueError(f"sensitivity: 3 x {MOTORS}, got shape {sensitivity.shape}")
         if not self._anchored:
             self._previous[:] = measured
             self._anchored = True
@@ -167,8 +173,8 @@ class FollowingErrorMonitor:
             self._streaks,
             self._accumulated,
             measured,
-            np.asarray(expected_displacement_m, dtype=float),
-            np.asarray(sensitivity, dtype=float),
+            commanded,
+            sensitivity,
             float(budget_m),
             self._settings,
             error,
@@ -178,7 +184,7 @@ class FollowingErrorMonitor:
         return FollowingCheck(error, not_following, accumulated, tripped)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def following_update_kernel(
     previous: np.ndarray,
     streaks: np.ndarray,
@@ -206,7 +212,7 @@ def following_update_kernel(
         long_streak = long_streak or streaks[i] >= streak_loops
     point_error = sensitivity @ error
     path = sensitivity @ commanded
-    path_norm = math.sqrt(float(path @ path))
+    path_norm = _norm3(path)
     if path_norm > MIN_PATH_M:
         along = float(point_error @ path) / path_norm
         if along < 0.0:
@@ -215,10 +221,10 @@ def following_update_kernel(
             excused = max(along, -lag * path_norm)
             point_error = point_error - (excused / path_norm) * path
     total = accumulated + point_error
-    size = math.sqrt(float(total @ total))
+    size = _norm3(total)
     keep = max(0.0, size - leak)
     accumulated[:] = total * (keep / size) if size > 0.0 else total
-    point_size = math.sqrt(float(point_error @ point_error))
+    point_size = _norm3(point_error)
     tripped = long_streak or (guard and keep + point_size >= budget_m)
     if tripped:
         # The e-stop latches the cause; the monitor starts over, so that in the hold that
@@ -228,7 +234,13 @@ def following_update_kernel(
     return keep, tripped
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _norm3(v: np.ndarray) -> float:
+    """|v| with math.hypot's rules: infinite if any component is, even beside a NaN."""
+    return math.hypot(math.hypot(v[0], v[1]), v[2])
+
+
+@njit(cache=True, error_model="numpy")
 def lateral_sensitivity(
     point_jacobian: np.ndarray, joint_jacobian: np.ndarray, needle_axis: np.ndarray
 ) -> np.ndarray:
@@ -238,7 +250,7 @@ def lateral_sensitivity(
     return (across @ point_jacobian) @ joint_jacobian
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def guarded_point_sensitivity(
     jacobian: np.ndarray,
     tip: np.ndarray,
@@ -251,7 +263,7 @@ def guarded_point_sensitivity(
     tip (1: the tip; lambda: the RCM point), from the stacked needle Jacobian [J_tip; J_base]
     (6 x 5) at the measured pose and motors."""
     axis = base - tip
-    axis = axis / math.sqrt(float(axis @ axis))
+    axis = axis / math.sqrt(float(axis @ axis))  # as np.linalg.norm
     if tip_weight == 1.0:
         point = jacobian[:3].copy()
     else:

@@ -93,7 +93,7 @@ def reference_filter(params: MotionConsistencyParams, anchor_m: np.ndarray) -> A
     return kf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def consistency_update_kernel(
     state: np.ndarray,
     measured: np.ndarray,
@@ -122,6 +122,7 @@ def consistency_update_kernel(
         settings[5],
     )
     worst = 0.0
+    undefined = False
     for i in range(state.shape[1]):
         u = displacement[i]
         x = state[0, i] + u
@@ -144,7 +145,15 @@ def consistency_update_kernel(
             drift[i] = 0.0
         tripped[i] = state[2, i] >= latency_s or drift[i] > hold_tolerance_m
         worst = max(worst, abs(y))
-    return worst
+        undefined = undefined or math.isnan(y)  # NaN wins, as in np.max
+    return math.nan if undefined else worst
+
+
+def _five(values: object, name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != (MOTORS,):
+        raise ValueError(f"{name}: one value per motor ({MOTORS}), got shape {array.shape}")
+    return array
 
 
 class MotionConsistencyMonitor:
@@ -192,7 +201,8 @@ class MotionConsistencyMonitor:
     ) -> ConsistencyCheck:
         """Predict by the displacement the last command asked for over ``dt_s``, correct with
         ``measured_m``."""
-        measured = np.asarray(measured_m, dtype=float)
+        measured = _five(measured_m, "measured_m")
+        displacement = _five(expected_displacement_m, "expected_displacement_m")
         if not self._anchored:
             self.reset(measured)
             return ConsistencyCheck(np.zeros(MOTORS), np.zeros(MOTORS), (), np.zeros(MOTORS))
@@ -201,7 +211,7 @@ class MotionConsistencyMonitor:
         self._last_worst = consistency_update_kernel(
             self._state,
             measured,
-            np.asarray(expected_displacement_m, dtype=float),
+            displacement,
             float(dt_s),
             self._settings,
             innovation,

@@ -67,7 +67,7 @@ def solve_needle_ik(
     return IkSolution(solution, points[0], points[1], iterations, error, True)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def newton_kernel(
     q: np.ndarray,
     dq: np.ndarray,
@@ -81,8 +81,8 @@ def newton_kernel(
 ) -> tuple[int, float]:
     """Newton iterations on ``dq`` in place: (updates made, stacked error at the last
     iterate). ``points`` receives the needle tip and base at ``q + dq``. Converged when the
-    error is within ``tolerance_m``; otherwise the error is that of the last iterate (inf if it
-    was not finite or the system was singular)."""
+    error is within ``tolerance_m``; otherwise the error is that of the last iterate (the
+    system singular, the error not finite or the iterations spent)."""
     n = q.shape[0]
     frames = np.empty((n, 6))
     jacobian = np.empty((6, n))
@@ -118,28 +118,25 @@ def newton_kernel(
                     acc += jacobian[k, i] * jacobian[k, j]
                 normal[i, j] = acc
         if not _cholesky_solve_in_place(normal, rhs):
-            return updates, math.inf
+            return updates, error  # not converged: the error of the last iterate
         for i in range(n):
             dq[i] += rhs[i]
     return max_iterations, error
 
 
-SINGULAR_PIVOT = 1e-10
-
-
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cholesky_solve_in_place(lower: np.ndarray, rhs: np.ndarray) -> bool:
     """Solve A x = rhs for symmetric positive definite A given by its lower triangle in
-    ``lower`` (overwritten with the factor); x replaces ``rhs``. False if A is singular (not
-    positive definite to within :data:`SINGULAR_PIVOT`) or not finite."""
+    ``lower`` (overwritten with the factor); x replaces ``rhs``. False if A is singular (a
+    pivot that is not positive) or not finite."""
     n = rhs.shape[0]
     for j in range(n):
         pivot = lower[j, j]
         for k in range(j):
             pivot -= lower[j, k] * lower[j, k]
-        # Relative to the diagonal: on the workspace cond(J) <= 129, so a pivot under 1e-10 of
-        # its diagonal entry (cond(J^T J) beyond 1e10) is a singular system, not round-off.
-        if not pivot > SINGULAR_PIVOT * lower[j, j] or not math.isfinite(pivot):
+        # Singular only when exactly so, as for the LU solve this replaced (numpy's solve
+        # raises only then): a near-singular system gives a large step the limits refuse.
+        if not pivot > 0.0 or not math.isfinite(pivot):
             return False
         lower[j, j] = math.sqrt(pivot)
         for i in range(j + 1, n):
@@ -206,7 +203,7 @@ LIMIT_OUTCOMES = (None, StepOutcome.HOLD_JOINT_LIMIT, StepOutcome.HOLD_MOTOR_LIM
 """:func:`check_move_kernel`'s codes: within limits, a joint limit, a motor limit."""
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def check_move_kernel(
     q: np.ndarray,
     dq: np.ndarray,
@@ -230,15 +227,19 @@ def check_move_kernel(
         joints[i] = q[i] + dq[i]
     motors_from_joints_into(joints, unit_spacing_m, motors)
     overspeed = -math.inf
-    joint_limit = motor_limit = False
+    joint_limit = motor_limit = undefined = False
     for i in range(n):
         speeds[i] = abs(motors[i] - motors_now[i]) / loop_period_s
-        overspeed = max(overspeed, speeds[i] / max_speeds[i])
+        ratio = speeds[i] / max_speeds[i]
+        undefined = undefined or math.isnan(ratio)  # NaN wins, as in np.max
+        overspeed = max(overspeed, ratio)
         # Written as "not within" so that a NaN is outside its limits.
         if not (joint_lower[i] <= joints[i] <= joint_upper[i]):
             joint_limit = True
         if not (motor_lower[i] <= motors[i] <= motor_upper[i]):
             motor_limit = True
+    if undefined:
+        overspeed = math.nan
     return (1 if joint_limit else 2 if motor_limit else 0), overspeed
 
 

@@ -8,6 +8,7 @@ motor targets, synchronised motor speeds) and why (:class:`StepOutcome`).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -62,28 +63,25 @@ class NeedleMotion:
     @property
     def is_valid(self) -> bool:
         """Three real, finite numbers each, at most a metre and a quarter turn: anything else
-        is a corrupted request, not a motion."""
-        values6 = (*self.tip_translation_m, *self.pivot_rotation_rad)
-        if len(values6) == 6 and all(type(v) is float for v in values6):  # the common case
-            return (
-                len(self.tip_translation_m) == 3
-                and all(math.isfinite(v) for v in values6)
-                and math.hypot(*values6[:3]) <= MAX_TRANSLATION_M
-                and math.hypot(*values6[3:]) <= MAX_ROTATION_RAD
-            )
+        (a string, a bool, None, a wrong length) is a corrupted request, not a motion."""
         try:
-            values = [float(v) for v in (*self.tip_translation_m, *self.pivot_rotation_rad)]
-        except (TypeError, ValueError):
+            tip, pivot = tuple(self.tip_translation_m), tuple(self.pivot_rotation_rad)
+        except TypeError:
+            return False
+        if len(tip) != 3 or len(pivot) != 3:
+            return False
+        values = tip + pivot
+        for v in values:
+            if type(v) is not float and (isinstance(v, bool) or not isinstance(v, numbers.Real)):
+                return False
+        try:
+            floats = [float(v) for v in values]
+        except (OverflowError, ValueError):
             return False
         return (
-            len(self.tip_translation_m) == 3
-            and len(self.pivot_rotation_rad) == 3
-            and not any(
-                isinstance(v, bool) for v in (*self.tip_translation_m, *self.pivot_rotation_rad)
-            )
-            and all(math.isfinite(v) for v in values)
-            and math.hypot(*values[:3]) <= MAX_TRANSLATION_M
-            and math.hypot(*values[3:]) <= MAX_ROTATION_RAD
+            all(math.isfinite(v) for v in floats)
+            and math.hypot(*floats[:3]) <= MAX_TRANSLATION_M
+            and math.hypot(*floats[3:]) <= MAX_ROTATION_RAD
         )
 
     @property
@@ -127,7 +125,7 @@ def rotate_about(
     point: np.ndarray, center: np.ndarray, rho: tuple[float, float, float]
 ) -> np.ndarray:
     """Rotate ``point`` about ``center`` by rotation vector ``rho`` (Rodrigues' formula)."""
-    angle = math.sqrt(rho[0] * rho[0] + rho[1] * rho[1] + rho[2] * rho[2])
+    angle = math.hypot(math.hypot(rho[0], rho[1]), rho[2])
     if angle == 0.0:
         return point.copy()
     kx, ky, kz = rho[0] / angle, rho[1] / angle, rho[2] / angle

@@ -60,7 +60,10 @@ class Transmission:
 
 
 def _five(values: object) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
+    if type(values) is np.ndarray and values.dtype == np.float64:
+        array = values
+    else:  # each value as float() reads it (None, a string of letters: TypeError, ValueError)
+        array = np.array([float(v) for v in values], dtype=float)  # type: ignore[union-attr]
     if array.shape != (5,):
         raise ValueError(f"a transmission maps 5 values, got shape {array.shape}")
     return array

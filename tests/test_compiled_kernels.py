@@ -131,13 +131,14 @@ def test_the_newton_kernel_reaches_what_pinocchio_says_and_as_pinocchios_newton_
 
 
 def test_a_singular_newton_system_ends_unconverged_without_raising() -> None:
-    """A degenerate chain (all joints prismatic along one axis: J^T J singular) is not solved."""
-    joints = np.zeros((5, 7))
-    joints[:, 3] = 1.0  # every axis along x, prismatic (kind 0)
+    """A chain whose joints move nothing (zero axes: J = 0, J^T J exactly singular, where
+    numpy's solve raised) is not solved: no update, the error of the start reported."""
+    joints = np.zeros((5, 7))  # every axis zero, prismatic (kind 0)
     needle = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.03]])
     dq, points = np.zeros(5), np.empty((2, 3))
     target = np.array([0.0, 1e-3, 0.0])
     updates, error = newton_kernel(
         np.zeros(5), dq, target, target + needle[1], 1e-9, 5, joints, needle, points
     )
-    assert error == math.inf and updates == 0 and not dq.any()
+    assert updates == 0 and not dq.any()
+    assert error == pytest.approx(math.sqrt(2) * 1e-3)  # both points 1 mm off, not solved
