@@ -41,7 +41,7 @@ STATE_SIZE = 10
 PERIOD, SUBSTEPS, SAMPLE_AT, SPIKE_FROM, SPIKE_UNTIL = range(5)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plant_loop_kernel(
     state: np.ndarray,
     targets_m: np.ndarray,

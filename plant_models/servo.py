@@ -60,7 +60,7 @@ def closing_rate(params: ServoParams, dt_s: float) -> float:
     return (1.0 - math.exp(-params.position_gain_per_s * dt_s)) / dt_s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def servo_drive_kernel(
     target_m: float, position_m: float, speed_m_s: float, closing: float
 ) -> float:

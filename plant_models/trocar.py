@@ -105,7 +105,7 @@ ENABLED, LATERAL, COULOMB, STATIC, STICK_SPEED, SPIKE_FORCE, TILT, CANNULA = ran
 OFFSET, FORCE, COUPLE, MOMENT = range(4)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_into(
     points: np.ndarray,
     trocar: np.ndarray,
@@ -169,7 +169,7 @@ def contact_into(
     return True, fraction, 0.5 * constants[CANNULA] / length
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _add_point_torques(
     torques: np.ndarray,
     stacked_jacobian: np.ndarray,
@@ -187,7 +187,7 @@ def _add_point_torques(
             torques[j] += sign * column * vectors[row, r]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def motor_loads_into(
     stacked_jacobian: np.ndarray,
     motors_m: np.ndarray,

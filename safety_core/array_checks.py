@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def all_finite(values: np.ndarray) -> bool:
     """Whether every element of the float array ``values`` is finite."""
     for value in values.flat:  # noqa: SIM110 (a generator in all() does not compile)
@@ -18,7 +18,7 @@ def all_finite(values: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def all_non_negative(values: np.ndarray) -> bool:
     """Whether every element of the float array ``values`` is finite and at least zero."""
     for value in values.flat:  # noqa: SIM110 (a generator in all() does not compile)

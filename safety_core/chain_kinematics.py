@@ -49,7 +49,7 @@ class ChainArrays:
         return chain
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def needle_points_and_jacobian_into(
     q: np.ndarray,
     joints: np.ndarray,

@@ -248,7 +248,7 @@ def _values(reading: object) -> tuple[float, float] | None:
         return math.inf, math.inf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def classify_readings_kernel(
     positions: np.ndarray,
     stamps: np.ndarray,

@@ -175,7 +175,7 @@ def shape_master_input(
     return ShapedInput(speeds, None if dominant < 0 else dominant, reason, clamped, limited)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_kernel(
     master: np.ndarray,
     previous: np.ndarray,

@@ -64,6 +64,10 @@ class NeedleMotion:
     def is_valid(self) -> bool:
         """Three real, finite numbers each, at most a metre and a quarter turn: anything else
         (a string, a bool, None, a wrong length) is a corrupted request, not a motion."""
+        if isinstance(self.tip_translation_m, str | bytes) or isinstance(
+            self.pivot_rotation_rad, str | bytes
+        ):
+            return False
         try:
             tip, pivot = tuple(self.tip_translation_m), tuple(self.pivot_rotation_rad)
         except TypeError:
@@ -76,7 +80,7 @@ class NeedleMotion:
                 return False
         try:
             floats = [float(v) for v in values]
-        except (OverflowError, ValueError):
+        except (OverflowError, TypeError, ValueError):
             return False
         return (
             all(math.isfinite(v) for v in floats)
@@ -120,7 +124,7 @@ class StepResult:
         return self.outcome.moved
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotate_about(
     point: np.ndarray, center: np.ndarray, rho: tuple[float, float, float]
 ) -> np.ndarray:

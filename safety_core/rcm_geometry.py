@@ -25,7 +25,7 @@ from numba import njit
 Vector = Sequence[float]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rcm_line_error_kernel(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float:
     """:func:`rcm_line_error` on float arrays."""
     ax, ay, az = x_rcm[0] - x_tip[0], x_rcm[1] - x_tip[1], x_rcm[2] - x_tip[2]
@@ -35,7 +35,7 @@ def rcm_line_error_kernel(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float
     return math.sqrt(cx * cx + cy * cy + cz * cz) / length
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rcm_point_kernel(lambda_ratio: float, x_tip: Vector, x_base: Vector) -> tuple:
     """:func:`rcm_point` on float arrays."""
     return (
@@ -45,7 +45,7 @@ def rcm_point_kernel(lambda_ratio: float, x_tip: Vector, x_base: Vector) -> tupl
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rcm_deviation_kernel(x_rcm: Vector, lam: float, x_tip: Vector, x_base: Vector) -> float:
     """:func:`rcm_deviation` on float arrays."""
     px, py, pz = rcm_point_kernel(lam, x_tip, x_base)
@@ -64,7 +64,7 @@ def lambda_of_projection(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float:
 
 
 def _point(values: Vector) -> np.ndarray:
-    if type(values) is np.ndarray and values.dtype == np.float64:
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (3,):
         return values  # the common case: the loop's own arrays
     return np.array([float(values[0]), float(values[1]), float(values[2])])
 

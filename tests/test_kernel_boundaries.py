@@ -45,6 +45,7 @@ CORRUPTED_MOTIONS = [
     NeedleMotion((True, 0.0, 0.0), (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
     NeedleMotion((0.0, 0.0), (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
     NeedleMotion((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0)),
+    NeedleMotion(b"\x01\x00\x00", (0.0, 0.0, 0.0)),  # type: ignore[arg-type]
 ]
 
 
@@ -136,3 +137,13 @@ def test_an_undefined_commanded_speed_gives_an_undefined_step_factor() -> None:
     speeds = np.array([math.nan, 1e-3, 0.0, 0.0, 0.0])
     factors = step_noise_factors(speeds, LOOP_S, np.random.default_rng(1), bank)
     assert math.isnan(factors[0]) and np.isfinite(factors[1:]).all()
+
+
+def test_a_point_of_two_numbers_is_an_error_not_memory_past_its_end() -> None:
+    with pytest.raises(IndexError):
+        rcm_line_error(np.zeros(2), np.zeros(3), np.array([0.0, 0.0, 1.0]))
+
+
+def test_a_zero_length_needle_gives_an_undefined_error_and_never_raises() -> None:
+    """Every kernel follows numpy's rules for a division by zero, whichever compiled first."""
+    assert math.isnan(rcm_line_error(np.ones(3), np.zeros(3), np.zeros(3)))
