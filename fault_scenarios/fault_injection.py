@@ -167,6 +167,8 @@ class FaultInjector:
                 out[motor] = self._delayed(motor, true, values["delay_s"])
             elif kind == "intermittent" and active.rng.random() < values["dropout_probability"]:
                 out[motor] = None
+                if active.effective_start_s is None:
+                    active.effective_start_s = now
             active.loops += 1
         return out
 
@@ -319,7 +321,8 @@ class FaultInjector:
                     detection_bound_s=bound,
                     seen=active.seen
                     and (
-                        not fault.fault_type.acts_on_motion or active.effective_start_s is not None
+                        not (fault.fault_type.acts_on_motion or fault.fault_type.acts_when_drawn)
+                        or active.effective_start_s is not None
                     ),
                     effective_start_s=active.effective_start_s,
                 )

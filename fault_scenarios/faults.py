@@ -75,6 +75,11 @@ class FaultType:
     """The fault shows only while its motor is commanded to move (a stalled motor that is
     told to hold is holding): its detection time counts only the loops after onset that
     command its motor to move."""
+    acts_when_drawn: bool = False
+    """The fault does something only in the loops its random draw picks (a dropout): its
+    detection time counts from the first such loop, and a run in which none came tested
+    nothing. (Counted from onset, the bound would be a quantile of the first draw's time,
+    which some runs of any large campaign exceed by chance.)"""
 
     def bound_for(self, values: Mapping[str, Any], duration_s: float) -> float | None:
         """The e-stop time a fault with ``values`` is held to (None: not meant to be seen)."""
@@ -124,16 +129,6 @@ def _stray_bound(speed_m_s: float) -> float | None:
     if speed < 0.05e-3:
         return None  # slower than a drift: the monitors are not meant to see it within a run
     return max(0.3, STRAY_M / speed + 0.1)
-
-
-def _dropout_bound(probability: float) -> float | None:
-    if probability < 0.01:
-        return None
-    if probability >= 1.0:
-        return 0.05
-    # 99 % sure that a dropout, which the encoder monitor trips on, has happened.
-    loops = math.ceil(math.log(0.01) / math.log(1.0 - probability))
-    return loops * LOOP_S + 0.05
 
 
 def _p(default: float, low: float, high: float, doc: str) -> ParameterDoc:
@@ -200,9 +195,10 @@ _TYPES = [
         "intermittent",
         "readings drop out at random",
         {"dropout_probability": _p(0.2, 0.0, 1.0, "per loop")},
+        0.05,
         None,
-        lambda v, d: _dropout_bound(v["dropout_probability"]),
-        "0.05 s after the first dropout, 99 % sure (from 1 % per loop on)",
+        "0.05 s after the first dropout",
+        acts_when_drawn=True,
     ),
     # Motors: what the plant does.
     FaultType("motor", "stall", "the motor does not move", {}, 0.5, acts_on_motion=True),
@@ -478,8 +474,8 @@ class AppliedFault:
     """Whether any control loop was affected: a fault that never was tested nothing."""
     effective_start_s: float | None = None
     """When the fault first had something to act on (for a fault that acts on motion, the
-    first loop after onset commanding its motor to move; None: never); its detection time
-    counts from here."""
+    first loop after onset commanding its motor to move; for one that acts when drawn, its
+    first dropout; None: never); its detection time counts from here."""
 
     @property
     def detection_start_s(self) -> float | None:

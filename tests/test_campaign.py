@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fault_scenarios.campaign import plan, resolve_scenario, run_seed
@@ -422,3 +423,38 @@ def test_a_defect_during_a_run_is_an_internal_error_not_a_failed_requirement(
     assert code == 3
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and "internal error" in error and "simulated defect" in error
+
+
+def test_a_dropout_fault_is_timed_from_its_first_dropout_not_its_onset() -> None:
+    """encoder.intermittent does something only in the loops its draw picks: its e-stop clock
+    starts at the first reading that drops out, and the e-stop follows within 0.05 s (the
+    encoder monitor trips on a missing reading in that loop). Counted from onset, the bound
+    was a 99 % quantile of the first draw's time, which run 24 of a 30-run campaign at seed
+    31337 exceeded (first dropout 19 loops after onset at p = 0.34)."""
+    from fault_scenarios.campaign import ScenarioRef
+
+    seed = run_seed(31337, ScenarioRef("encoder-dropout-v1", {}).key, 24)
+    result = make("encoder-dropout-v1").run(seed=seed)
+    (fault,) = result.applied_faults
+    motor = int(fault.values["motor"])
+    trace = result.trace
+    measured = np.array([row[motor] for row in trace.measured_motors_m])
+    first_dropout = float(trace.time_s[np.flatnonzero(np.isnan(measured))[0]])
+    assert fault.seen and fault.effective_start_s == first_dropout
+    assert first_dropout - fault.start_s > 0.25  # a late first draw: the case that failed
+    record = _run_one("encoder-dropout-v1", seed=seed)
+    verdict = next(v for v in record.verdicts if v["requirement"] == "FAULT-ESTOP")
+    assert verdict["applicable"] and verdict["passed"] and verdict["worst"] <= 0.05, verdict
+
+
+def test_a_dropout_fault_that_never_drew_a_dropout_tested_nothing(tmp_path: Path) -> None:
+    path = _write(
+        tmp_path,
+        MINIMAL + "[[faults]]\nchannel = 'encoder'\ntype = 'intermittent'\nmotor = 1\n"
+        "dropout_probability = 1e-9\n",
+    )
+    record = _run_one(str(path), seed=2)
+    (fault,) = record.faults
+    assert fault["seen"] is False and fault["effective_start_s"] is None
+    verdict = next(v for v in record.verdicts if v["requirement"] == "FAULT-ESTOP")
+    assert not verdict["applicable"], verdict
