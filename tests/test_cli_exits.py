@@ -131,10 +131,14 @@ def test_a_corrupt_or_newer_store_is_exit_two_for_every_reader(
     else:
         with sqlite3.connect(database) as connection:
             connection.execute("PRAGMA user_version = 99")
+    good_baseline = tmp_path / "good.json"
+    assert _cli("baseline", str(campaign), "--write", str(good_baseline)).returncode == 0
     for argv in (
         ["report", str(directory), "--out", str(tmp_path / "r")],
         ["baseline", str(directory), "--write", str(tmp_path / "b.json")],
         ["run", "paper-pivot-v1", "--runs", "2", "--out", str(directory), "--resume"],
+        ["replay", str(directory), "0"],
+        ["compare", str(directory), "--baseline", str(good_baseline)],
     ):
         done = _cli(*argv)
         assert done.returncode == 2, (argv, done.stderr)
