@@ -1,5 +1,7 @@
-"""Compiled checks of small arrays the control loop makes every loop (numpy's ``isfinite(a)
-.all()`` costs a microsecond and a half on five elements, this a fifth of that)."""
+"""Checks of the small arrays the control loop passes every loop: compiled finiteness checks
+(numpy's ``isfinite(a).all()`` costs a microsecond and a half on five elements, these a fifth
+of that) and the one validation of a per-motor vector handed to a kernel, which reads no
+further than its length."""
 
 from __future__ import annotations
 
@@ -25,3 +27,15 @@ def all_non_negative(values: np.ndarray) -> bool:
         if not (math.isfinite(value) and value >= 0.0):
             return False
     return True
+
+
+def motor_vector(values: object, name: str, count: int = 5) -> np.ndarray:
+    """``values`` as a float array of one value per motor, each read as ``float()`` reads it
+    (None or a word raise TypeError or ValueError); a wrong count raises ValueError naming
+    ``name``. A float64 array of the right shape is passed through as it is."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (count,):
+        return values
+    array = np.array([float(v) for v in values], dtype=float)  # type: ignore[attr-defined]
+    if array.shape != (count,):
+        raise ValueError(f"{name}: one value per motor ({count}), got shape {array.shape}")
+    return array

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from safety_core.array_checks import motor_vector
 from safety_core.transmission import joint_jacobian_of
 from safety_core.validation import (
     ConfigError,
@@ -156,11 +157,9 @@ class FollowingErrorMonitor:
     ) -> FollowingCheck:
         """One loop: ``measured_m`` now, the displacement the last command asked for, the
         guarded point's lateral motion per metre of each motor (3 x 5) and the budget."""
-        measured = np.asarray(measured_m, dtype=float)
-        commanded = np.asarray(expected_displacement_m, dtype=float)
+        measured = motor_vector(measured_m, "measured_m", MOTORS)
+        commanded = motor_vector(expected_displacement_m, "expected_displacement_m", MOTORS)
         sensitivity = np.asarray(sensitivity, dtype=float)
-        if measured.shape != (MOTORS,) or commanded.shape != (MOTORS,):
-            raise ValueError(f"one reading and one displacement per motor ({MOTORS})")
         if sensitivity.shape != (3, MOTORS):
             raise ValueError(f"sensitivity: 3 x {MOTORS}, got shape {sensitivity.shape}")
         if not self._anchored:

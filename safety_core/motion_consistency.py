@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from safety_core.array_checks import motor_vector
 from safety_core.validation import require_positive
 
 MOTORS = 5
@@ -149,13 +150,6 @@ def consistency_update_kernel(
     return math.nan if undefined else worst
 
 
-def _five(values: object, name: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if array.shape != (MOTORS,):
-        raise ValueError(f"{name}: one value per motor ({MOTORS}), got shape {array.shape}")
-    return array
-
-
 class MotionConsistencyMonitor:
     """One filter over the five motors; :meth:`reset` re-anchors it at measured positions."""
 
@@ -201,8 +195,8 @@ class MotionConsistencyMonitor:
     ) -> ConsistencyCheck:
         """Predict by the displacement the last command asked for over ``dt_s``, correct with
         ``measured_m``."""
-        measured = _five(measured_m, "measured_m")
-        displacement = _five(expected_displacement_m, "expected_displacement_m")
+        measured = motor_vector(measured_m, "measured_m")
+        displacement = motor_vector(expected_displacement_m, "expected_displacement_m")
         if not self._anchored:
             self.reset(measured)
             return ConsistencyCheck(np.zeros(MOTORS), np.zeros(MOTORS), (), np.zeros(MOTORS))

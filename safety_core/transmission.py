@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from safety_core.array_checks import motor_vector
 from safety_core.validation import require_positive
 
 
@@ -35,18 +36,18 @@ class Transmission:
     def joints_from_motors(self, motors: np.ndarray) -> np.ndarray:
         """Joint vector q for motor positions L (eq. 1-2)."""
         q = np.empty(5)
-        joints_from_motors_into(_five(motors), self.unit_spacing_m, q)
+        joints_from_motors_into(motor_vector(motors, "motors"), self.unit_spacing_m, q)
         return q
 
     def motors_from_joints(self, joints: np.ndarray) -> np.ndarray:
         """Motor positions L for joint vector q (inverse of eq. 1-2)."""
         motors = np.empty(5)
-        motors_from_joints_into(_five(joints), self.unit_spacing_m, motors)
+        motors_from_joints_into(motor_vector(joints, "joints"), self.unit_spacing_m, motors)
         return motors
 
     def joint_jacobian(self, motors: np.ndarray) -> np.ndarray:
         """dq/dL at motor positions L (5x5, block diagonal)."""
-        return joint_jacobian_of(_five(motors), self.unit_spacing_m)
+        return joint_jacobian_of(motor_vector(motors, "motors"), self.unit_spacing_m)
 
     def motor_jacobian(self, joints: np.ndarray) -> np.ndarray:
         """dL/dq at joint vector q (5x5, block diagonal; the inverse of :meth:`joint_jacobian`)."""
@@ -57,16 +58,6 @@ class Transmission:
             jac[row, row - 1] = 1.0
             jac[row, row] = d / math.cos(angle) ** 2
         return jac
-
-
-def _five(values: object) -> np.ndarray:
-    if type(values) is np.ndarray and values.dtype == np.float64:
-        array = values
-    else:  # each value as float() reads it (None, a string of letters: TypeError, ValueError)
-        array = np.array([float(v) for v in values], dtype=float)  # type: ignore[union-attr]
-    if array.shape != (5,):
-        raise ValueError(f"a transmission maps 5 values, got shape {array.shape}")
-    return array
 
 
 @njit(cache=True, error_model="numpy")
