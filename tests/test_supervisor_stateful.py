@@ -50,7 +50,7 @@ from hypothesis.stateful import (
 )
 
 from safety_core.encoder_monitor import EncoderReading
-from safety_core.oct_monitor import OctReading
+from safety_core.oct_monitor import DEPTH_ROUNDING_M, OctReading
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
 from safety_core.supervisor import LoopRecord
 from tests.exact_plant import BLIND_MOTION, DT, NOMINAL, Bench, Readings
@@ -163,7 +163,9 @@ class SupervisorMachine(RuleBasedStateMachine):
         if cause is EStopCause.RCM_DEVIATION:
             return self.reregistered_at >= since or self._needle_out_of_eye()
         if cause is EStopCause.OCT_DEPTH_LIMIT:
-            above = self.oct_distance is not None and self.oct_distance >= 0.0
+            # At the surface within a nanometre (the safety core's depth rounding): a volume at
+            # -1e-38 m is one at 0 to every filter, and the deep profile found that boundary.
+            above = self.oct_distance is not None and self.oct_distance >= -DEPTH_ROUNDING_M
             return above or self._needle_out_of_eye()
         if cause is EStopCause.OCT_STALE:
             max_age = self.bench.supervisor.params.oct.max_age_s
