@@ -24,8 +24,9 @@ is being injected.
     latched since the e-stop stays reported until a reset, and a reset is accepted only when
     this file's own reading of each latched cause's condition (SPEC §5) holds: re-registered
     or out of the eye for a deviation, the tip above the retina or out of the eye for a depth,
-    a fresh volume for a stale OCT, three clean loops for an encoder, a motion or a timing
-    cause.
+    a fresh volume for a stale OCT, three loops of honest readings for an encoder cause (a
+    shove of the plant is no encoder fault), three loops on time for a timing cause, three
+    clean loops for a motion cause.
 
 A scripted tour through the rules (the same rules, fixed arguments) reaches every mode and
 level, the deviation thresholds, insertion and unconstrained motion and the recovery commands,
@@ -49,6 +50,7 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
+from safety_core.cause_clearing import ENCODER_CAUSES
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.oct_monitor import DEPTH_ROUNDING_M, OctReading
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
@@ -111,7 +113,12 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.causes: dict[EStopCause, int] = {}
         """Causes latched since the e-stop (the loop of their last rising edge)."""
         self.clean_loops = 0
-        """Loops in a row with nothing injected and on time (encoder, motion, timing)."""
+        """Loops in a row with nothing injected and on time (motion, timing)."""
+        self.honest_reading_loops = 0
+        """Loops in a row on time with no reading corrupted (encoder causes): a shove of the
+        plant is no encoder fault, its readings report where the motors really went."""
+        self.on_time_loops = 0
+        """Loops in a row on time by both the period and the clock (timing causes)."""
         self.reregistered_at = -1
         self.oct_stamp: float | None = None
         self.oct_distance: float | None = None
@@ -130,8 +137,11 @@ class SupervisorMachine(RuleBasedStateMachine):
             self.oct_stamp = self.bench.oct.timestamp_s
             self.oct_distance = self.bench.oct.distance_to_surface_m
         record = self.bench.loop(self.master, **kwargs)  # type: ignore[arg-type]
-        clean = on_time and self.bench.corrupt is None and not self._dirty
+        honest_readings = on_time and self.bench.corrupt is None
+        clean = honest_readings and not self._dirty
         self.clean_loops = self.clean_loops + 1 if clean else 0
+        self.honest_reading_loops = self.honest_reading_loops + 1 if honest_readings else 0
+        self.on_time_loops = self.on_time_loops + 1 if on_time else 0
         self._dirty = False
         self._check_plant(before)
         self._check(record)
@@ -173,6 +183,10 @@ class SupervisorMachine(RuleBasedStateMachine):
             return stamp is not None and self.bench.plant.time_s - stamp <= max_age
         if cause is EStopCause.IK_FAILURE_STREAK:
             return True  # a hold, not a hazard: the supervisor probes the solver itself
+        if cause in ENCODER_CAUSES:
+            return self.honest_reading_loops >= 3
+        if cause in (EStopCause.LOOP_OVERRUN, EStopCause.CLOCK_INVALID):
+            return self.on_time_loops >= 3
         return self.clean_loops >= 3
 
     def _needle_out_of_eye(self) -> bool:
