@@ -133,9 +133,15 @@ class SupervisorMachine(RuleBasedStateMachine):
         on_time = (
             isinstance(loop_time, float) and 0.0 < loop_time <= 1.2 * DT and "time_s" not in kwargs
         )
-        if self.bench.oct is not None:
-            self.oct_stamp = self.bench.oct.timestamp_s
-            self.oct_distance = self.bench.oct.distance_to_surface_m
+        volume = self.bench.oct
+        # The OCT's word is its newest scan: a volume stamped before one already delivered (or
+        # in the future) says nothing about now.
+        newest = volume is not None and (
+            self.oct_stamp is None or volume.timestamp_s > self.oct_stamp
+        )
+        if newest and volume.timestamp_s <= self.bench.plant.time_s:  # type: ignore[union-attr]
+            self.oct_stamp = volume.timestamp_s  # type: ignore[union-attr]
+            self.oct_distance = volume.distance_to_surface_m  # type: ignore[union-attr]
         record = self.bench.loop(self.master, **kwargs)  # type: ignore[arg-type]
         honest_readings = on_time and self.bench.corrupt is None
         clean = honest_readings and not self._dirty
