@@ -1,11 +1,14 @@
 """Algorithm 1's step, compiled: the RCM step of one control loop, from measured joints to
 motor targets, as the paper's lines and SPEC §3's interpretations give it.
 
-:class:`safety_core.rcm_controller.RcmController` owns the public boundary (it validates every
-input, and turns the outcome code and figures into a ``StepResult``); this kernel is the
-algorithm itself, run inside one compiled call because its many small vector operations cost
-far more as Python calls than as arithmetic. Its steps, in the order of the algorithm:
+:class:`safety_core.rcm_controller.RcmController` owns the public boundary (it converts every
+input to the arrays and floats this kernel takes, and turns the outcome code and figures into a
+``StepResult``); the kernel checks their values itself, so a caller that builds those arrays (the
+supervisor) is held to the same rules. The kernel is the algorithm itself, run inside one
+compiled call because its many small vector operations cost far more as Python calls than as
+arithmetic. Its steps, in the order of the algorithm:
 
+0. the inputs it presumes (finite, within their ranges; anything else is ``HOLD_BAD_INPUT``);
 1. the measured needle and its RCM error ``e_rcm`` (eq. 10);
 2. the part of the measured deviation this loop leaves for later loops;
 3. for the whole step, then decreased ones: the ideal targets (SPEC §3.1) shifted back by that
@@ -28,7 +31,12 @@ from numba import njit
 
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
 from safety_core.needle_ik import check_move_kernel, newton_kernel
-from safety_core.needle_motion import StepOutcome, rotate_about
+from safety_core.needle_motion import (
+    MAX_ROTATION_RAD,
+    MAX_TRANSLATION_M,
+    StepOutcome,
+    rotate_about,
+)
 from safety_core.rcm_geometry import rcm_line_error_kernel, rcm_point_kernel
 from safety_core.transmission import joints_from_motors_into, motors_from_joints_into
 
@@ -44,6 +52,7 @@ OUTCOMES = (
     StepOutcome.HOLD_MOTOR_SPEED,
     StepOutcome.HOLD_TIP_LEAVES_TROCAR,
     StepOutcome.HOLD_BEYOND_OPERATIVE_SEGMENT,
+    StepOutcome.HOLD_BAD_INPUT,
 )
 """The kernel's outcome codes, by index."""
 (
@@ -58,6 +67,7 @@ OUTCOMES = (
     MOTOR_SPEED,
     TIP_LEAVES_TROCAR,
     BEYOND_SEGMENT,
+    BAD_INPUT,
 ) = range(len(OUTCOMES))
 TARGETS_OK = -1
 
@@ -70,6 +80,7 @@ SETTINGS = (
     "min_lambda",
     "max_step_tilt_rad",
     "max_correction_m",
+    "min_loop_period_s",
 )
 """The order of the kernel's ``settings`` array (RcmControllerParams fields)."""
 FIGURES = (
@@ -114,6 +125,18 @@ def rcm_step_kernel(
     figures[:] = math.nan
     figures[0], figures[1], figures[2], figures[3], figures[8] = lambda_ratio, 0.0, 0.0, 0.0, 0.0
 
+    # 0. The inputs the algorithm presumes: anything else is a corrupted request, not a motion.
+    if not _inputs_valid(
+        q,
+        x_rcm,
+        lambda_ratio,
+        loop_period_s,
+        speed_scale,
+        tip_translation,
+        pivot_rotation,
+        settings,
+    ):
+        return BAD_INPUT
     # 1. The measured needle and its RCM error.
     tip, base = _needle_points(q, joints, needle)
     e_now = rcm_line_error_kernel(x_rcm, tip, base)
@@ -211,6 +234,35 @@ def rcm_step_kernel(
         fraction *= 0.5
     figures[2], figures[3], figures[6] = iterations, max_halvings, e_mid
     return refusal
+
+
+@njit(cache=True, error_model="numpy")
+def _inputs_valid(
+    q: np.ndarray,
+    x_rcm: np.ndarray,
+    lambda_ratio: float,
+    loop_period_s: float,
+    speed_scale: float,
+    tip_translation: np.ndarray,
+    pivot_rotation: np.ndarray,
+    settings: np.ndarray,
+) -> bool:
+    """Finite joints and x_rcm, lambda in [min_lambda, 1], a loop period of at least the
+    minimum, a speed scale in (0, 1], and a finite motion of at most a metre and a quarter
+    turn (:data:`safety_core.needle_motion.MAX_TRANSLATION_M`, ``MAX_ROTATION_RAD``)."""
+    if not (0.0 < speed_scale <= 1.0 and settings[5] <= lambda_ratio <= 1.0):
+        return False
+    if not (math.isfinite(loop_period_s) and loop_period_s >= settings[8]):
+        return False
+    if not (np.isfinite(q).all() and np.isfinite(x_rcm).all()):
+        return False
+    if not (np.isfinite(tip_translation).all() and np.isfinite(pivot_rotation).all()):
+        return False
+    t, r = tip_translation, pivot_rotation
+    return (
+        math.hypot(math.hypot(t[0], t[1]), t[2]) <= MAX_TRANSLATION_M
+        and math.hypot(math.hypot(r[0], r[1]), r[2]) <= MAX_ROTATION_RAD
+    )
 
 
 @njit(cache=True, error_model="numpy")

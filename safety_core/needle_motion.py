@@ -11,6 +11,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -141,6 +142,22 @@ def rotate_about(
     rotated[1] = center[1] + vy * c + (kz * vx - kx * vz) * s + ky * dot
     rotated[2] = center[2] + vz * c + (kx * vy - ky * vx) * s + kz * dot
     return rotated
+
+
+class MotorMove(NamedTuple):
+    """What the supervisor takes of a step: the outcome, the motor command (the targets are
+    meaningless and the speeds zero unless it moved), lambda after it and the fraction of the
+    requested motion it commands."""
+
+    outcome: StepOutcome
+    motor_targets_m: np.ndarray
+    motor_speeds_m_s: np.ndarray
+    lambda_ratio: float
+    applied_fraction: float
+
+    @property
+    def moved(self) -> bool:
+        return self.outcome.moved
 
 
 def hold_result(

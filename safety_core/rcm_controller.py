@@ -58,7 +58,13 @@ from safety_core.algorithm1 import OUTCOMES, SETTINGS, rcm_step_kernel
 from safety_core.array_checks import all_finite
 from safety_core.kinematics import RobotModel
 from safety_core.needle_ik import max_motor_speeds
-from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult, hold_result
+from safety_core.needle_motion import (
+    MotorMove,
+    NeedleMotion,
+    StepOutcome,
+    StepResult,
+    hold_result,
+)
 from safety_core.validation import (
     ConfigError,
     require_in_range,
@@ -196,40 +202,25 @@ class RcmController:
         motor for more than ``speed_scale`` of its speed limit (the online Vmax reset's
         scale: it bounds the motor speeds commanded, the correction included). Never
         raises."""
-        params = self.params
         q_vec, x_rcm_vec = _vector(q, 5), _vector(x_rcm, 3)
         lam, dt = _real(lambda_ratio), _real(loop_period_s)
         fraction_of_limit = _real(speed_scale)
         if (
             fraction_of_limit is None
-            or not 0.0 < fraction_of_limit <= 1.0
             or q_vec is None
             or x_rcm_vec is None
             or lam is None
             or dt is None
-            or not params.min_lambda <= lam <= 1.0
-            or not (math.isfinite(dt) and dt >= params.min_loop_period_s)
             or not isinstance(motion, NeedleMotion)
             or not motion.is_valid
         ):
             bad_q = q_vec if q_vec is not None else np.full(5, math.nan)
             bad_lambda = lam if lam is not None else math.nan
             return hold_result(self.model, bad_q, bad_lambda, StepOutcome.HOLD_BAD_INPUT)
-        joints, motors, speeds, figures = np.empty(5), np.empty(5), np.empty(5), np.empty(9)
-        code = rcm_step_kernel(
-            q_vec,
-            x_rcm_vec,
-            lam,
-            dt,
-            fraction_of_limit,
-            np.array(motion.tip_translation_m, dtype=float),
-            np.array(motion.pivot_rotation_rad, dtype=float),
-            self._settings,
-            self._robot,
-            joints,
-            motors,
-            speeds,
-            figures,
+        translation = np.array(motion.tip_translation_m, dtype=float)
+        rotation = np.array(motion.pivot_rotation_rad, dtype=float)
+        code, motors, speeds, joints, figures = self._run(
+            q_vec, x_rcm_vec, lam, dt, fraction_of_limit, translation, rotation
         )
         outcome = OUTCOMES[code]
         lam_after, fraction, iterations, halvings, error, e_end, e_mid, e_now, saturated = (
@@ -261,3 +252,55 @@ class RcmController:
             rcm_error_mid_m=e_mid,
             motor_speed_saturated=saturated != 0.0,
         )
+
+    def step_arrays(
+        self,
+        q: np.ndarray,
+        x_rcm: np.ndarray,
+        lambda_ratio: float,
+        loop_period_s: float,
+        speed_scale: float,
+        tip_translation: np.ndarray,
+        pivot_rotation: np.ndarray,
+    ) -> MotorMove:
+        """:meth:`step` for a caller that hands the kernel its own float64 arrays of the right
+        shapes and floats (the supervisor: q from its transmission, x_rcm from its
+        registration, the motion from its shaping), without the conversions and the
+        ``StepResult``. The values are checked all the same (by the kernel): a bad one is
+        ``HOLD_BAD_INPUT``."""
+        code, motors, speeds, _, figures = self._run(
+            q, x_rcm, lambda_ratio, loop_period_s, speed_scale, tip_translation, pivot_rotation
+        )
+        return MotorMove(OUTCOMES[code], motors, speeds, figures[0], figures[1])
+
+    def _run(
+        self,
+        q: np.ndarray,
+        x_rcm: np.ndarray,
+        lambda_ratio: float,
+        loop_period_s: float,
+        speed_scale: float,
+        tip_translation: np.ndarray,
+        pivot_rotation: np.ndarray,
+    ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The kernel's outcome code, motor targets, motor speeds (zero unless it moved), joint
+        targets and figures (:data:`safety_core.algorithm1.FIGURES`)."""
+        joints, motors, speeds, figures = np.empty(5), np.empty(5), np.zeros(5), np.empty(9)
+        code = rcm_step_kernel(
+            q,
+            x_rcm,
+            lambda_ratio,
+            loop_period_s,
+            speed_scale,
+            tip_translation,
+            pivot_rotation,
+            self._settings,
+            self._robot,
+            joints,
+            motors,
+            speeds,
+            figures,
+        )
+        if not OUTCOMES[code].moved:
+            speeds[:] = 0.0
+        return code, motors, speeds, joints, figures

@@ -61,7 +61,7 @@ from safety_core.insertion_motion import insertion_step
 from safety_core.kinematics import RobotModel
 from safety_core.loop_watchdog import LoopWatchdog, WatchdogParams, finite_real
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
-from safety_core.needle_motion import NeedleMotion, StepOutcome
+from safety_core.needle_motion import MotorMove, NeedleMotion, StepOutcome, StepResult
 from safety_core.oct_monitor import DepthEstimator, OctMonitorParams, OctReading
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
@@ -659,7 +659,7 @@ class SafetySupervisor:
                 self._x_rcm = np.array(rcm_point(self._lambda, tip, seen.base))
                 self._reregistered_at = now
             else:
-                lam = p.registration_lambda
+                lam = float(p.registration_lambda)
                 self._x_rcm = np.array(rcm_point(lam, tip, seen.base))
                 self._lambda = lam
         elif command is Command.TO_UNCONSTRAINED:
@@ -704,11 +704,21 @@ class SafetySupervisor:
     ) -> tuple[StepOutcome, float]:
         dt = self.params.loop_period_s
         scale = self._vmax_scale
-        motion = NeedleMotion.from_speeds(speeds, dt)
+        result: StepResult | MotorMove
         if mode is Mode.UNCONSTRAINED:
-            result = self._free.step(q, motion, dt, scale)
+            result = self._free.step(q, NeedleMotion.from_speeds(speeds, dt), dt, scale)
         elif mode is Mode.RCM:
-            result = self._rcm.step(q, motion, self._x_rcm, self._lambda, dt, scale)
+            assert self._x_rcm is not None
+            motion = speeds * dt  # as NeedleMotion.from_speeds: each speed held over the loop
+            result = self._rcm.step_arrays(
+                q,
+                self._x_rcm,
+                self._lambda,
+                dt,
+                scale,
+                motion[:3],
+                np.array((motion[3], motion[4], 0.0)),
+            )
         else:
             inward = (tip - base) / self.model.needle_length_m
             advance = float(np.dot(speeds[:3], inward)) * dt

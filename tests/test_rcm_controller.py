@@ -501,3 +501,51 @@ def test_numpy_scalars_are_accepted() -> None:
     motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, np.float32(1e-3), 0.0))
     result = PROPOSED.step(q, motion, x_rcm, np.float64(0.8), np.float32(DT))
     assert result.outcome is StepOutcome.MOVED
+
+
+@given(
+    q=reachable_joint_vectors(margin=0.1),
+    lam=st.floats(-0.2, 1.2) | st.just(math.nan),
+    motion=motions,
+    scale=st.sampled_from([0.0, 1e-3, 0.5, 1.0, 1.5, math.nan]),
+    dt=st.sampled_from([DT, 1e-5, math.inf, math.nan]),
+)
+def test_the_supervisors_array_entry_is_the_public_step_with_its_checks(
+    q: np.ndarray, lam: float, motion: NeedleMotion, scale: float, dt: float
+) -> None:
+    """step_arrays skips only the conversions: its outcome, motor command, lambda and fraction
+    are the public step's, a bad lambda, loop period or speed scale holding as bad input."""
+    x_rcm = _registered(q, min(max(lam, 0.2), 1.0) if math.isfinite(lam) else 0.8)
+    public = PROPOSED.step(q, motion, x_rcm, lam, dt, scale)
+    move = PROPOSED.step_arrays(
+        q,
+        x_rcm,
+        lam,
+        dt,
+        scale,
+        np.array(motion.tip_translation_m),
+        np.array(motion.pivot_rotation_rad),
+    )
+    in_range = 0.0 < scale <= 1.0 and 0.0 <= lam <= 1.0 and DT <= dt < math.inf
+    assert (public.outcome is StepOutcome.HOLD_BAD_INPUT) is not in_range
+    assert move.outcome is public.outcome
+    assert move.lambda_ratio == public.lambda_ratio or math.isnan(lam)
+    assert move.applied_fraction == public.applied_fraction
+    np.testing.assert_array_equal(move.motor_speeds_m_s, public.motor_speeds_m_s)
+    if public.outcome.moved:
+        np.testing.assert_array_equal(move.motor_targets_m, public.motor_targets_m)
+
+
+@pytest.mark.parametrize(
+    "q, x_rcm",
+    [
+        (np.full(5, math.nan), np.zeros(3)),
+        (np.zeros(5), np.array([0.0, math.inf, 0.0])),
+    ],
+)
+def test_the_array_entry_holds_on_non_finite_joints_or_rcm_point(
+    q: np.ndarray, x_rcm: np.ndarray
+) -> None:
+    move = PROPOSED.step_arrays(q, x_rcm, 0.8, DT, 1.0, np.array([1e-6, 0, 0.0]), np.zeros(3))
+    assert move.outcome is StepOutcome.HOLD_BAD_INPUT
+    assert not move.motor_speeds_m_s.any()
