@@ -148,6 +148,18 @@ class FollowingErrorMonitor:
     def accumulated_m(self) -> float:
         return float(math.hypot(*self._accumulated))
 
+    @property
+    def anchored(self) -> bool:
+        """Whether the last update had readings to measure the next displacement from."""
+        return self._anchored
+
+    @property
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(previous readings, streaks, accumulated error, settings) as
+        :func:`following_update_kernel` and the supervisor's loop kernel
+        (:mod:`safety_core.loop_measurements`) update them in place, once :attr:`anchored`."""
+        return self._previous, self._streaks, self._accumulated, self._settings
+
     def update(
         self,
         measured_m: np.ndarray,

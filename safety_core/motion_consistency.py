@@ -153,7 +153,7 @@ def consistency_update_kernel(
 class MotionConsistencyMonitor:
     """One filter over the five motors; :meth:`reset` re-anchors it at measured positions."""
 
-    __slots__ = ("_anchored", "_last_worst", "_settings", "_state", "params")
+    __slots__ = ("_anchored", "_settings", "_state", "_worst", "params")
 
     def __init__(self, params: MotionConsistencyParams | None = None) -> None:
         self.params = params or MotionConsistencyParams()
@@ -170,7 +170,7 @@ class MotionConsistencyMonitor:
         )
         self._state = np.zeros((4, MOTORS))
         self._anchored = False
-        self._last_worst = 0.0
+        self._worst = np.zeros(1)
 
     @property
     def anchored(self) -> bool:
@@ -188,7 +188,14 @@ class MotionConsistencyMonitor:
     @property
     def worst_innovation_m(self) -> float:
         """The largest |measured - predicted| of the last update (0 before any)."""
-        return self._last_worst
+        return float(self._worst[0])
+
+    @property
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(state, settings, last worst innovation) as :func:`consistency_update_kernel` and
+        the supervisor's loop kernel (:mod:`safety_core.loop_measurements`) update them in
+        place, once :attr:`anchored`."""
+        return self._state, self._settings, self._worst
 
     def update(
         self, measured_m: np.ndarray, expected_displacement_m: np.ndarray, dt_s: float
@@ -202,7 +209,7 @@ class MotionConsistencyMonitor:
             return ConsistencyCheck(np.zeros(MOTORS), np.zeros(MOTORS), (), np.zeros(MOTORS))
         innovation, drift = np.empty(MOTORS), np.empty(MOTORS)
         tripped = np.zeros(MOTORS, dtype=np.bool_)
-        self._last_worst = consistency_update_kernel(
+        self._worst[0] = consistency_update_kernel(
             self._state,
             measured,
             displacement,

@@ -59,6 +59,8 @@ from safety_core.input_shaping import (
 )
 from safety_core.insertion_motion import insertion_step
 from safety_core.kinematics import RobotModel
+from safety_core.loop_measurements import FIGURES as MEASUREMENT_FIGURES
+from safety_core.loop_measurements import measure_loop_kernel
 from safety_core.loop_watchdog import LoopWatchdog, WatchdogParams, finite_real
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
 from safety_core.needle_motion import MotorMove, NeedleMotion, StepOutcome, StepResult
@@ -79,6 +81,8 @@ LOGGER = logging.getLogger(__name__)
 SOLVER_FAILURES = frozenset({StepOutcome.HOLD_IK_NOT_CONVERGED, StepOutcome.HOLD_MIDSTEP_DEVIATION})
 _ZEROS = np.zeros(AXIS_COUNT)
 _ZEROS.setflags(write=False)
+_NO_POINT = np.zeros(3)
+_NO_POINT.setflags(write=False)
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -262,6 +266,8 @@ class SafetySupervisor:
         self._rcm = RcmController(model, p.controller)
         self._free = FreeMotionController(model, p.controller)
         self._chain = model.chain
+        self._spacing = float(model.transmission.unit_spacing_m)
+        self._figures = np.empty(len(MEASUREMENT_FIGURES))
         self._encoders = EncoderMonitor(model, p.encoders)
         self._consistency = MotionConsistencyMonitor(p.motion)
         self._following = FollowingErrorMonitor(p.following)
@@ -370,25 +376,11 @@ class SafetySupervisor:
         seen.motors = encoders.positions_m
         good.encoders = _GoodLoops.count(good.encoders, encoders.valid)
         if seen.motors is not None:
-            seen.q = self.model.transmission.joints_from_motors(seen.motors)
-            seen.tip, seen.base, seen.jacobian = needle_points_and_jacobian(seen.q, self._chain)
             elapsed = loop_time if loop_time is not None and loop_time > 0.0 else p.loop_period_s
-            reach = self._speeds * elapsed
-            expected = np.minimum(np.maximum(self._targets - self._command_origin, -reach), reach)
-            consistency = self._consistency.update(seen.motors, expected, elapsed)
-            if consistency.tripped:
-                seen.present.add(EStopCause.MOTION_INCONSISTENT)
-            good.consistent = _GoodLoops.count(
-                good.consistent,
-                not consistency.tripped
-                and self._consistency.worst_innovation_m <= p.motion.innovation_limit_m,
-            )
-            following = self._following.update(seen.motors, expected, *self._guarded_point(seen))
-            if following.tripped:
-                seen.present.add(EStopCause.FOLLOWING_ERROR)
-            good.following = _GoodLoops.count(
-                good.following, following.following and not following.tripped
-            )
+            if self._consistency.anchored and self._following.anchored:
+                self._measure(seen, elapsed)
+            else:
+                self._anchor_monitors(seen, elapsed)
             if not math.isnan(now):
                 self._depth.record_slider(now, float(seen.motors[4]))
         else:
@@ -399,39 +391,108 @@ class SafetySupervisor:
             seen.present.add(EStopCause.LOOP_OVERRUN)
 
         seen.registered = self._x_rcm is not None
-        if seen.registered and seen.tip is not None:
-            seen.d_rcm = rcm_deviation(self._x_rcm, self._lambda, seen.tip, seen.base)
-            seen.e_rcm = rcm_line_error(self._x_rcm, seen.tip, seen.base)
-            if p.deviation.deviation_estop and seen.d_rcm >= p.deviation.tolerance_m:
-                seen.present.add(EStopCause.RCM_DEVIATION)
+        deviation_stop = p.deviation.deviation_estop and seen.registered and seen.tip is not None
+        if deviation_stop and seen.d_rcm >= p.deviation.tolerance_m:
+            seen.present.add(EStopCause.RCM_DEVIATION)
         if self.machine.mode is Mode.INSERTION:
             seen.present |= self._depth.insertion_causes(now)
         elif seen.registered:
             seen.present |= self._depth.depth_limit_causes(now)
         return seen
 
-    def _guarded_point(self, seen: _Monitors) -> tuple[np.ndarray, float]:
-        """The point the following-error budget guards, as its lateral motion per metre of
-        each motor, and its budget: the RCM point against eps once registered, the tip in
+    def _measure(self, seen: _Monitors, elapsed: float) -> None:
+        """The pose, the motion-consistency and following-error updates and d_rcm from the
+        accepted readings, in one compiled call (:mod:`safety_core.loop_measurements`)."""
+        p, good, motors = self.params, self._good, seen.motors
+        assert motors is not None
+        budget, tip_weight = self._guarded_budget()
+        consistency_state, consistency_settings, worst = self._consistency.kernel_arrays
+        previous, streaks, accumulated, following_settings = self._following.kernel_arrays
+        registered = self._x_rcm is not None
+        q, points, jacobian = np.empty(5), np.empty((2, 3)), np.empty((6, 5))
+        figures = self._figures
+        measure_loop_kernel(
+            motors,
+            self._targets,
+            self._command_origin,
+            self._speeds,
+            elapsed,
+            self._spacing,
+            self._chain.joints,
+            self._chain.needle_m,
+            consistency_state,
+            consistency_settings,
+            previous,
+            streaks,
+            accumulated,
+            following_settings,
+            tip_weight,
+            budget,
+            registered,
+            self._x_rcm if registered else _NO_POINT,
+            self._lambda,
+            q,
+            points,
+            jacobian,
+            figures,
+        )
+        worst[0] = figures[0]
+        seen.q, seen.tip, seen.base, seen.jacobian = q, points[0], points[1], jacobian
+        consistency_tripped, following_tripped = figures[1] != 0.0, figures[3] != 0.0
+        if consistency_tripped:
+            seen.present.add(EStopCause.MOTION_INCONSISTENT)
+        good.consistent = _GoodLoops.count(
+            good.consistent,
+            not consistency_tripped and figures[0] <= p.motion.innovation_limit_m,
+        )
+        if following_tripped:
+            seen.present.add(EStopCause.FOLLOWING_ERROR)
+        good.following = _GoodLoops.count(
+            good.following, figures[4] != 0.0 and not following_tripped
+        )
+        if registered:
+            seen.d_rcm, seen.e_rcm = float(figures[5]), float(figures[6])
+
+    def _anchor_monitors(self, seen: _Monitors, elapsed: float) -> None:
+        """:meth:`_measure` through the monitors' public updates, which anchor a monitor that
+        has no previous readings to measure from (the first loop, after a gap or a reset)."""
+        p, good, motors = self.params, self._good, seen.motors
+        assert motors is not None
+        seen.q = self.model.transmission.joints_from_motors(motors)
+        seen.tip, seen.base, seen.jacobian = needle_points_and_jacobian(seen.q, self._chain)
+        reach = self._speeds * elapsed
+        expected = np.minimum(np.maximum(self._targets - self._command_origin, -reach), reach)
+        consistency = self._consistency.update(motors, expected, elapsed)
+        if consistency.tripped:
+            seen.present.add(EStopCause.MOTION_INCONSISTENT)
+        good.consistent = _GoodLoops.count(
+            good.consistent,
+            not consistency.tripped
+            and self._consistency.worst_innovation_m <= p.motion.innovation_limit_m,
+        )
+        budget, tip_weight = self._guarded_budget()
+        sensitivity = guarded_point_sensitivity(
+            seen.jacobian, seen.tip, seen.base, motors, self._spacing, tip_weight
+        )
+        following = self._following.update(motors, expected, sensitivity, budget)
+        if following.tripped:
+            seen.present.add(EStopCause.FOLLOWING_ERROR)
+        good.following = _GoodLoops.count(
+            good.following, following.following and not following.tripped
+        )
+        if self._x_rcm is not None:
+            seen.d_rcm = rcm_deviation(self._x_rcm, self._lambda, seen.tip, seen.base)
+            seen.e_rcm = rcm_line_error(self._x_rcm, seen.tip, seen.base)
+
+    def _guarded_budget(self) -> tuple[float, float]:
+        """The following-error budget and the point it guards, as the fraction of the way from
+        the needle's base to its tip: the RCM point against eps once registered, the tip in
         insertion (against the retina's lateral tolerance) and in free motion."""
         p = self.params
-        assert seen.jacobian is not None and seen.motors is not None
-        assert seen.tip is not None and seen.base is not None
-        budget = p.following.budget_fraction * p.deviation.tolerance_m
-        tip_weight = 1.0
         if self.machine.mode is Mode.INSERTION:
-            budget = p.following.insertion_budget_m
-        elif self._x_rcm is not None:
-            tip_weight = self._lambda
-        sensitivity = guarded_point_sensitivity(
-            seen.jacobian,
-            seen.tip,
-            seen.base,
-            seen.motors,
-            self.model.transmission.unit_spacing_m,
-            tip_weight,
-        )
-        return sensitivity, budget
+            return p.following.insertion_budget_m, 1.0
+        budget = p.following.budget_fraction * p.deviation.tolerance_m
+        return budget, (1.0 if self._x_rcm is None else self._lambda)
 
     def _clock_period(self, now: float) -> float | None:
         """The period the loop's own clock measured since the previous loop (None: none yet)."""

@@ -17,7 +17,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from safety_core.chain_kinematics import needle_points_and_jacobian
+from safety_core.following_error import FollowingErrorMonitor, guarded_point_sensitivity
 from safety_core.kinematics import RobotModel
+from safety_core.loop_measurements import FIGURES as MEASUREMENT_FIGURES
+from safety_core.loop_measurements import measure_loop_kernel
 from safety_core.motion_consistency import (
     MOTORS,
     MotionConsistencyMonitor,
@@ -26,6 +30,7 @@ from safety_core.motion_consistency import (
 )
 from safety_core.needle_ik import newton_kernel, solve_needle_ik
 from safety_core.rcm_controller import RcmControllerParams
+from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
 
 position = st.floats(-5e-3, 5e-3)
 step = st.one_of(st.just(0.0), st.floats(-2e-4, 2e-4))
@@ -142,3 +147,85 @@ def test_a_singular_newton_system_ends_unconverged_without_raising() -> None:
     )
     assert updates == 0 and not dq.any()
     assert error == pytest.approx(math.sqrt(2) * 1e-3)  # both points 1 mm off, not solved
+
+
+def _anchored_monitors() -> tuple[MotionConsistencyMonitor, FollowingErrorMonitor]:
+    consistency, following = MotionConsistencyMonitor(), FollowingErrorMonitor()
+    home = NOMINAL.transmission.motors_from_joints(NOMINAL.home_q)
+    consistency.update(home, np.zeros(MOTORS), 0.015)
+    following.update(home, np.zeros(MOTORS), np.zeros((3, MOTORS)), 1e-4)
+    return consistency, following
+
+
+@given(
+    loops=st.lists(
+        st.tuples(
+            st.lists(st.floats(-3e-5, 3e-5), min_size=MOTORS, max_size=MOTORS),
+            st.lists(st.floats(-2e-5, 2e-5), min_size=MOTORS, max_size=MOTORS),
+            st.lists(st.floats(0.0, 2e-3), min_size=MOTORS, max_size=MOTORS),
+            st.floats(0.005, 0.03),
+        ),
+        min_size=1,
+        max_size=25,
+    ),
+    tip_weight=st.sampled_from([1.0, 0.8, 0.35]),
+    registered=st.booleans(),
+)
+def test_the_loop_kernel_is_the_monitors_own_updates(
+    loops: list[tuple[list[float], list[float], list[float], float]],
+    tip_weight: float,
+    registered: bool,
+) -> None:
+    """The supervisor's one-call loop measurements (measure_loop_kernel) leave both monitors
+    exactly as their public updates do, and measure the pose and d_rcm as the public
+    kinematics and geometry do, loop after loop on the same readings."""
+    public_consistency, public_following = _anchored_monitors()
+    fused_consistency, fused_following = _anchored_monitors()
+    spacing = NOMINAL.transmission.unit_spacing_m
+    chain = NOMINAL.chain
+    home = NOMINAL.transmission.motors_from_joints(NOMINAL.home_q)
+    tip0, base0 = NOMINAL.create_workspace().needle_points(NOMINAL.home_q)
+    x_rcm = np.array(rcm_point(0.8, tip0, base0)) + 3e-6
+    motors, origin, budget = home.copy(), home.copy(), 1e-4
+    figures = np.empty(len(MEASUREMENT_FIGURES))
+    for command, slip, speeds, elapsed in loops:
+        targets = origin + np.array(command)
+        speed = np.array(speeds)
+        motors = motors + np.clip(targets - origin, -speed * elapsed, speed * elapsed)
+        motors = motors + np.array(slip)
+
+        q_public = NOMINAL.transmission.joints_from_motors(motors)
+        tip, base, jacobian = needle_points_and_jacobian(q_public, chain)
+        reach = speed * elapsed
+        expected = np.minimum(np.maximum(targets - origin, -reach), reach)
+        consistency = public_consistency.update(motors, expected, elapsed)
+        sensitivity = guarded_point_sensitivity(jacobian, tip, base, motors, spacing, tip_weight)
+        following = public_following.update(motors, expected, sensitivity, budget)
+
+        q, points, fused_jacobian = np.empty(5), np.empty((2, 3)), np.empty((6, 5))
+        state, settings, _ = fused_consistency.kernel_arrays
+        previous, streaks, accumulated, following_settings = fused_following.kernel_arrays
+        measure_loop_kernel(
+            motors, targets, origin, speed, elapsed, spacing, chain.joints, chain.needle_m,
+            state, settings, previous, streaks, accumulated, following_settings,
+            tip_weight, budget, registered, x_rcm, 0.8, q, points, fused_jacobian, figures,
+        )  # fmt: skip
+        np.testing.assert_array_equal(q, q_public)
+        np.testing.assert_array_equal(points, np.array([tip, base]))
+        np.testing.assert_array_equal(fused_jacobian, jacobian)
+        np.testing.assert_array_equal(state, public_consistency.kernel_arrays[0])
+        assert figures[0] == public_consistency.worst_innovation_m
+        assert bool(figures[1]) is consistency.tripped
+        for fused, public in zip(
+            fused_following.kernel_arrays, public_following.kernel_arrays, strict=True
+        ):
+            np.testing.assert_array_equal(fused, public)
+        assert figures[2] == following.accumulated_m or figures[3] != 0.0
+        assert bool(figures[3]) is following.tripped
+        assert bool(figures[4]) is following.following
+        if registered:
+            assert figures[5] == rcm_deviation(x_rcm, 0.8, tip, base)
+            assert figures[6] == rcm_line_error(x_rcm, tip, base)
+        else:
+            assert math.isnan(figures[5]) and math.isnan(figures[6])
+        origin = motors
