@@ -32,4 +32,5 @@ def encoder_readings(
 ) -> np.ndarray:
     """Quantised, noisy readings of ``true_positions_m`` (the positions at sample time)."""
     noisy = true_positions_m + params.noise_m * rng.standard_normal(true_positions_m.shape)
-    return np.round(noisy / params.resolution_m) * params.resolution_m
+    # np.rint is np.round to whole counts (both round half to even), without its wrapper.
+    return np.rint(noisy / params.resolution_m) * params.resolution_m

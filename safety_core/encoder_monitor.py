@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from safety_core.array_checks import motor_vector
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import EStopCause
 from safety_core.validation import require_non_negative, require_positive
@@ -133,14 +134,10 @@ class EncoderMonitor:
         commanded since the previous loop (None: any speed up to unloaded); never raises."""
         count = len(self._max_speeds)
         if commanded_speeds_m_s is None:
-            commanded = self._max_speeds
+            speeds, margin = self._max_speeds, 1.0
         else:
-            speeds = np.asarray(commanded_speeds_m_s, dtype=float)
-            if speeds.shape != (count,):
-                raise ValueError(
-                    f"commanded_speeds_m_s: one per motor ({count}), got {speeds.shape}"
-                )
-            commanded = np.minimum(speeds * self.params.speed_margin, self._max_speeds)
+            speeds = motor_vector(commanded_speeds_m_s, "commanded_speeds_m_s", count)
+            margin = self.params.speed_margin
         # Each motor may have moved as far as its commands allowed over the loop just ended;
         # the allowance sums over the loops since its last good sample.
         elapsed = 0.0
@@ -148,7 +145,7 @@ class EncoderMonitor:
             elapsed = max(0.0, now_s - self._last_check_s)
         if math.isfinite(now_s):
             self._last_check_s = now_s
-        self._reach += commanded * elapsed
+        extend_reach_kernel(self._reach, speeds, margin, self._max_speeds, elapsed)
         values = self._arrays(readings)
         if values is None:
             return EncoderCheck(None, frozenset({EStopCause.ENCODER_MISSING}), tuple(range(count)))
@@ -246,6 +243,23 @@ def _values(reading: object) -> tuple[float, float] | None:
         return float(position), float(stamp)
     except (OverflowError, ValueError):
         return math.inf, math.inf
+
+
+@njit(cache=True, error_model="numpy")
+def extend_reach_kernel(
+    reach_m: np.ndarray,
+    speeds_m_s: np.ndarray,
+    margin: float,
+    max_speeds_m_s: np.ndarray,
+    elapsed_s: float,
+) -> None:
+    """Each motor's reach grows by its commanded speed times ``margin``, at most its unloaded
+    speed (with the margin), over ``elapsed_s``; NaN wins, as in ``np.minimum``."""
+    for i in range(reach_m.shape[0]):
+        speed = speeds_m_s[i] * margin
+        if not speed <= max_speeds_m_s[i] and not math.isnan(speed):
+            speed = max_speeds_m_s[i]
+        reach_m[i] += speed * elapsed_s
 
 
 @njit(cache=True, error_model="numpy")

@@ -147,3 +147,31 @@ def test_a_point_of_two_numbers_is_an_error_not_memory_past_its_end() -> None:
 def test_a_zero_length_needle_gives_an_undefined_error_and_never_raises() -> None:
     """Every kernel follows numpy's rules for a division by zero, whichever compiled first."""
     assert math.isnan(rcm_line_error(np.ones(3), np.zeros(3), np.zeros(3)))
+
+
+@pytest.mark.parametrize(
+    "speed_m_s, expected",
+    [
+        (1e-4, 1e-4 * 1.5 * LOOP_S),  # the commanded speed with the monitor's margin
+        (1.0, "unloaded"),  # at most the motor's unloaded speed (with the margin)
+        (math.inf, "unloaded"),
+        (math.nan, math.nan),  # an undefined speed leaves an undefined reach, as np.minimum
+    ],
+)
+def test_an_encoders_reach_grows_by_its_commanded_speed_at_most_its_unloaded_one(
+    speed_m_s: float, expected: float | str
+) -> None:
+    """How far a reading may be from its baseline grows with the loop's commanded speed, times
+    the speed margin, never by more than the motor can move unloaded."""
+    monitor = EncoderMonitor(NOMINAL)
+    monitor.check([EncoderReading(0.0, 0.0)] * 5, 0.0, np.zeros(5))
+    speeds = np.full(5, speed_m_s)
+    monitor.check([None] * 5, LOOP_S, speeds)  # missing readings: the reach keeps growing
+    reach = monitor._reach  # the monitor's own record of it
+    unloaded = np.array([m.unloaded_speed_m_s for m in NOMINAL.description.motors])
+    if expected == "unloaded":
+        np.testing.assert_allclose(reach, unloaded * 1.5 * LOOP_S, rtol=1e-12)
+    elif isinstance(expected, float) and math.isnan(expected):
+        assert np.isnan(reach).all()
+    else:
+        np.testing.assert_allclose(reach, expected, rtol=1e-12)
