@@ -201,7 +201,7 @@ class _Plant:
         self.cannula_axis = (base - tip) / np.linalg.norm(base - tip)
         # What the kernel takes of the trocar and the eye, rebuilt only when a fault moves them.
         self._trocar_pose = np.array([self.trocar_rest, self.cannula_axis])
-        self._eye_table = self.eye.table
+        self._eye_table, self._eye_jerk = self.eye.table, self.eye.jerk
         self._bank_table = self.bank.table
         self.time_s = 0.0
         self.spike_from = self.spike_until = -math.inf
@@ -226,7 +226,7 @@ class _Plant:
     def jerk_eye(self, time_s: float, displacement_m: np.ndarray) -> None:
         """A sudden step of the eye from ``time_s`` on (an eye-jerk fault)."""
         self.eye = self.eye.with_jerk(time_s, displacement_m)
-        self._eye_table = self.eye.table
+        self._eye_table, self._eye_jerk = self.eye.table, self.eye.jerk
 
     def readings(self) -> list[EncoderReading]:
         values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
@@ -298,7 +298,7 @@ class _Plant:
                 trocar_constants,
                 self._trocar_pose,
                 eye_table,
-                self.eye.jerk,
+                self._eye_jerk,
                 self._eye_rotation_constants,
                 params.servo.position_gain_per_s,
             )

@@ -146,7 +146,7 @@ class FollowingErrorMonitor:
 
     @property
     def accumulated_m(self) -> float:
-        return float(math.hypot(*self._accumulated))
+        return math.hypot(*self._accumulated.tolist())
 
     @property
     def anchored(self) -> bool:

@@ -161,7 +161,7 @@ def shape_master_input(
     if not all_finite(previous_array):
         previous_array = np.zeros(AXIS_COUNT)
     speeds = np.empty(AXIS_COUNT)
-    dominant, clamped, limited = shape_kernel(
+    dominant, clamped, limited, moving = shape_kernel(
         master_array,
         previous_array,
         limits.vmax_translation_m_s,
@@ -171,7 +171,7 @@ def shape_master_input(
         vmax_scale,
         speeds,
     )
-    reason = ShapingReason.MOVING if speeds.any() else ShapingReason.IDLE
+    reason = ShapingReason.MOVING if moving else ShapingReason.IDLE
     return ShapedInput(speeds, None if dominant < 0 else dominant, reason, clamped, limited)
 
 
@@ -185,17 +185,17 @@ def shape_kernel(
     step_rotation: float,
     vmax_scale: float,
     speeds: np.ndarray,
-) -> tuple[int, bool, bool]:
+) -> tuple[int, bool, bool, bool]:
     """Steps 1-4 on validated input, into ``speeds``: returns the dominant axis (-1: none),
-    whether a Vmax clamp and whether the Amax limit acted. ``step_*``: Amax times the loop
-    period, the largest change of a speed in one loop."""
+    whether a Vmax clamp and whether the Amax limit acted, and whether any speed is not zero.
+    ``step_*``: Amax times the loop period, the largest change of a speed in one loop."""
     dominant, best = -1, 0.0
     for axis in range(AXIS_COUNT):
         full_scale = vmax_translation if axis < 3 else vmax_rotation
         deflection = abs(master[axis]) / full_scale
         if deflection > best:
             dominant, best = axis, deflection
-    clamped = limited = False
+    clamped = limited = moving = False
     for axis in range(AXIS_COUNT):
         vmax = (vmax_translation if axis < 3 else vmax_rotation) * vmax_scale
         wanted = 0.0
@@ -214,4 +214,5 @@ def shape_kernel(
         elif speed < -vmax:
             speed, clamped = -vmax, True
         speeds[axis] = speed
-    return dominant, clamped, limited
+        moving = moving or speed != 0.0
+    return dominant, clamped, limited, moving

@@ -572,7 +572,7 @@ class SafetySupervisor:
             time_s=now,
             mode=self.machine.mode,
             level=level,
-            x_rcm=None if x is None else (float(x[0]), float(x[1]), float(x[2])),
+            x_rcm=None if x is None else tuple(x.tolist()),
             lambda_ratio=self._lambda,
             d_rcm_m=seen.d_rcm,
             e_rcm_m=seen.e_rcm,
