@@ -144,6 +144,12 @@ class FollowingErrorMonitor:
         """This loop had no valid readings: the next displacement spans a gap, so re-anchor."""
         self._anchored = False
 
+    def anchor(self, measured_m: np.ndarray) -> None:
+        """Measure the next displacement from ``measured_m`` (what an update does when the
+        monitor has no previous readings)."""
+        self._previous[:] = motor_vector(measured_m, "measured_m", MOTORS)
+        self._anchored = True
+
     @property
     def accumulated_m(self) -> float:
         return math.hypot(*self._accumulated.tolist())
@@ -175,8 +181,7 @@ class FollowingErrorMonitor:
         if sensitivity.shape != (3, MOTORS):
             raise ValueError(f"sensitivity: 3 x {MOTORS}, got shape {sensitivity.shape}")
         if not self._anchored:
-            self._previous[:] = measured
-            self._anchored = True
+            self.anchor(measured)
             return FollowingCheck(np.zeros(MOTORS), (), self.accumulated_m, False)
         error, astray = np.empty(MOTORS), np.zeros(MOTORS, dtype=np.bool_)
         accumulated, tripped = following_update_kernel(

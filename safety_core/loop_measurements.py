@@ -36,7 +36,7 @@ FIGURES = (
     "e_rcm_m",
 )
 """The order of the kernel's ``figures`` output (flags as 0 or 1; d_rcm and e_rcm NaN when
-not registered)."""
+not registered; a monitor's figures NaN and no trip when it was not updated)."""
 
 
 @njit(cache=True, error_model="numpy")
@@ -57,6 +57,8 @@ def measure_loop_kernel(
     following_settings: np.ndarray,
     tip_weight: float,
     budget_m: float,
+    update_consistency: bool,
+    update_following: bool,
     registered: bool,
     x_rcm: np.ndarray,
     lambda_ratio: float,
@@ -66,52 +68,55 @@ def measure_loop_kernel(
     figures: np.ndarray,
 ) -> None:
     """One loop's measurements from the accepted ``motors``, into ``q``, ``points`` (tip,
-    base), ``jacobian`` ([J_tip; J_base]) and ``figures`` (:data:`FIGURES`); both monitors'
-    state advances in place (they must be anchored). The motion the last command allowed is
-    its ``targets`` less the positions it was computed from (``command_origin``), each motor
-    at most its commanded speed times ``elapsed_s``. The guarded point is ``tip_weight`` of
-    the way from the base to the tip, with ``budget_m``."""
+    base), ``jacobian`` ([J_tip; J_base]) and ``figures`` (:data:`FIGURES`). Each monitor with
+    its ``update_*`` flag set (it must be anchored) advances its state in place; the other is
+    left as it is (NaN and no trip in its figures), for the caller to anchor. The motion the
+    last command allowed is its ``targets`` less the positions it was computed from
+    (``command_origin``), each motor at most its commanded speed times ``elapsed_s``. The
+    guarded point is ``tip_weight`` of the way from the base to the tip, with ``budget_m``."""
     n = q.shape[0]
     joints_from_motors_into(motors, unit_spacing_m, q)
     needle_points_and_jacobian_into(q, chain_joints, needle, np.empty((n, 6)), points, jacobian)
     reach = speeds * elapsed_s
     expected = np.minimum(np.maximum(targets - command_origin, -reach), reach)
 
-    innovation, drift = np.empty(n), np.empty(n)
-    tripped = np.zeros(n, dtype=np.bool_)
-    worst = consistency_update_kernel(
-        consistency_state,
-        motors,
-        expected,
-        elapsed_s,
-        consistency_settings,
-        innovation,
-        drift,
-        tripped,
-    )
+    figures[:] = math.nan
+    figures[1], figures[3], figures[4] = 0.0, 0.0, 1.0
+    if update_consistency:
+        innovation, drift = np.empty(n), np.empty(n)
+        tripped = np.zeros(n, dtype=np.bool_)
+        figures[0] = consistency_update_kernel(
+            consistency_state,
+            motors,
+            expected,
+            elapsed_s,
+            consistency_settings,
+            innovation,
+            drift,
+            tripped,
+        )
+        figures[1] = 1.0 if tripped.any() else 0.0
 
     tip, base = points[0], points[1]
-    sensitivity = guarded_point_sensitivity(jacobian, tip, base, motors, unit_spacing_m, tip_weight)
-    error, astray = np.empty(n), np.zeros(n, dtype=np.bool_)
-    accumulated, following_tripped = following_update_kernel(
-        following_previous,
-        following_streaks,
-        following_accumulated,
-        motors,
-        expected,
-        sensitivity,
-        budget_m,
-        following_settings,
-        error,
-        astray,
-    )
-
-    figures[0] = worst
-    figures[1] = 1.0 if tripped.any() else 0.0
-    figures[2] = accumulated
-    figures[3] = 1.0 if following_tripped else 0.0
-    figures[4] = 0.0 if astray.any() else 1.0
-    figures[5] = figures[6] = math.nan
+    if update_following:
+        sensitivity = guarded_point_sensitivity(
+            jacobian, tip, base, motors, unit_spacing_m, tip_weight
+        )
+        error, astray = np.empty(n), np.zeros(n, dtype=np.bool_)
+        figures[2], following_tripped = following_update_kernel(
+            following_previous,
+            following_streaks,
+            following_accumulated,
+            motors,
+            expected,
+            sensitivity,
+            budget_m,
+            following_settings,
+            error,
+            astray,
+        )
+        figures[3] = 1.0 if following_tripped else 0.0
+        figures[4] = 0.0 if astray.any() else 1.0
     if registered:
         figures[5] = rcm_deviation_kernel(x_rcm, lambda_ratio, tip, base)
         figures[6] = rcm_line_error_kernel(x_rcm, tip, base)

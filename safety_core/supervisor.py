@@ -40,7 +40,6 @@ import numpy as np
 
 from safety_core.array_checks import all_finite, all_non_negative
 from safety_core.cause_clearing import ClearingFacts, explain_waiting, waiting_causes
-from safety_core.chain_kinematics import needle_points_and_jacobian
 from safety_core.command_table import Guard
 from safety_core.controller_methods import METHODS
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
@@ -48,7 +47,6 @@ from safety_core.encoder_monitor import EncoderMonitor, EncoderMonitorParams, En
 from safety_core.following_error import (
     FollowingErrorMonitor,
     FollowingErrorParams,
-    guarded_point_sensitivity,
 )
 from safety_core.free_motion import FreeMotionController
 from safety_core.input_shaping import (
@@ -66,7 +64,7 @@ from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsi
 from safety_core.needle_motion import MotorMove, NeedleMotion, StepOutcome, StepResult
 from safety_core.oct_monitor import DepthEstimator, OctMonitorParams, OctReading
 from safety_core.rcm_controller import RcmController, RcmControllerParams
-from safety_core.rcm_geometry import rcm_deviation, rcm_line_error, rcm_point
+from safety_core.rcm_geometry import rcm_point
 from safety_core.safety_machine import CommandResult, SafetyStateMachine
 from safety_core.safety_states import Command, EStopCause, Mode, SafetyLevel
 from safety_core.validation import (
@@ -377,10 +375,7 @@ class SafetySupervisor:
         good.encoders = _GoodLoops.count(good.encoders, encoders.valid)
         if seen.motors is not None:
             elapsed = loop_time if loop_time is not None and loop_time > 0.0 else p.loop_period_s
-            if self._consistency.anchored and self._following.anchored:
-                self._measure(seen, elapsed)
-            else:
-                self._anchor_monitors(seen, elapsed)
+            self._measure(seen, elapsed)
             if not math.isnan(now):
                 self._depth.record_slider(now, float(seen.motors[4]))
         else:
@@ -402,12 +397,16 @@ class SafetySupervisor:
 
     def _measure(self, seen: _Monitors, elapsed: float) -> None:
         """The pose, the motion-consistency and following-error updates and d_rcm from the
-        accepted readings, in one compiled call (:mod:`safety_core.loop_measurements`)."""
+        accepted readings, in one compiled call (:mod:`safety_core.loop_measurements`); a
+        monitor with no previous readings to measure from (the first loop, after a gap or a
+        reset) is anchored at them instead, as its own update would."""
         p, good, motors = self.params, self._good, seen.motors
         assert motors is not None
         budget, tip_weight = self._guarded_budget()
-        consistency_state, consistency_settings, worst = self._consistency.kernel_arrays
-        previous, streaks, accumulated, following_settings = self._following.kernel_arrays
+        consistency, following = self._consistency, self._following
+        update_consistency, update_following = consistency.anchored, following.anchored
+        consistency_state, consistency_settings, worst = consistency.kernel_arrays
+        previous, streaks, accumulated, following_settings = following.kernel_arrays
         registered = self._x_rcm is not None
         q, points, jacobian = np.empty(5), np.empty((2, 3)), np.empty((6, 5))
         figures = self._figures
@@ -428,6 +427,8 @@ class SafetySupervisor:
             following_settings,
             tip_weight,
             budget,
+            update_consistency,
+            update_following,
             registered,
             self._x_rcm if registered else _NO_POINT,
             self._lambda,
@@ -436,14 +437,20 @@ class SafetySupervisor:
             jacobian,
             figures,
         )
-        worst[0] = figures[0]
+        if update_consistency:
+            worst[0] = figures[0]
+        else:
+            consistency.reset(motors)
+        if not update_following:
+            following.anchor(motors)
         seen.q, seen.tip, seen.base, seen.jacobian = q, points[0], points[1], jacobian
         consistency_tripped, following_tripped = figures[1] != 0.0, figures[3] != 0.0
         if consistency_tripped:
             seen.present.add(EStopCause.MOTION_INCONSISTENT)
         good.consistent = _GoodLoops.count(
             good.consistent,
-            not consistency_tripped and figures[0] <= p.motion.innovation_limit_m,
+            not consistency_tripped
+            and consistency.worst_innovation_m <= p.motion.innovation_limit_m,
         )
         if following_tripped:
             seen.present.add(EStopCause.FOLLOWING_ERROR)
@@ -452,37 +459,6 @@ class SafetySupervisor:
         )
         if registered:
             seen.d_rcm, seen.e_rcm = float(figures[5]), float(figures[6])
-
-    def _anchor_monitors(self, seen: _Monitors, elapsed: float) -> None:
-        """:meth:`_measure` through the monitors' public updates, which anchor a monitor that
-        has no previous readings to measure from (the first loop, after a gap or a reset)."""
-        p, good, motors = self.params, self._good, seen.motors
-        assert motors is not None
-        seen.q = self.model.transmission.joints_from_motors(motors)
-        seen.tip, seen.base, seen.jacobian = needle_points_and_jacobian(seen.q, self._chain)
-        reach = self._speeds * elapsed
-        expected = np.minimum(np.maximum(self._targets - self._command_origin, -reach), reach)
-        consistency = self._consistency.update(motors, expected, elapsed)
-        if consistency.tripped:
-            seen.present.add(EStopCause.MOTION_INCONSISTENT)
-        good.consistent = _GoodLoops.count(
-            good.consistent,
-            not consistency.tripped
-            and self._consistency.worst_innovation_m <= p.motion.innovation_limit_m,
-        )
-        budget, tip_weight = self._guarded_budget()
-        sensitivity = guarded_point_sensitivity(
-            seen.jacobian, seen.tip, seen.base, motors, self._spacing, tip_weight
-        )
-        following = self._following.update(motors, expected, sensitivity, budget)
-        if following.tripped:
-            seen.present.add(EStopCause.FOLLOWING_ERROR)
-        good.following = _GoodLoops.count(
-            good.following, following.following and not following.tripped
-        )
-        if self._x_rcm is not None:
-            seen.d_rcm = rcm_deviation(self._x_rcm, self._lambda, seen.tip, seen.base)
-            seen.e_rcm = rcm_line_error(self._x_rcm, seen.tip, seen.base)
 
     def _guarded_budget(self) -> tuple[float, float]:
         """The following-error budget and the point it guards, as the fraction of the way from

@@ -149,14 +149,6 @@ def test_a_singular_newton_system_ends_unconverged_without_raising() -> None:
     assert error == pytest.approx(math.sqrt(2) * 1e-3)  # both points 1 mm off, not solved
 
 
-def _anchored_monitors() -> tuple[MotionConsistencyMonitor, FollowingErrorMonitor]:
-    consistency, following = MotionConsistencyMonitor(), FollowingErrorMonitor()
-    home = NOMINAL.transmission.motors_from_joints(NOMINAL.home_q)
-    consistency.update(home, np.zeros(MOTORS), 0.015)
-    following.update(home, np.zeros(MOTORS), np.zeros((3, MOTORS)), 1e-4)
-    return consistency, following
-
-
 @given(
     loops=st.lists(
         st.tuples(
@@ -164,6 +156,7 @@ def _anchored_monitors() -> tuple[MotionConsistencyMonitor, FollowingErrorMonito
             st.lists(st.floats(-2e-5, 2e-5), min_size=MOTORS, max_size=MOTORS),
             st.lists(st.floats(0.0, 2e-3), min_size=MOTORS, max_size=MOTORS),
             st.floats(0.005, 0.03),
+            st.booleans(),
         ),
         min_size=1,
         max_size=25,
@@ -172,15 +165,16 @@ def _anchored_monitors() -> tuple[MotionConsistencyMonitor, FollowingErrorMonito
     registered=st.booleans(),
 )
 def test_the_loop_kernel_is_the_monitors_own_updates(
-    loops: list[tuple[list[float], list[float], list[float], float]],
+    loops: list[tuple[list[float], list[float], list[float], float, bool]],
     tip_weight: float,
     registered: bool,
 ) -> None:
     """The supervisor's one-call loop measurements (measure_loop_kernel) leave both monitors
     exactly as their public updates do, and measure the pose and d_rcm as the public
-    kinematics and geometry do, loop after loop on the same readings."""
-    public_consistency, public_following = _anchored_monitors()
-    fused_consistency, fused_following = _anchored_monitors()
+    kinematics and geometry do, loop after loop on the same readings; a monitor without
+    previous readings (the first loop, after a gap) is anchored as its update anchors it."""
+    public_consistency, public_following = MotionConsistencyMonitor(), FollowingErrorMonitor()
+    fused_consistency, fused_following = MotionConsistencyMonitor(), FollowingErrorMonitor()
     spacing = NOMINAL.transmission.unit_spacing_m
     chain = NOMINAL.chain
     home = NOMINAL.transmission.motors_from_joints(NOMINAL.home_q)
@@ -188,7 +182,10 @@ def test_the_loop_kernel_is_the_monitors_own_updates(
     x_rcm = np.array(rcm_point(0.8, tip0, base0)) + 3e-6
     motors, origin, budget = home.copy(), home.copy(), 1e-4
     figures = np.empty(len(MEASUREMENT_FIGURES))
-    for command, slip, speeds, elapsed in loops:
+    for command, slip, speeds, elapsed, gap in loops:
+        if gap:  # a loop without valid readings: the following-error monitor re-anchors
+            public_following.skip()
+            fused_following.skip()
         targets = origin + np.array(command)
         speed = np.array(speeds)
         motors = motors + np.clip(targets - origin, -speed * elapsed, speed * elapsed)
@@ -203,24 +200,32 @@ def test_the_loop_kernel_is_the_monitors_own_updates(
         following = public_following.update(motors, expected, sensitivity, budget)
 
         q, points, fused_jacobian = np.empty(5), np.empty((2, 3)), np.empty((6, 5))
-        state, settings, _ = fused_consistency.kernel_arrays
+        state, settings, worst = fused_consistency.kernel_arrays
         previous, streaks, accumulated, following_settings = fused_following.kernel_arrays
+        update_consistency, update_following = fused_consistency.anchored, fused_following.anchored
         measure_loop_kernel(
             motors, targets, origin, speed, elapsed, spacing, chain.joints, chain.needle_m,
             state, settings, previous, streaks, accumulated, following_settings,
-            tip_weight, budget, registered, x_rcm, 0.8, q, points, fused_jacobian, figures,
+            tip_weight, budget, update_consistency, update_following, registered, x_rcm, 0.8,
+            q, points, fused_jacobian, figures,
         )  # fmt: skip
+        if update_consistency:
+            worst[0] = figures[0]
+        else:
+            fused_consistency.reset(motors)
+        if not update_following:
+            fused_following.anchor(motors)
         np.testing.assert_array_equal(q, q_public)
         np.testing.assert_array_equal(points, np.array([tip, base]))
         np.testing.assert_array_equal(fused_jacobian, jacobian)
         np.testing.assert_array_equal(state, public_consistency.kernel_arrays[0])
-        assert figures[0] == public_consistency.worst_innovation_m
+        assert fused_consistency.worst_innovation_m == public_consistency.worst_innovation_m
         assert bool(figures[1]) is consistency.tripped
         for fused, public in zip(
             fused_following.kernel_arrays, public_following.kernel_arrays, strict=True
         ):
             np.testing.assert_array_equal(fused, public)
-        assert figures[2] == following.accumulated_m or figures[3] != 0.0
+        assert fused_following.accumulated_m == public_following.accumulated_m
         assert bool(figures[3]) is following.tripped
         assert bool(figures[4]) is following.following
         if registered:
