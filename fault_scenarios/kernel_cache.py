@@ -19,10 +19,10 @@ from typing import Any
 
 LOGGER = logging.getLogger(__name__)
 OUR_PACKAGES = ("safety_core.", "plant_models.", "fault_scenarios.")
-SECONDS_PER_LINE = 0.0127
-"""Measured: a cold start compiles the four outermost kernels, 820 source lines with what they
-call, in 10.4 s on this machine (2 cores; the first run of a one-run campaign 12.2 s, the next
-1.8 s)."""
+SECONDS_PER_LINE = 0.0128
+"""Measured on this machine (2 cores): a cold start compiles the nine outermost kernels, 1512
+source lines counted along every call path, in 19.3 s (the first one-run campaign 21.4 s, the
+next 2.0 s); the code of 8fd87f2, 1289 such lines, in 15.9 s (0.0123 s a line)."""
 
 
 def uncompiled_kernels() -> list[str]:
@@ -38,18 +38,16 @@ def uncompiled_kernels() -> list[str]:
 
 
 def compile_seconds(labels: list[str]) -> float:
-    """The expected time to compile the kernels ``labels`` with every kernel they call: numba's
-    compile time grows with the code compiled, so by source lines, at the measured rate."""
+    """The expected time to compile the kernels ``labels``: numba's compile time grows with the
+    code compiled, and a kernel's callees are compiled into it (LLVM optimises them again in
+    every caller), so by source lines counted along every call path, at the measured rate."""
     kernels = _our_kernels()
-    seen: dict[int, object] = {}
-    pending = [kernels[label] for label in labels if label in kernels]
-    while pending:
-        kernel = pending.pop()
-        if id(kernel) not in seen:
-            seen[id(kernel)] = kernel
-            pending.extend(_callees(kernel))
-    lines = sum(len(inspect.getsourcelines(k.py_func)[0]) for k in seen.values())  # type: ignore[attr-defined]
-    return lines * SECONDS_PER_LINE
+
+    def lines(kernel: Any) -> int:
+        own = len(inspect.getsourcelines(kernel.py_func)[0])
+        return own + sum(lines(called) for called in _callees(kernel))
+
+    return sum(lines(kernels[label]) for label in labels if label in kernels) * SECONDS_PER_LINE
 
 
 def _our_kernels() -> dict[str, Any]:
