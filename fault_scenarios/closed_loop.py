@@ -36,7 +36,7 @@ from plant_models.servo import ServoParams
 from plant_models.surgeon import MasterProfile
 from plant_models.trocar import TrocarParams
 from plant_models.true_geometry import MANUFACTURING_SIGMA_M, true_model
-from safety_core.encoder_monitor import EncoderReading
+from safety_core.encoder_monitor import EncoderFrame, EncoderReading
 from safety_core.kinematics import RobotModel
 from safety_core.oct_monitor import OctReading
 from safety_core.safety_states import Command, Mode, SafetyLevel
@@ -228,10 +228,9 @@ class _Plant:
         self.eye = self.eye.with_jerk(time_s, displacement_m)
         self._eye_table, self._eye_jerk = self.eye.table, self.eye.jerk
 
-    def readings(self) -> list[EncoderReading]:
+    def readings(self) -> EncoderFrame:
         values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
-        stamp = float(self.sample_time)
-        return [EncoderReading(v, stamp) for v in values.tolist()]
+        return EncoderFrame(values, np.full(values.shape, float(self.sample_time)))
 
     def run(
         self,
@@ -397,7 +396,8 @@ def simulate(
     ) -> LoopRecord:
         now = plant.time_s
         true_motors = plant.motors.copy()
-        readings: list[EncoderReading | None] = list(plant.readings())
+        frame = plant.readings()
+        readings: EncoderFrame | list[EncoderReading | None] = frame
         overrides = None
         if injector is not None:
             started = injector.update(
@@ -411,7 +411,7 @@ def simulate(
                     direction = injector.random_direction(fault)
                     plant.jerk_eye(now, fault.values["magnitude_m"] * direction)
                     injector.mark_permanent(fault)
-            readings = injector.readings(readings, now)  # type: ignore[arg-type]
+            readings = injector.readings(frame, now)
             master = injector.master(master, now)
         record = supervisor.step(
             LoopInput(
@@ -441,7 +441,9 @@ def simulate(
         rows["vmax_scale"].append(record.vmax_scale)
         rows["commanded_motors_m"].append(record.command.targets_m)
         rows["measured_motors_m"].append(
-            [math.nan if r is None else r.position_m for r in readings]
+            readings.positions_m
+            if isinstance(readings, EncoderFrame)
+            else [math.nan if r is None else r.position_m for r in readings]
         )
         rows["true_motors_m"].append(true_motors)
         rows["trocar_force_n"].append(force)

@@ -25,7 +25,7 @@ import numpy as np
 from fault_scenarios.closed_loop import PlantOverrides
 from fault_scenarios.faults import AppliedFault, SampledFault
 from plant_models.oct_imaging import VolumeFault
-from safety_core.encoder_monitor import EncoderReading
+from safety_core.encoder_monitor import EncoderFrame, EncoderReading
 
 HISTORY = 256
 """Loops of encoder samples kept for slow and delayed encoders (3.8 s at 15 ms)."""
@@ -57,7 +57,7 @@ class FaultInjector:
             _Active(f, np.random.default_rng(np.random.SeedSequence(f.entropy))) for f in faults
         ]
         self._profile_duration_s = profile_duration_s
-        self._history: deque[list[EncoderReading]] = deque(maxlen=HISTORY)
+        self._history: deque[EncoderFrame] = deque(maxlen=HISTORY)
         self._estop = False
 
     @property
@@ -132,11 +132,18 @@ class FaultInjector:
 
     # -- what crosses each channel ------------------------------------------------------------
 
-    def readings(self, readings: list[EncoderReading], now: float) -> list[EncoderReading | None]:
-        """The encoder readings the safety core receives."""
-        self._history.append(readings)
+    def readings(
+        self, frame: EncoderFrame, now: float
+    ) -> EncoderFrame | list[EncoderReading | None]:
+        """The encoder readings the safety core receives: the plant's ``frame`` itself while
+        no encoder fault acts, else one reading per channel with the faults applied."""
+        self._history.append(frame)
+        faults = self._on("encoder", now)
+        if not faults:
+            return frame
+        readings = frame.readings()
         out: list[EncoderReading | None] = list(readings)
-        for active in self._on("encoder", now):
+        for active in faults:
             fault, motor = active.fault, active.fault.motor
             true = readings[motor]
             kind, values = fault.type, fault.values
@@ -174,10 +181,12 @@ class FaultInjector:
 
     def _delayed(self, motor: int, true: EncoderReading, delay_s: float) -> EncoderReading:
         wanted = true.timestamp_s - delay_s
+        chosen = self._history[0]
         for past in reversed(self._history):
-            if past[motor].timestamp_s <= wanted:
-                return past[motor]
-        return self._history[0][motor]
+            if past.timestamps_s[motor] <= wanted:
+                chosen = past
+                break
+        return EncoderReading(float(chosen.positions_m[motor]), float(chosen.timestamps_s[motor]))
 
     def master(self, master: Sequence[float], now: float) -> tuple[float, ...]:
         """The joystick input the safety core receives."""

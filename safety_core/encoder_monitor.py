@@ -1,6 +1,8 @@
 """Encoder plausibility monitor: missing, non-finite, frozen and implausible readings (SPEC §5).
 
-Each loop brings one reading per motor with the time it was sampled. A reading is
+Each loop brings one reading per motor with the time it was sampled: a list of
+:class:`EncoderReading` (``None`` for a channel that gave nothing), or an :class:`EncoderFrame`
+of arrays, as an encoder interface that reads every channel at once delivers them. A reading is
 
 * **missing** when absent (``None``);
 * **non-finite** when its position or timestamp is NaN or infinite;
@@ -68,6 +70,37 @@ class EncoderReading:
 
 
 @dataclass(frozen=True, slots=True)
+class EncoderFrame:
+    """One sample of every encoder, read at once: each channel's position (m) and the time its
+    sample was taken (s), as float64 arrays of one value per channel. Every channel has a
+    sample (a channel that gave none is a ``None`` in a list of :class:`EncoderReading`).
+    The monitor copies what it takes, so a caller may reuse the arrays afterwards."""
+
+    positions_m: np.ndarray
+    timestamps_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("positions_m", "timestamps_s"):
+            value = getattr(self, name)
+            if type(value) is not np.ndarray or value.dtype != np.float64 or value.ndim != 1:
+                raise TypeError(f"{name}: a one-dimensional float64 array, got {value!r}")
+        if self.positions_m.shape != self.timestamps_s.shape:
+            raise ValueError(
+                f"timestamps_s: one per position ({self.positions_m.shape[0]}), "
+                f"got {self.timestamps_s.shape[0]}"
+            )
+
+    def readings(self) -> list[EncoderReading]:
+        """The same samples as one :class:`EncoderReading` per channel."""
+        return [
+            EncoderReading(position, stamp)
+            for position, stamp in zip(
+                self.positions_m.tolist(), self.timestamps_s.tolist(), strict=True
+            )
+        ]
+
+
+@dataclass(frozen=True, slots=True)
 class EncoderCheck:
     """The loop's verdict on the encoders."""
 
@@ -126,7 +159,7 @@ class EncoderMonitor:
 
     def check(
         self,
-        readings: Sequence[EncoderReading | None] | None,
+        readings: EncoderFrame | Sequence[EncoderReading | None] | None,
         now_s: float,
         commanded_speeds_m_s: Sequence[float] | None = None,
     ) -> EncoderCheck:
@@ -167,7 +200,9 @@ class EncoderMonitor:
         reach = np.full(len(self._max_speeds), math.inf)
         return self._classify(*values, now_s, reach, baseline=False, accept=False)[1] == 0
 
-    def rebaseline(self, readings: Sequence[EncoderReading], now_s: float) -> np.ndarray:
+    def rebaseline(
+        self, readings: EncoderFrame | Sequence[EncoderReading], now_s: float
+    ) -> np.ndarray:
         """Take the current readings as every channel's baseline (they must be
         :meth:`readable`): the operator's explicit act, in idle with the motors unpowered.
         Returns the new baseline positions."""
@@ -212,6 +247,11 @@ class EncoderMonitor:
         """The readings' positions, stamps and whether each is a reading of real numbers; None
         when ``readings`` is not one entry per motor."""
         count = len(self._max_speeds)
+        if type(readings) is EncoderFrame:
+            if readings.positions_m.shape != (count,):
+                return None
+            present = np.ones(count, dtype=np.bool_)
+            return readings.positions_m.copy(), readings.timestamps_s.copy(), present
         common = type(readings) is list or type(readings) is tuple  # without the ABC check
         if not common and (not isinstance(readings, Sequence) or isinstance(readings, str | bytes)):
             return None

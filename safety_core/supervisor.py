@@ -43,7 +43,12 @@ from safety_core.cause_clearing import ClearingFacts, explain_waiting, waiting_c
 from safety_core.command_table import Guard
 from safety_core.controller_methods import METHODS
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
-from safety_core.encoder_monitor import EncoderMonitor, EncoderMonitorParams, EncoderReading
+from safety_core.encoder_monitor import (
+    EncoderFrame,
+    EncoderMonitor,
+    EncoderMonitorParams,
+    EncoderReading,
+)
 from safety_core.following_error import (
     FollowingErrorMonitor,
     FollowingErrorParams,
@@ -138,7 +143,8 @@ class LoopInput:
     """One control loop's inputs."""
 
     time_s: float
-    encoders: Sequence[EncoderReading | None] | None
+    encoders: EncoderFrame | Sequence[EncoderReading | None] | None
+    """One reading per motor (None for a channel that gave nothing), or a frame of them."""
     master: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0)
     loop_time_s: float = 0.015
     """Measured time since the previous loop started (for the watchdog)."""
@@ -714,7 +720,7 @@ class SafetySupervisor:
             self._latched = None
         elif command is Command.REBASELINE:
             readings = self._readings
-            assert isinstance(readings, Sequence)
+            assert isinstance(readings, EncoderFrame | Sequence)
             baseline = self._encoders.rebaseline(readings, now)  # type: ignore[arg-type]
             self._consistency.reset(baseline)
             self._command_origin = baseline

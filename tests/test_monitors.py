@@ -10,7 +10,7 @@ from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 from safety_core.deviation_monitor import DeviationSafetyParams, update_vmax_scale
-from safety_core.encoder_monitor import EncoderMonitor, EncoderReading
+from safety_core.encoder_monitor import EncoderFrame, EncoderMonitor, EncoderReading
 from safety_core.loop_watchdog import LoopWatchdog
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
 from safety_core.oct_monitor import DepthEstimator, OctMonitorParams, OctReading
@@ -114,6 +114,78 @@ def test_wrong_count_of_readings_is_missing() -> None:
     monitor = EncoderMonitor(NOMINAL)
     assert monitor.check(_readings(HOME[:4], 0.0), 0.0).causes == {EStopCause.ENCODER_MISSING}
     assert monitor.check(None, 0.0).causes == {EStopCause.ENCODER_MISSING}
+
+
+samples = st.floats(-2e-3, 2e-3) | st.sampled_from([math.nan, math.inf, 1.0])
+stamps = st.floats(-0.1, 0.1) | st.sampled_from([math.nan, -math.inf, 1.0])
+
+
+@given(
+    loops=st.lists(
+        st.tuples(
+            st.lists(samples, min_size=5, max_size=5), st.lists(stamps, min_size=5, max_size=5)
+        ),
+        min_size=1,
+        max_size=8,
+    )
+)
+def test_a_frame_of_readings_is_judged_as_the_same_readings_one_by_one(
+    loops: list[tuple[list[float], list[float]]],
+) -> None:
+    """An EncoderFrame is only another form of five readings: loop after loop, the monitor's
+    verdicts (positions, causes, failed channels) are those of the same EncoderReading list."""
+    by_frame, by_list = EncoderMonitor(NOMINAL), EncoderMonitor(NOMINAL)
+    for index, (offsets, ages) in enumerate(loops):
+        now = DT * index
+        positions = np.array(HOME) + np.array(offsets)
+        times = now - np.array(ages)
+        frame = EncoderFrame(positions, times)
+        listed = [
+            EncoderReading(p, t) for p, t in zip(positions.tolist(), times.tolist(), strict=True)
+        ]
+        np.testing.assert_array_equal(  # NaN as NaN
+            [(r.position_m, r.timestamp_s) for r in frame.readings()],
+            [(r.position_m, r.timestamp_s) for r in listed],
+        )
+        framed, one_by_one = by_frame.check(frame, now), by_list.check(listed, now)
+        assert framed.causes == one_by_one.causes
+        assert framed.faulty_motors == one_by_one.faulty_motors
+        if one_by_one.positions_m is None:
+            assert framed.positions_m is None
+        else:
+            np.testing.assert_array_equal(framed.positions_m, one_by_one.positions_m)
+
+
+def test_the_monitor_keeps_its_own_copy_of_a_frame() -> None:
+    """A caller reusing its frame's arrays changes nothing the monitor took from it."""
+    monitor = EncoderMonitor(NOMINAL)
+    positions, times = np.array(HOME), np.zeros(5)
+    check = monitor.check(EncoderFrame(positions, times), 0.0)
+    positions += 1e-3
+    np.testing.assert_array_equal(check.positions_m, HOME)
+    assert monitor.check(_readings(HOME, DT), DT).valid  # its baseline did not move either
+
+
+@pytest.mark.parametrize(
+    "positions, times, error",
+    [
+        ([0.0] * 5, np.zeros(5), TypeError),  # a list, not an array
+        (np.zeros(5, dtype=np.float32), np.zeros(5), TypeError),
+        (np.zeros((1, 5)), np.zeros((1, 5)), TypeError),
+        (np.zeros(5), np.zeros(4), ValueError),
+    ],
+)
+def test_a_malformed_frame_is_refused_where_it_is_built(
+    positions: object, times: object, error: type[Exception]
+) -> None:
+    with pytest.raises(error, match=r"positions_m|timestamps_s"):
+        EncoderFrame(positions, times)  # type: ignore[arg-type]
+
+
+def test_a_frame_of_the_wrong_count_is_missing() -> None:
+    monitor = EncoderMonitor(NOMINAL)
+    frame = EncoderFrame(np.array(HOME[:4]), np.zeros(4))
+    assert monitor.check(frame, 0.0).causes == {EStopCause.ENCODER_MISSING}
 
 
 # -- motion consistency -----------------------------------------------------------------------
