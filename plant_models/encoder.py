@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from safety_core.validation import require_non_negative, require_positive
 
@@ -31,6 +32,18 @@ def encoder_readings(
     true_positions_m: np.ndarray, rng: np.random.Generator, params: EncoderParams
 ) -> np.ndarray:
     """Quantised, noisy readings of ``true_positions_m`` (the positions at sample time)."""
-    noisy = true_positions_m + params.noise_m * rng.standard_normal(true_positions_m.shape)
-    # np.rint is np.round to whole counts (both round half to even), without its wrapper.
-    return np.rint(noisy / params.resolution_m) * params.resolution_m
+    true = np.asarray(true_positions_m, dtype=float)
+    readings = rng.standard_normal(true.shape)
+    quantise_into(true, params.noise_m, params.resolution_m, readings)
+    return readings
+
+
+@njit(cache=True, error_model="numpy")
+def quantise_into(
+    true_positions_m: np.ndarray, noise_m: float, resolution_m: float, normal_draws: np.ndarray
+) -> None:
+    """In place on standard normal draws: each true position plus ``noise_m`` times its draw,
+    rounded to whole counts of ``resolution_m`` (half to even, as ``np.round``)."""
+    for i in range(normal_draws.shape[0]):
+        noisy = true_positions_m[i] + noise_m * normal_draws[i]
+        normal_draws[i] = np.rint(noisy / resolution_m) * resolution_m

@@ -117,6 +117,24 @@ def test_encoder_quantises_to_its_resolution() -> None:
     assert np.all(np.abs(readings - 1.23456789e-3) < 0.2e-6)
 
 
+@given(
+    true=st.lists(st.floats(-5e-3, 5e-3), min_size=5, max_size=5),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_encoder_readings_are_the_noisy_positions_rounded_to_whole_counts(
+    true: list[float], seed: int
+) -> None:
+    """The compiled quantiser gives exactly numpy's: the true position plus the noise times a
+    standard normal draw of the encoder stream, rounded half to even to whole counts."""
+    params = EncoderParams()
+    readings = encoder_readings(np.array(true), np.random.default_rng(seed), params)
+    draws = np.random.default_rng(seed).standard_normal(5)
+    noisy = np.array(true) + params.noise_m * draws
+    np.testing.assert_array_equal(
+        readings, np.round(noisy / params.resolution_m) * params.resolution_m
+    )
+
+
 def test_true_geometry_differs_from_nominal_by_manufacturing_error() -> None:
     rng = np.random.default_rng(2)
     perturbed = perturbed_description(DESCRIPTION, rng)
