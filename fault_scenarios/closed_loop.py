@@ -230,7 +230,9 @@ class _Plant:
 
     def readings(self) -> EncoderFrame:
         values = encoder_readings(self.sample_motors, self.rng["encoders"], self.params.encoders)
-        return EncoderFrame(values, np.full(values.shape, float(self.sample_time)))
+        stamps = np.empty(values.shape)
+        stamps.fill(self.sample_time)  # one sample time for every channel
+        return EncoderFrame(values, stamps)
 
     def run(
         self,

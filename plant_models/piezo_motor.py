@@ -208,8 +208,9 @@ def step_noise_factors(
     depend on how finely the servo sub-steps are integrated.
     """
     factors = rng.standard_normal(MOTORS)
+    speeds = np.asarray(speeds_m_s, dtype=float)
     step_noise_into(
-        np.asarray(speeds_m_s, dtype=float),
+        speeds,
         bank.unloaded_speed_m_s,
         bank.params.step_rate_hz,
         duration_s,

@@ -129,6 +129,7 @@ class EncoderMonitor:
     """Checks each loop's readings against the previous accepted ones."""
 
     __slots__ = (
+        "_every_channel",
         "_last_check_s",
         "_last_positions",
         "_last_times",
@@ -153,6 +154,8 @@ class EncoderMonitor:
         # NaN: no accepted sample yet (an accepted one is always finite).
         self._last_positions = np.full(len(motors), np.nan)
         self._last_times = np.full(len(motors), np.nan)
+        self._every_channel = np.ones(len(motors), dtype=np.bool_)
+        """A frame's channels all have a sample (the classify kernel only reads this)."""
         self._reach = np.zeros(len(motors))
         """How far each motor's commands allowed it to move since its last accepted sample."""
         self._last_check_s: float | None = None
@@ -250,8 +253,7 @@ class EncoderMonitor:
         if type(readings) is EncoderFrame:
             if readings.positions_m.shape != (count,):
                 return None
-            present = np.ones(count, dtype=np.bool_)
-            return readings.positions_m.copy(), readings.timestamps_s.copy(), present
+            return readings.positions_m.copy(), readings.timestamps_s.copy(), self._every_channel
         common = type(readings) is list or type(readings) is tuple  # without the ABC check
         if not common and (not isinstance(readings, Sequence) or isinstance(readings, str | bytes)):
             return None

@@ -41,7 +41,10 @@ class StepOutcome(StrEnum):
 
     @property
     def moved(self) -> bool:
-        return self in (StepOutcome.MOVED, StepOutcome.MOVED_REDUCED)
+        return self in _MOVED_OUTCOMES
+
+
+_MOVED_OUTCOMES = frozenset({StepOutcome.MOVED, StepOutcome.MOVED_REDUCED})
 
 
 @dataclass(frozen=True, slots=True)
