@@ -5,10 +5,12 @@ of plant and safety core at the default fidelity and at the 10 kHz reference, an
 real-time factor of each (``--json``: one JSON object), with where a loop's wall time goes,
 measured in the same runs so that the parts add up to the whole: the safety core
 (``SafetySupervisor.step``), the plant (one command's servo sub-steps, ``_Plant.run``) and the
-rest (encoder readings, faults, the operator, the trace). The best of a few runs is reported
-(the least disturbed by the rest of the machine). A warm-up run first loads the compiled
-kernels (numba's on-disk cache; the first run after an install compiles them, reported as
-``warmup_s``). Also: the plant alone, replaying the recorded commands.
+rest (encoder readings, faults, the operator, the trace). The best of ``REPEATS`` runs is
+reported: the one least disturbed by the rest of the machine (a shared VM, here, whose other
+tenants move a single run by 10 % and more), i.e. what the code itself costs. A warm-up run
+first loads the compiled kernels (numba's on-disk cache; the first run after an install
+compiles them, reported as ``warmup_s``). Also: the plant alone, replaying the recorded
+commands.
 
     python benchmarks/realtime_factor.py [--seed 0] [--json]
 
@@ -63,7 +65,7 @@ class _Timed:
         setattr(self.owner, self.name, self.original)
 
 
-REPEATS = 5
+REPEATS = 15
 BAR = 150.0
 
 
@@ -157,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
             f = figures[name]
             print(
                 f"{name:9s} {f['substep_hz']:>7.0f} Hz sub-steps: {f['simulated_s']:.1f} s "
-                f"simulated in {f['wall_s']:.3f} s wall = {f['realtime_factor']:.1f}x real time"
+                f"simulated in {f['wall_s']:.3f} s wall = {f['realtime_factor']:.1f}x real time "
+                f"(best of {REPEATS})"
             )
             print(
                 f"          per loop {f['total_us_per_loop']:.0f} us = safety core "
