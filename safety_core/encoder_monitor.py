@@ -34,7 +34,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from safety_core.array_checks import motor_vector
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import EStopCause
 from safety_core.validation import require_non_negative, require_positive
@@ -172,7 +171,11 @@ class EncoderMonitor:
         if commanded_speeds_m_s is None:
             speeds, margin = self._max_speeds, 1.0
         else:
-            speeds = motor_vector(commanded_speeds_m_s, "commanded_speeds_m_s", count)
+            speeds = np.asarray(commanded_speeds_m_s, dtype=float)
+            if speeds.shape != (count,):
+                raise ValueError(
+                    f"commanded_speeds_m_s: one per motor ({count}), got {speeds.shape}"
+                )
             margin = self.params.speed_margin
         # Each motor may have moved as far as its commands allowed over the loop just ended;
         # the allowance sums over the loops since its last good sample.
@@ -250,7 +253,7 @@ class EncoderMonitor:
         """The readings' positions, stamps and whether each is a reading of real numbers; None
         when ``readings`` is not one entry per motor."""
         count = len(self._max_speeds)
-        if type(readings) is EncoderFrame:
+        if isinstance(readings, EncoderFrame):
             if readings.positions_m.shape != (count,):
                 return None
             return readings.positions_m.copy(), readings.timestamps_s.copy(), self._every_channel

@@ -47,6 +47,13 @@ class StepOutcome(StrEnum):
 _MOVED_OUTCOMES = frozenset({StepOutcome.MOVED, StepOutcome.MOVED_REDUCED})
 
 
+@njit(cache=True, error_model="numpy")
+def motion_length(x: float, y: float, z: float) -> float:
+    """|(x, y, z)| as every bound on a motion request measures it (here and in Algorithm 1's
+    kernel), so that a request at a bound is judged alike by both."""
+    return math.hypot(math.hypot(x, y), z)
+
+
 @dataclass(frozen=True, slots=True)
 class NeedleMotion:
     """One loop's requested needle motion: a tip translation and a pivot about ``x_rcm``."""
@@ -88,8 +95,8 @@ class NeedleMotion:
             return False
         return (
             all(math.isfinite(v) for v in floats)
-            and math.hypot(*floats[:3]) <= MAX_TRANSLATION_M
-            and math.hypot(*floats[3:]) <= MAX_ROTATION_RAD
+            and motion_length(floats[0], floats[1], floats[2]) <= MAX_TRANSLATION_M
+            and motion_length(floats[3], floats[4], floats[5]) <= MAX_ROTATION_RAD
         )
 
     @property

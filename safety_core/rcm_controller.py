@@ -145,12 +145,21 @@ class RcmControllerParams:
 
 
 def _real(value: object) -> float | None:
-    """``value`` as a float if it is a real number (numpy scalars included, bool excluded)."""
+    """``value`` as a float if it is a real number (numpy scalars included, bool excluded;
+    an integer too large for a float is none)."""
     if type(value) is float:  # the common case, without the ABC check
         return value  # type: ignore[return-value]
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return None
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        return None
+
+
+def _is_vector(value: object, length: int) -> bool:
+    """A float64 array of ``length`` elements (what the kernel takes without conversion)."""
+    return type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (length,)
 
 
 def _vector(value: object, length: int) -> np.ndarray | None:
@@ -263,15 +272,28 @@ class RcmController:
         tip_translation: np.ndarray,
         pivot_rotation: np.ndarray,
     ) -> MotorMove:
-        """:meth:`step` for a caller that hands the kernel its own float64 arrays of the right
-        shapes and floats (the supervisor: q from its transmission, x_rcm from its
-        registration, the motion from its shaping), without the conversions and the
-        ``StepResult``. The values are checked all the same (by the kernel): a bad one is
-        ``HOLD_BAD_INPUT``."""
+        """:meth:`step` for a caller that already holds float64 arrays of the right shapes and
+        floats (the supervisor: q from its transmission, x_rcm from its registration, the
+        motion from its shaping), without the conversions and the ``StepResult``. Anything
+        else, and any bad value (checked by the kernel), is ``HOLD_BAD_INPUT``; never raises."""
+        if not (
+            _is_vector(q, 5)
+            and _is_vector(x_rcm, 3)
+            and _is_vector(tip_translation, 3)
+            and _is_vector(pivot_rotation, 3)
+            and isinstance(lambda_ratio, float)
+            and isinstance(loop_period_s, float)
+            and isinstance(speed_scale, float)
+        ):
+            lam = lambda_ratio if isinstance(lambda_ratio, float) else math.nan
+            return MotorMove(
+                StepOutcome.HOLD_BAD_INPUT, np.full(5, math.nan), np.zeros(5), lam, 0.0
+            )
         code, motors, speeds, _, figures = self._run(
             q, x_rcm, lambda_ratio, loop_period_s, speed_scale, tip_translation, pivot_rotation
         )
-        return MotorMove(OUTCOMES[code], motors, speeds, figures[0], figures[1])
+        lam_after, fraction = figures[0:2].tolist()
+        return MotorMove(OUTCOMES[code], motors, speeds, lam_after, fraction)
 
     def _run(
         self,

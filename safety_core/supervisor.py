@@ -82,10 +82,9 @@ from safety_core.validation import (
 LOGGER = logging.getLogger(__name__)
 
 SOLVER_FAILURES = frozenset({StepOutcome.HOLD_IK_NOT_CONVERGED, StepOutcome.HOLD_MIDSTEP_DEVIATION})
-_ZEROS = np.zeros(AXIS_COUNT)
-_ZEROS.setflags(write=False)
 _NO_POINT = np.zeros(3)
-_NO_POINT.setflags(write=False)
+"""x_rcm for the loop kernel while unregistered (it reads it only when registered). Writable,
+as the registered x_rcm is: numba compiles a read-only array as another type."""
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -514,7 +513,7 @@ class SafetySupervisor:
         p = self.params
         mode, level = self.machine.mode, self.machine.level
         if level is SafetyLevel.ESTOP or mode is Mode.IDLE or seen.q is None:
-            self._shaped = _ZEROS
+            self._shaped = np.zeros(AXIS_COUNT)
             self._speeds = np.zeros(5)
             return None, None, 0.0
         shaped = shape_master_input(
@@ -585,7 +584,7 @@ class SafetySupervisor:
 
     def _failsafe_record(self, loop: object) -> LoopRecord:
         self._speeds = np.zeros(5)
-        self._shaped = _ZEROS
+        self._shaped = np.zeros(AXIS_COUNT)
         if not np.isfinite(self._targets).all():
             self._targets = self._fallback_targets(None)
         now = finite_real(getattr(loop, "time_s", None))
@@ -602,7 +601,7 @@ class SafetySupervisor:
         seen = _Monitors()
         seen.present = {EStopCause.INPUT_UNREADABLE}
         seen.new = new
-        return self._record(now, seen, _ZEROS, None, None, 0.0, None)
+        return self._record(now, seen, np.zeros(AXIS_COUNT), None, None, 0.0, None)
 
     # -- internals ------------------------------------------------------------------------------
 

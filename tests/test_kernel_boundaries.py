@@ -175,3 +175,90 @@ def test_an_encoders_reach_grows_by_its_commanded_speed_at_most_its_unloaded_one
         assert np.isnan(reach).all()
     else:
         np.testing.assert_allclose(reach, expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_motion_at_its_bound_is_judged_alike_by_the_request_and_the_kernel(seed: int) -> None:
+    """NeedleMotion.is_valid and Algorithm 1's kernel measure a request's size the same way
+    (safety_core.needle_motion.motion_length): a motion a rounding either side of its bound is
+    accepted by both or refused by both, never let through by one alone."""
+    from safety_core.needle_motion import MAX_ROTATION_RAD, MAX_TRANSLATION_M
+
+    rng = np.random.default_rng(seed)
+    controller, x_rcm = RcmController(NOMINAL), _x_rcm()
+    verdicts = set()
+    for _ in range(200):
+        v = rng.normal(size=3)
+        v = v / math.hypot(*v)
+        for bound, is_rotation in ((MAX_ROTATION_RAD, True), (MAX_TRANSLATION_M, False)):
+            w = tuple(float(x) for x in v * bound)
+            motion = (
+                NeedleMotion((0.0, 0.0, 0.0), w) if is_rotation else NeedleMotion(w, (0, 0, 0.0))
+            )
+            move = controller.step_arrays(
+                Q,
+                x_rcm,
+                0.8,
+                LOOP_S,
+                1.0,
+                np.array(motion.tip_translation_m),
+                np.array(motion.pivot_rotation_rad),
+            )
+            kernel_accepts = move.outcome is not StepOutcome.HOLD_BAD_INPUT
+            assert motion.is_valid is kernel_accepts
+            verdicts.add(kernel_accepts)
+    assert verdicts == {True, False}  # the bound was met from both sides
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["short rotation", "short q", "list q", "int lambda", "float32 x_rcm", "2-D translation"],
+)
+def test_the_supervisors_entry_to_algorithm_1_holds_on_anything_but_its_arrays(case: str) -> None:
+    """RcmController.step_arrays skips the conversions, not the checks: a wrong shape, dtype or
+    type is a hold on bad input (never a read past an array's end, never an exception)."""
+    args: dict[str, object] = {
+        "q": Q.copy(),
+        "x_rcm": _x_rcm(),
+        "lambda_ratio": 0.8,
+        "loop_period_s": LOOP_S,
+        "speed_scale": 1.0,
+        "tip_translation": np.zeros(3),
+        "pivot_rotation": np.array([0.0, 1e-3, 0.0]),
+    }
+    if case == "short rotation":
+        args["pivot_rotation"] = np.array([0.0, 1e-3])
+    elif case == "short q":
+        args["q"] = Q[:4].copy()
+    elif case == "list q":
+        args["q"] = list(Q)
+    elif case == "int lambda":
+        args["lambda_ratio"] = 1
+    elif case == "float32 x_rcm":
+        args["x_rcm"] = _x_rcm().astype(np.float32)
+    else:
+        args["tip_translation"] = np.zeros((1, 3))
+    move = RcmController(NOMINAL).step_arrays(**args)  # type: ignore[arg-type]
+    assert move.outcome is StepOutcome.HOLD_BAD_INPUT
+    assert not move.motor_speeds_m_s.any()
+
+
+def test_a_huge_integer_is_bad_input_not_an_overflow() -> None:
+    """RcmController.step never raises: 10**400 does not fit a float and is a hold."""
+    motion = NeedleMotion((0.0, 0.0, 0.0), (0.0, 1e-3, 0.0))
+    for field in ("lambda_ratio", "loop_period_s", "speed_scale"):
+        values = {"lambda_ratio": 0.8, "loop_period_s": LOOP_S, "speed_scale": 1.0}
+        values[field] = 10**400
+        result = RcmController(NOMINAL).step(Q, motion, _x_rcm(), **values)  # type: ignore[arg-type]
+        assert result.outcome is StepOutcome.HOLD_BAD_INPUT
+
+
+def test_commanded_speeds_that_are_not_numbers_leave_an_undefined_reach() -> None:
+    """As before the kernels: speeds read as NaN (None) make the reach undefined, and the wrong
+    number of speeds is a caller's error (ValueError)."""
+    monitor = EncoderMonitor(NOMINAL)
+    monitor.check([EncoderReading(0.0, 0.0)] * 5, 0.0, np.zeros(5))
+    monitor.check([None] * 5, LOOP_S, [None] * 5)
+    assert np.isnan(monitor._reach).all()
+    with pytest.raises(ValueError, match="commanded_speeds_m_s"):
+        monitor.check([EncoderReading(0.0, 0.0)] * 5, LOOP_S, np.zeros((5, 1)))
