@@ -19,9 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from fault_scenarios.campaign import resolve_scenarios
-from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
-from fault_scenarios.suites import DEFAULT_SUITE
+from fault_scenarios.campaigns.campaign import resolve_scenarios
+from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
+from fault_scenarios.scenarios.suites import DEFAULT_SUITE
 
 VOLATILE = ("wall_s", "created_utc", "machine")
 

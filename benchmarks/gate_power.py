@@ -43,10 +43,10 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from fault_scenarios.campaign import resolve_scenarios
-from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
-from fault_scenarios.fault_scenario import FaultScenario
-from fault_scenarios.suites import DEFAULT_SUITE
+from fault_scenarios.campaigns.campaign import resolve_scenarios
+from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
+from fault_scenarios.scenarios.fault_scenario import FaultScenario
+from fault_scenarios.scenarios.suites import DEFAULT_SUITE
 from reports.campaign_results import load_campaign
 from reports.regression_gate import GateSettings, campaign_sample, compare
 

@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
-from fault_scenarios.registry import make
+from fault_scenarios.scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
+from fault_scenarios.scenarios.registry import make
 
 PAPER = {
     ("reference", 12.0): "5.5 mm worst at 12°/s; rises with speed and lambda (Fig. 9)",

@@ -27,8 +27,8 @@ import time
 
 import numpy as np
 
-from fault_scenarios import closed_loop
-from fault_scenarios.closed_loop import (
+from fault_scenarios.simulation import closed_loop
+from fault_scenarios.simulation.closed_loop import (
     DEFAULT_SUBSTEP_HZ,
     REFERENCE_SUBSTEP_HZ,
     PlantParams,

@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from fault_scenarios.campaign import resolve_scenario
-from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
-from fault_scenarios.worst_case_search import run_search
+from fault_scenarios.campaigns.campaign import resolve_scenario
+from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
+from fault_scenarios.campaigns.worst_case_search import run_search
 
 SCENARIO = "encoder-drift-window-v1"
 

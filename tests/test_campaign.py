@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fault_scenarios.campaign import plan, resolve_scenario, run_seed
-from fault_scenarios.campaign_runner import CampaignConfig, run_campaign
-from fault_scenarios.campaign_store import CampaignStore
+from fault_scenarios.campaigns.campaign import plan, resolve_scenario, run_seed
+from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
+from fault_scenarios.campaigns.store import CampaignStore
 from fault_scenarios.cli import main
-from fault_scenarios.faults import FAULT_TYPES
-from fault_scenarios.registry import make, scenario_ids, spec
-from fault_scenarios.scenario_file import load_scenario_file
+from fault_scenarios.faults.taxonomy import FAULT_TYPES
+from fault_scenarios.scenarios.registry import make, scenario_ids, spec
+from fault_scenarios.scenarios.scenario_file import load_scenario_file
 from safety_core.validation import ConfigError
 
 FAULT_SCENARIOS = [s for s in scenario_ids() if "fault" in spec(s).tags]
@@ -137,7 +137,7 @@ def test_a_plausible_wrong_fault_shows_up_as_a_failed_requirement(tmp_path: Path
 
 
 def _run_one(name: str, seed: int):  # type: ignore[no-untyped-def]
-    from fault_scenarios.campaign import RunSpec, execute_run
+    from fault_scenarios.campaigns.campaign import RunSpec, execute_run
 
     return execute_run(RunSpec(0, resolve_scenario(name, {}), 0, seed))
 
@@ -307,8 +307,8 @@ def test_ctrl_c_with_two_workers_stores_what_finished_and_resume_completes(
 
 
 def test_suites_expand_to_labelled_members_sharing_seeds_across_a_sweep() -> None:
-    from fault_scenarios.campaign import resolve_scenarios
-    from fault_scenarios.suites import SUITES
+    from fault_scenarios.campaigns.campaign import resolve_scenarios
+    from fault_scenarios.scenarios.suites import SUITES
 
     refs = resolve_scenarios(["paper-pivot-sweep-v1"], {"trocar_drag": True})
     # Figs. 9-10: 3 lambdas x 4 pivot rates, for the proposed, paper and reference methods.
@@ -413,7 +413,7 @@ def test_a_registered_id_wins_over_a_directory_of_that_name(
 def test_a_defect_during_a_run_is_an_internal_error_not_a_failed_requirement(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from fault_scenarios import fault_scenario
+    from fault_scenarios.scenarios import fault_scenario
 
     def broken(self, seed, faults=None):  # type: ignore[no-untyped-def]
         raise RuntimeError("simulated defect")
@@ -431,7 +431,7 @@ def test_a_dropout_fault_is_timed_from_its_first_dropout_not_its_onset() -> None
     encoder monitor trips on a missing reading in that loop). Counted from onset, the bound
     was a 99 % quantile of the first draw's time, which run 24 of a 30-run campaign at seed
     31337 exceeded (first dropout 19 loops after onset at p = 0.34)."""
-    from fault_scenarios.campaign import ScenarioRef
+    from fault_scenarios.campaigns.campaign import ScenarioRef
 
     seed = run_seed(31337, ScenarioRef("encoder-dropout-v1", {}).key, 24)
     result = make("encoder-dropout-v1").run(seed=seed)

@@ -8,13 +8,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fault_scenarios.closed_loop import (
+from fault_scenarios.scenarios.registry import make
+from fault_scenarios.simulation.closed_loop import (
     REFERENCE_SUBSTEP_HZ,
     PlantParams,
     SimulationSpec,
     simulate,
 )
-from fault_scenarios.registry import make
 from plant_models.surgeon import PivotProfile, PivotProfileParams
 from safety_core.supervisor import SupervisorParams
 

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fault_scenarios.closed_loop import SimulationResult
-from fault_scenarios.registry import make
-from fault_scenarios.requirements import evaluate
+from fault_scenarios.scenarios.registry import make
+from fault_scenarios.scenarios.requirements import evaluate
+from fault_scenarios.simulation.closed_loop import SimulationResult
 from plant_models.oct_imaging import OctParams, OctScanner, VolumeFault
 from plant_models.tissue import TISSUES, TissueParams, sample_tissue, tissue_step
 from safety_core.insertion_workflow import InsertionWorkflowParams
@@ -284,8 +284,8 @@ def test_a_much_softer_tissue_is_held_at_the_limit_not_punctured_past_it(
     """Ten times softer than the retina: the tip presses the surface a long way before it
     punctures, and the surface then springs back around it. The depth bound counts what the
     pressing stored, so the slider is held before the jump could pass the hard limit."""
-    from fault_scenarios.fault_scenario import FaultScenario
-    from fault_scenarios.scenario_file import load_scenario_file
+    from fault_scenarios.scenarios.fault_scenario import FaultScenario
+    from fault_scenarios.scenarios.scenario_file import load_scenario_file
 
     path = tmp_path / "soft.toml"
     path.write_text(
@@ -375,9 +375,9 @@ def test_the_program_asks_for_each_volume_once_and_again_after_a_timeout() -> No
 
 
 def test_each_oct_outlier_has_its_own_size_and_sign() -> None:
-    from fault_scenarios.distributions import Fixed
-    from fault_scenarios.fault_injection import FaultInjector
-    from fault_scenarios.faults import FaultSpec, Trigger
+    from fault_scenarios.faults.distributions import Fixed
+    from fault_scenarios.faults.injection import FaultInjector
+    from fault_scenarios.faults.taxonomy import FaultSpec, Trigger
 
     spec = FaultSpec(
         "oct",
@@ -406,7 +406,7 @@ def test_lateral_motion_is_measured_from_the_first_contact(
 
 
 def test_a_target_depth_without_margin_to_the_hard_limit_is_refused(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from fault_scenarios.scenario_file import load_scenario_file
+    from fault_scenarios.scenarios.scenario_file import load_scenario_file
     from safety_core.validation import ConfigError
 
     path = tmp_path / "deep.toml"

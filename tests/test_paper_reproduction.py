@@ -10,7 +10,7 @@ import functools
 
 import pytest
 
-from fault_scenarios.registry import make
+from fault_scenarios.scenarios.registry import make
 
 SEEDS = (0, 1)
 

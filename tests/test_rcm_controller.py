@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
+from fault_scenarios.scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
 from safety_core.needle_motion import NeedleMotion, StepOutcome
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import lambda_of_projection, rcm_deviation, rcm_line_error, rcm_point

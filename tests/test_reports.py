@@ -37,7 +37,7 @@ def campaigns(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_report_writes_markdown_json_and_junit_from_the_stored_runs(
     campaigns: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from fault_scenarios import closed_loop
+    from fault_scenarios.simulation import closed_loop
 
     def no_simulation(*args, **kwargs):  # type: ignore[no-untyped-def]
         raise AssertionError("a report must not simulate")

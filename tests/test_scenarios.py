@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fault_scenarios.registry import make, scenario_ids, spec
+from fault_scenarios.scenarios.registry import make, scenario_ids, spec
 from safety_core.validation import ConfigError
 
 

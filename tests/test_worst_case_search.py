@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fault_scenarios.campaign import resolve_scenario
+from fault_scenarios.campaigns.campaign import resolve_scenario
+from fault_scenarios.campaigns.worst_case_search import Dimension, run_search, search_space
 from fault_scenarios.cli import main
-from fault_scenarios.worst_case_search import Dimension, run_search, search_space
 
 NARROW = "encoder-drift-window-v1"
 
@@ -44,7 +44,7 @@ def test_magnitudes_spanning_zero_are_searched_on_a_log_like_scale() -> None:
 
 
 def _points(directory: Path) -> list[tuple]:
-    from fault_scenarios.campaign_store import CampaignStore
+    from fault_scenarios.campaigns.store import CampaignStore
 
     with CampaignStore(directory).open() as store:
         return [
@@ -92,8 +92,8 @@ def test_the_search_can_maximise_a_requirements_worst_value(
     """--objective DEPTH-LIMIT: the insertion search looks for the deepest tip, and its best run
     is the one whose DEPTH-LIMIT worst value is largest; an objective the scenario does not
     check is bad input."""
-    from fault_scenarios.campaign import resolve_scenario
-    from fault_scenarios.worst_case_search import run_search, score
+    from fault_scenarios.campaigns.campaign import resolve_scenario
+    from fault_scenarios.campaigns.worst_case_search import run_search, score
 
     outcome = run_search(
         resolve_scenario("tissue-stiffness-v1", {}),

@@ -14,9 +14,9 @@ import re
 import sys
 from pathlib import Path
 
-from fault_scenarios.builtin_scenarios import builtin_scenarios_markdown
-from fault_scenarios.faults import fault_taxonomy_markdown
-from fault_scenarios.requirements import requirements_markdown
+from fault_scenarios.faults.taxonomy import fault_taxonomy_markdown
+from fault_scenarios.scenarios.builtin_scenarios import builtin_scenarios_markdown
+from fault_scenarios.scenarios.requirements import requirements_markdown
 from safety_core.cause_clearing import clearing_conditions_markdown
 from safety_core.command_table import command_table_markdown
 from safety_core.safety_machine import state_machine_mermaid

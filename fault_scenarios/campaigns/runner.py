@@ -26,11 +26,18 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios.campaign import RunRecord, RunSpec, ScenarioRef, config_hash, execute_run, plan
-from fault_scenarios.campaign_configuration import campaign_configuration, configuration_of
-from fault_scenarios.campaign_store import CampaignStore
-from fault_scenarios.requirements import REQUIREMENTS
-from fault_scenarios.residual_risk import ResidualRisk, residual_risks_of
+from fault_scenarios.campaigns.campaign import (
+    RunRecord,
+    RunSpec,
+    ScenarioRef,
+    config_hash,
+    execute_run,
+    plan,
+)
+from fault_scenarios.campaigns.configuration import campaign_configuration, configuration_of
+from fault_scenarios.campaigns.store import CampaignStore
+from fault_scenarios.scenarios.requirements import REQUIREMENTS
+from fault_scenarios.scenarios.residual_risk import ResidualRisk, residual_risks_of
 from safety_core.validation import ConfigError
 
 LOGGER = logging.getLogger(__name__)

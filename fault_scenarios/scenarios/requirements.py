@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fault_scenarios.closed_loop import LoopTrace, SimulationResult
-from fault_scenarios.faults import FAULT_TYPES, STRAY_M, AppliedFault
+from fault_scenarios.faults.taxonomy import FAULT_TYPES, STRAY_M, AppliedFault
+from fault_scenarios.simulation.closed_loop import LoopTrace, SimulationResult
 from safety_core.safety_states import Mode, SafetyLevel
 from safety_core.supervisor import SupervisorParams
 

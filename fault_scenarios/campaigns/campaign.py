@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios.closed_loop import SimulationResult
-from fault_scenarios.fault_scenario import FaultScenario
-from fault_scenarios.faults import SampledFault
-from fault_scenarios.registry import make, scenario_ids
-from fault_scenarios.requirements import evaluate
-from fault_scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
-from fault_scenarios.suites import expand
+from fault_scenarios.faults.taxonomy import SampledFault
+from fault_scenarios.scenarios.fault_scenario import FaultScenario
+from fault_scenarios.scenarios.registry import make, scenario_ids
+from fault_scenarios.scenarios.requirements import evaluate
+from fault_scenarios.scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
+from fault_scenarios.scenarios.suites import expand
+from fault_scenarios.simulation.closed_loop import SimulationResult
 from safety_core.validation import ConfigError
 
 PAPER_REQUIREMENTS = ("RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS")

@@ -24,9 +24,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fault_scenarios.faults import AppliedFault
-from fault_scenarios.insertion_phase import InsertionPhase, InsertionTask, InsertionTrace
-from plant_models import trocar as trocar_model
+from fault_scenarios.faults.plant_overrides import NO_FORCE, PlantOverrides
+from fault_scenarios.faults.taxonomy import AppliedFault
+from fault_scenarios.simulation.insertion_phase import InsertionPhase, InsertionTask, InsertionTrace
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
 from plant_models.loop_timing import LoopTimingParams, sample_loop_periods
@@ -49,7 +49,7 @@ from safety_core.validation import (
 )
 
 if TYPE_CHECKING:
-    from fault_scenarios.fault_injection import FaultInjector
+    from fault_scenarios.faults.injection import FaultInjector
 
 DEFAULT_SUBSTEP_HZ = 2_000.0
 REFERENCE_SUBSTEP_HZ = 10_000.0
@@ -148,37 +148,6 @@ class SimulationResult:
         return self.summary.worst_true_deviation_m
 
 
-_NO_FORCE = np.full(5, np.nan)
-_NO_FORCE.setflags(write=False)
-
-
-@dataclass(frozen=True, slots=True)
-class PlantOverrides:
-    """What the active faults do to the plant for one loop."""
-
-    speed_factor: np.ndarray = field(default_factory=lambda: np.ones(5))
-    """Multiplies each motor's step speed (0: stalled)."""
-    forced_velocity_m_s: np.ndarray = field(default_factory=lambda: _NO_FORCE.copy())
-    """A motor moving whatever it is told (NaN: none)."""
-    trocar_drag_factor: float = 1.0
-    trocar_stiffness_factor: float = 1.0
-    eye_amplitude_factor: float = 1.0
-    late_by_s: float = 0.0
-    """The command reaches the servo this late; until then the previous one runs."""
-    tissue_stiffness_factor: float = 1.0
-    """The tissue under the tip this many times stiffer (insertion)."""
-
-    def trocar(self, constants: np.ndarray) -> np.ndarray:
-        if self.trocar_drag_factor == 1.0 and self.trocar_stiffness_factor == 1.0:
-            return constants
-        changed = constants.copy()
-        for index in (trocar_model.COULOMB, trocar_model.STATIC, trocar_model.SPIKE_FORCE):
-            changed[index] *= self.trocar_drag_factor
-        for index in (trocar_model.LATERAL, trocar_model.TILT):
-            changed[index] *= self.trocar_stiffness_factor
-        return changed
-
-
 class _Plant:
     """The mutable world of one run."""
 
@@ -252,7 +221,7 @@ class _Plant:
         self._draw_spike(period_s)
         targets = np.asarray(targets, dtype=float)
         speeds = np.asarray(speeds, dtype=float)
-        forced = _NO_FORCE
+        forced = NO_FORCE
         trocar_constants, eye_table = self._trocar_constants, self._eye_table
         segments = [(targets, speeds, period_s)]
         if overrides is not None:
@@ -355,7 +324,7 @@ def simulate(
     """Run the closed loop: enable, register at the trocar, insert to lambda, then the operator:
     a joystick ``profile``, or the programmed insertion of an :class:`InsertionTask`.
 
-    ``injector`` applies a run's faults (:mod:`fault_scenarios.fault_injection`)."""
+    ``injector`` applies a run's faults (:mod:`fault_scenarios.faults.injection`)."""
     nominal = nominal or RobotModel.nominal()
     children = np.random.SeedSequence(spec.seed).spawn(len(STREAMS))
     streams = {

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios.campaign import (
+from fault_scenarios.campaigns.campaign import (
     INSERTION_CHANNELS,
     RunRecord,
     RunSpec,
@@ -29,19 +29,19 @@ from fault_scenarios.campaign import (
     resolve_scenario,
     resolve_scenarios,
 )
-from fault_scenarios.campaign_runner import (
+from fault_scenarios.campaigns.interruption import interrupts_as_keyboard
+from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     resume_extends,
     run_campaign,
     summarise,
     write_summary,
 )
-from fault_scenarios.campaign_store import CampaignStore
-from fault_scenarios.closed_loop import SimulationResult
-from fault_scenarios.interruption import interrupts_as_keyboard
-from fault_scenarios.registry import scenario_ids, spec
-from fault_scenarios.requirements import REQUIREMENTS
-from fault_scenarios.suites import DEFAULT_SUITE, SUITES
+from fault_scenarios.campaigns.store import CampaignStore
+from fault_scenarios.scenarios.registry import scenario_ids, spec
+from fault_scenarios.scenarios.requirements import REQUIREMENTS
+from fault_scenarios.scenarios.suites import DEFAULT_SUITE, SUITES
+from fault_scenarios.simulation.closed_loop import SimulationResult
 from reports.campaign_results import scenario_epsilon_mm
 from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
@@ -287,7 +287,7 @@ def residual_risk_line(risk: dict[str, Any]) -> str:
 
 
 def _search(args: argparse.Namespace) -> int:
-    from fault_scenarios.worst_case_search import run_search, score
+    from fault_scenarios.campaigns.worst_case_search import run_search, score
 
     ref = resolve_scenario(args.scenario, parse_overrides(args.overrides))
     if args.workers < 1:

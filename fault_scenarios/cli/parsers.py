@@ -8,13 +8,13 @@ from __future__ import annotations
 import argparse
 from typing import NoReturn
 
-from fault_scenarios.cli_options import DefaultsFormatter, add_common_options, subcommand
-from fault_scenarios.suites import DEFAULT_SUITE, PIVOT_AXES
+from fault_scenarios.cli.options import DefaultsFormatter, add_common_options, subcommand
+from fault_scenarios.scenarios.suites import DEFAULT_SUITE, PIVOT_AXES
 from safety_core.controller_methods import METHODS
 
 EXIT_BAD_INPUT = 2
 REPORT_FORMATS = ("html", "md", "json", "junit")
-"""What ``rcm-bench report --format`` writes (:mod:`fault_scenarios.report_commands`)."""
+"""What ``rcm-bench report --format`` writes (:mod:`fault_scenarios.cli.report_commands`)."""
 
 
 class _OneLineParser(argparse.ArgumentParser):

@@ -28,8 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios.campaign import RunRecord, RunSpec, ScenarioRef, config_hash, run_seed
-from fault_scenarios.campaign_runner import (
+from fault_scenarios.campaigns.campaign import (
+    RunRecord,
+    RunSpec,
+    ScenarioRef,
+    config_hash,
+    run_seed,
+)
+from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     Progress,
     _execute,
@@ -37,10 +43,10 @@ from fault_scenarios.campaign_runner import (
     summarise,
     write_summary,
 )
-from fault_scenarios.campaign_store import CampaignStore
-from fault_scenarios.distributions import Choice, Fixed, Normal, Uniform
-from fault_scenarios.fault_scenario import FaultScenario
-from fault_scenarios.faults import FAULT_TYPES
+from fault_scenarios.campaigns.store import CampaignStore
+from fault_scenarios.faults.distributions import Choice, Fixed, Normal, Uniform
+from fault_scenarios.faults.taxonomy import FAULT_TYPES
+from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from safety_core.validation import ConfigError
 
 MAGNITUDE_DECADES = 3.0

@@ -12,7 +12,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
-from fault_scenarios.cli_parsers import REPORT_FORMATS
+from fault_scenarios.cli.parsers import REPORT_FORMATS
 from reports.campaign_results import load_campaign
 from reports.errors import ReportError
 from reports.regression_gate import (

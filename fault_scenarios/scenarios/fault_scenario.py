@@ -16,12 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios.closed_loop import PlantParams, SimulationResult, SimulationSpec, simulate
-from fault_scenarios.fault_injection import FaultInjector
-from fault_scenarios.faults import SampledFault
-from fault_scenarios.insertion_phase import InsertionTask
-from fault_scenarios.paper_scenarios import NO_DRAG
-from fault_scenarios.scenario_file import ScenarioFile
+from fault_scenarios.faults.injection import FaultInjector
+from fault_scenarios.faults.taxonomy import SampledFault
+from fault_scenarios.scenarios.paper_scenarios import NO_DRAG
+from fault_scenarios.scenarios.scenario_file import ScenarioFile
+from fault_scenarios.simulation.closed_loop import (
+    PlantParams,
+    SimulationResult,
+    SimulationSpec,
+    simulate,
+)
+from fault_scenarios.simulation.insertion_phase import InsertionTask
 from plant_models.eye_motion import EyeMotionParams
 from plant_models.surgeon import (
     MasterProfile,

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fault_scenarios.suites import PIVOT_AXES
+from fault_scenarios.scenarios.suites import PIVOT_AXES
 from safety_core.input_shaping import SpeedLimits, shape_master_input
 from safety_core.kinematics import RobotModel
 from safety_core.needle_motion import NeedleMotion, StepOutcome, StepResult

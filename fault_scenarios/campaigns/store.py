@@ -18,7 +18,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios.campaign import RunRecord
+from fault_scenarios.campaigns.campaign import RunRecord
 from reports.campaign_results import STORE_VERSION
 from safety_core.validation import ConfigError
 

@@ -14,7 +14,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from fault_scenarios.campaign import ScenarioRef
+from fault_scenarios.campaigns.campaign import ScenarioRef
 from safety_core.robot_description import nominal_robot_description
 
 

@@ -11,9 +11,9 @@ A fault the monitors are *not* meant to see (an encoder that is wrong but plausi
 undetectable; the bench judges what it does to the true deviation instead.
 
 A :class:`FaultSpec` is a fault as a scenario file writes it: its parameters may be
-distributions (:mod:`fault_scenarios.distributions`). :meth:`FaultSpec.sample` draws one run's
-:class:`SampledFault` from the run's generator; the closed loop applies it
-(:mod:`fault_scenarios.fault_injection`) and records when it actually was active.
+distributions (:mod:`fault_scenarios.faults.distributions`). :meth:`FaultSpec.sample` draws
+one run's :class:`SampledFault` from the run's generator; the closed loop applies it
+(:mod:`fault_scenarios.faults.injection`) and records when it actually was active.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios.distributions import (
+from fault_scenarios.faults.distributions import (
     Choice,
     Distribution,
     Fixed,

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fault_scenarios.closed_loop import PlantOverrides
-from fault_scenarios.faults import AppliedFault, SampledFault
+from fault_scenarios.faults.plant_overrides import PlantOverrides
+from fault_scenarios.faults.taxonomy import AppliedFault, SampledFault
 from plant_models.oct_imaging import VolumeFault
 from safety_core.encoder_monitor import EncoderFrame, EncoderReading
 

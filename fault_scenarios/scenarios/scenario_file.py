@@ -30,7 +30,7 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     vmax_rotation_deg_s = 12.0
     vmax_translation_m_s = 1.0e-3
 
-    [[faults]]                        # any number; see fault_scenarios/faults.py
+    [[faults]]                        # any number; see fault_scenarios/faults/taxonomy.py
     channel = "encoder"
     type = "stuck"
     motor = { choice = [0, 1] }
@@ -61,15 +61,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios.faults import FaultSpec, parse_fault
-from fault_scenarios.registry import SCENARIO_ID
-from fault_scenarios.requirements import (
+from fault_scenarios.faults.taxonomy import FaultSpec, parse_fault
+from fault_scenarios.scenarios.registry import SCENARIO_ID
+from fault_scenarios.scenarios.requirements import (
     DEFAULT_REQUIREMENTS,
     INSERTION_REQUIREMENTS,
     REQUIREMENTS,
 )
-from fault_scenarios.residual_risk import ResidualRisk, parse_residual_risks
-from fault_scenarios.suites import PIVOT_AXES
+from fault_scenarios.scenarios.residual_risk import ResidualRisk, parse_residual_risks
+from fault_scenarios.scenarios.suites import PIVOT_AXES
 from safety_core.supervisor import METHODS
 from safety_core.validation import ConfigError
 

@@ -14,13 +14,13 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from typing import TYPE_CHECKING
 
-from fault_scenarios.cli_parsers import build_parser
+from fault_scenarios.cli.parsers import build_parser
 from reports.errors import ReportError
 from safety_core.controller_methods import METHODS
 from safety_core.validation import ConfigError
 
 if TYPE_CHECKING:
-    from fault_scenarios.ideal_pivot import PivotResult
+    from fault_scenarios.scenarios.ideal_pivot import PivotResult
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -29,11 +29,11 @@ EXIT_INTERNAL_ERROR = 3
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 LOGGER = logging.getLogger("rcm-bench")
 CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "replay")
-"""Handled by :mod:`fault_scenarios.campaign_commands`, imported only when one runs."""
+"""Handled by :mod:`fault_scenarios.cli.campaign_commands`, imported only when one runs."""
 SIMULATING_COMMANDS = ("run", "search", "replay")
 """Commands that run the compiled kernels (announced before they first compile)."""
 REPORT_COMMANDS = ("report", "baseline", "compare")
-"""Handled by :mod:`fault_scenarios.report_commands`, likewise."""
+"""Handled by :mod:`fault_scenarios.cli.report_commands`, likewise."""
 
 
 def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
@@ -62,7 +62,7 @@ def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
 
 
 def _run_pivot(args: argparse.Namespace) -> int:
-    from fault_scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
+    from fault_scenarios.scenarios.ideal_pivot import PivotSpec, run_ideal_pivot
     from safety_core.kinematics import RobotModel
     from safety_core.robot_description import load_robot_description
 
@@ -110,7 +110,7 @@ def _run_pivot(args: argparse.Namespace) -> int:
 
 
 def _announce_compilation(args: argparse.Namespace) -> None:
-    from fault_scenarios.kernel_cache import compile_notice, uncompiled_kernels
+    from fault_scenarios.cli.kernel_cache import compile_notice, uncompiled_kernels
 
     notice = compile_notice(uncompiled_kernels())
     if notice is not None and not args.quiet:
@@ -131,18 +131,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     try:
         if args.command == "pivot":
-            import fault_scenarios.ideal_pivot  # noqa: F401  (its kernels, for the notice)
+            import fault_scenarios.scenarios.ideal_pivot  # noqa: F401  (its kernels, for the notice)
 
             _announce_compilation(args)
             return _run_pivot(args)
         if args.command in CAMPAIGN_COMMANDS:
-            from fault_scenarios import campaign_commands
+            from fault_scenarios.cli import campaign_commands
 
             if args.command in SIMULATING_COMMANDS:
                 _announce_compilation(args)
             return campaign_commands.COMMANDS[args.command](args)
         if args.command in REPORT_COMMANDS:
-            from fault_scenarios import report_commands
+            from fault_scenarios.cli import report_commands
 
             return report_commands.COMMANDS[args.command](args)
     except (ConfigError, ReportError) as error:
@@ -165,7 +165,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return EXIT_INTERNAL_ERROR
     parser.error(f"unknown command {args.command!r}")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

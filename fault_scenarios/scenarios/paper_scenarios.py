@@ -21,13 +21,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from fault_scenarios.closed_loop import PlantParams, SimulationResult, SimulationSpec, simulate
-from fault_scenarios.insertion_phase import InsertionTask
-from fault_scenarios.registry import Parameter, ScenarioSpec, register
-from fault_scenarios.requirements import INSERTION_REQUIREMENTS
+from fault_scenarios.scenarios.requirements import INSERTION_REQUIREMENTS
+from fault_scenarios.simulation.closed_loop import (
+    PlantParams,
+    SimulationResult,
+    SimulationSpec,
+    simulate,
+)
+from fault_scenarios.simulation.insertion_phase import InsertionTask
 from plant_models.eye_motion import EyeMotionParams
 from plant_models.loop_timing import LoopTimingParams, sample_compute_times, sample_loop_periods
 from plant_models.surgeon import (
@@ -43,7 +48,7 @@ from plant_models.trocar import TrocarParams
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import Command
-from safety_core.supervisor import METHODS, LoopInput, SafetySupervisor, SupervisorParams
+from safety_core.supervisor import LoopInput, SafetySupervisor, SupervisorParams
 
 EX_VIVO_EYE = EyeMotionParams(scale=0.0)
 NO_DRAG = TrocarParams(
@@ -218,68 +223,21 @@ class PaperLoopTime:
         return durations
 
 
-register(
-    ScenarioSpec(
-        id="paper-pivot-v1",
-        entry_point=lambda **p: PaperPivot(
-            p["lambda"], p["speed_deg_s"], p["method"], p["trocar_drag"]
-        ),
-        parameters={
-            "lambda": Parameter(1.0, (0.05, 1.0), "RCM ratio (1 = RCM at the tip)", is_range=True),
-            "speed_deg_s": Parameter(12.0, (0.5, 30.0), "pivot rate", is_range=True),
-            "method": Parameter(
-                "proposed",
-                METHODS,
-                "paper: Algorithm 1 as printed (no bounded correction, speed planning or tilt "
-                "bound); reference: no step-size decrease, no Vmax reset, no d_rcm e-stop",
-            ),
-            "trocar_drag": Parameter(
-                False,
-                (True, False),
-                "trocar spring and drag on the needle (the paper's pivots were in free air)",
-            ),
-        },
-        doc="The paper's 30-degree pivot (Figs. 9-10) through the closed loop.",
-        tags=("paper",),
-    )
-)
+# The registry's entry points (fault_scenarios.scenarios.catalogue names them by string); the
+# parameters arrive checked and with the registry's names, ``lambda`` among them.
 
-register(
-    ScenarioSpec(
-        id="paper-vessel-tracking-v1",
-        entry_point=lambda **p: PaperVesselTracking(p["operator"]),
-        parameters={
-            "operator": Parameter(
-                "robot", ("robot", "human"), "robot: the closed loop; human: the free-hand surgeon"
-            ),
-        },
-        doc="90 s of vessel tracking on the eye, robot against free hand (Fig. 11).",
-        tags=("paper",),
-    )
-)
 
-register(
-    ScenarioSpec(
-        id="paper-insertion-v1",
-        entry_point=lambda **p: PaperInsertion(p["tissue"]),
-        parameters={
-            "tissue": Parameter(
-                "pig-eye",
-                ("phantom", "pig-eye"),
-                "phantom: 40 % fat cheese (0.67 mm/N); pig-eye: ex-vivo retina (2.0 mm/N)",
-            ),
-        },
-        doc="OCT depth tracking: calibrate, 20 um steps to the target depth (Figs. 13-14).",
-        tags=("paper", "insertion"),
-    )
-)
+def paper_pivot(**p: Any) -> PaperPivot:
+    return PaperPivot(p["lambda"], p["speed_deg_s"], p["method"], p["trocar_drag"])
 
-register(
-    ScenarioSpec(
-        id="paper-loop-time-v1",
-        entry_point=lambda **p: PaperLoopTime(p["load"]),
-        parameters={"load": Parameter("busy", ("idle", "busy"), "joystick still or moving")},
-        doc="The 50,000-loop loop-time test (Fig. 8): modelled loop times and our real compute.",
-        tags=("paper",),
-    )
-)
+
+def paper_vessel_tracking(**p: Any) -> PaperVesselTracking:
+    return PaperVesselTracking(p["operator"])
+
+
+def paper_insertion(**p: Any) -> PaperInsertion:
+    return PaperInsertion(p["tissue"])
+
+
+def paper_loop_time(**p: Any) -> PaperLoopTime:
+    return PaperLoopTime(p["load"])
