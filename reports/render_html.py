@@ -222,36 +222,47 @@ def _configuration_section(report: Report) -> list[str]:
 
 
 def render_html(report: Report, results: CampaignResults) -> str:
-    identity: Mapping = report.identity
-    banner = (
-        f'<div class="banner pass">{_escape(verdict_text(report).capitalize())}.</div>'
-        if report.passed
-        else '<div class="banner fail">A requirement FAILS.</div>'
-    )
-    risk_rows = [
-        [
-            _escape(r.scenario),
-            f"<code>{_escape(r.requirement)}</code>",
-            _escape(r.hazard),
-            f"{r.runs_failed} / {r.runs_applicable}",
-            _escape(_value(r.worst, r.unit)),
-            _escape(r.reason),
-            _escape(r.mitigation),
-            "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
-        ]
-        for r in report.residual_risks
+    # The worst run's timeline is drawn before the other plots, as it always was.
+    timeline = _worst_timeline(results)
+    sections = [
+        f"<h1>Campaign report: {_escape(report.directory)}</h1>",
+        _banner(report),
+        _identity_table(report.identity),
+        *_configuration_section(report),
+        *_residual_risks_section(report),
+        *(
+            _search_section(report)
+            if report.search is not None
+            else _deviation_section(report, results, timeline)
+        ),
+        *_insertion_section(report, results),
+        *_traceability_section(report),
+        *_coverage_section(report),
+        _notes(report),
     ]
-    identity_table = _table(
-        [
-            "seed",
-            "config hash",
-            "rcm-bench",
-            "git revision",
-            "date",
-            "machine",
-            "runs",
-            "simulated",
-        ],
+    body = "\n".join(s for s in sections if s)
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>rcm-bench report {_escape(report.directory)}</title><style>{STYLE}</style>"
+        f"</head><body>\n{body}\n</body></html>\n"
+    )
+
+
+def _banner(report: Report) -> str:
+    if report.passed:
+        return f'<div class="banner pass">{_escape(verdict_text(report).capitalize())}.</div>'
+    return '<div class="banner fail">A requirement FAILS.</div>'
+
+
+IDENTITY_HEADER = (
+    "seed", "config hash", "rcm-bench", "git revision", "date", "machine", "runs", "simulated"
+)  # fmt: skip
+
+
+def _identity_table(identity: Mapping) -> str:
+    """Seed, configuration hash, version, revision, date, machine, runs, simulated time."""
+    return _table(
+        [*IDENTITY_HEADER],
         [
             [
                 _escape(identity["seed"]),
@@ -265,20 +276,40 @@ def render_html(report: Report, results: CampaignResults) -> str:
             ]
         ],
     )
-    configuration = _configuration_section(report)
-    trace_rows = [
+
+
+def _residual_risks_section(report: Report) -> list[str]:
+    """The accepted residual risks, if any."""
+    if not report.residual_risks:
+        return []
+    rows = [
         [
-            _escape(r.hazard) if first else "",
-            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}" if first else "",
             _escape(r.scenario),
-            _verdict(r.verdict),
+            f"<code>{_escape(r.requirement)}</code>",
+            _escape(r.hazard),
             f"{r.runs_failed} / {r.runs_applicable}",
-            *(_escape(cell) for cell in worst_and_margin(r.worst, r.margin, r.unit)),
+            _escape(_value(r.worst, r.unit)),
+            _escape(r.reason),
+            _escape(r.mitigation),
             "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
         ]
-        for r, first in with_first_of_requirement(report.traceability)
+        for r in report.residual_risks
     ]
-    scenario_rows = [
+    header = ["scenario", "requirement", "hazard", "violated / applicable runs", "worst", "why"]
+    return [
+        "<h2>Accepted residual risks</h2>",
+        "<p>Hazards the robot cannot sense, declared in the scenario files with their "
+        "physical reason and the mitigation outside the robot; judged in every run like "
+        "any requirement, and accepted.</p>",
+        _table([*header, "mitigation", "witness run (replay)"], rows),
+    ]
+
+
+def _deviation_section(
+    report: Report, results: CampaignResults, timeline: tuple[str | None, str]
+) -> list[str]:
+    """The deviation's plots (per scenario, the worst run, loop times) and table."""
+    rows = [
         [
             _escape(s.scenario),
             str(s.runs),
@@ -292,7 +323,53 @@ def render_html(report: Report, results: CampaignResults) -> str:
         ]
         for s in report.scenarios
     ]
-    coverage_rows = [
+    header = ["scenario", "runs", "worst true mm", "worst measured mm", "p50 mm", "p99 mm"]
+    return [
+        "<h2>Deviation</h2>",
+        *(
+            _figure(
+                svg,
+                "Per-loop true RCM deviation over the operator's phase, pooled over "
+                "each scenario's runs (the pivot sweeps laid out as the paper's Figs. "
+                "9-10; boxes: quartiles, whiskers 1.5 IQR).",
+            )
+            for svg in plots.deviation_boxplots(_box_data(results))
+        ),
+        _figure(*timeline),
+        _figure(_loop_times(results), "Loop times as the paper's Fig. 8 (log scale)."),
+        _table([*header, "e-stops", "P(> ε)", "95 % upper (Clopper-Pearson)"], rows),
+    ]
+
+
+def _traceability_section(report: Report) -> list[str]:
+    """Every requirement of every scenario: verdict, worst, margin, witness."""
+    rows = [
+        [
+            _escape(r.hazard) if first else "",
+            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}" if first else "",
+            _escape(r.scenario),
+            _verdict(r.verdict),
+            f"{r.runs_failed} / {r.runs_applicable}",
+            *(_escape(cell) for cell in worst_and_margin(r.worst, r.margin, r.unit)),
+            "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
+        ]
+        for r, first in with_first_of_requirement(report.traceability)
+    ]
+    header = ["hazard", "requirement", "scenario", "verdict", "failed / applicable runs"]
+    return [
+        "<h2>Requirements traceability</h2>",
+        _table([*header, "worst", "margin", "witness run (replay)"], rows),
+    ]
+
+
+def _coverage_section(report: Report) -> list[str]:
+    """Which faults reached a loop and were detected, and how fast; a search's runs are
+    chosen, not sampled, so it has none."""
+    if report.search is not None:
+        return []
+    if not report.coverage:
+        return ["<h2>Fault coverage</h2>", f"<p>{_escape(NO_FAULTS)}</p>"]
+    rows = [
         [
             _escape(c.fault_type),
             str(c.runs),
@@ -304,105 +381,10 @@ def render_html(report: Report, results: CampaignResults) -> str:
         ]
         for c in report.coverage
     ]
-    timeline, timeline_caption = _worst_timeline(results)
+    header = ["fault", "runs", "reached a loop", "meant to be detected", "detected"]
+    return ["<h2>Fault coverage</h2>", _table([*header, "median detection", "slowest"], rows)]
+
+
+def _notes(report: Report) -> str:
     notes = "".join(f"<li>{_escape(n)}</li>" for n in report.notes)
-    sections = [
-        f"<h1>Campaign report: {_escape(report.directory)}</h1>",
-        banner,
-        identity_table,
-        *configuration,
-        *(
-            [
-                "<h2>Accepted residual risks</h2>",
-                "<p>Hazards the robot cannot sense, declared in the scenario files with their "
-                "physical reason and the mitigation outside the robot; judged in every run like "
-                "any requirement, and accepted.</p>",
-                _table(
-                    [
-                        "scenario",
-                        "requirement",
-                        "hazard",
-                        "violated / applicable runs",
-                        "worst",
-                        "why",
-                        "mitigation",
-                        "witness run (replay)",
-                    ],
-                    risk_rows,
-                ),
-            ]
-            if risk_rows
-            else []
-        ),
-        *(
-            _search_section(report)
-            if report.search is not None
-            else [
-                "<h2>Deviation</h2>",
-                *(
-                    _figure(
-                        svg,
-                        "Per-loop true RCM deviation over the operator's phase, pooled over "
-                        "each scenario's runs (the pivot sweeps laid out as the paper's Figs. "
-                        "9-10; boxes: quartiles, whiskers 1.5 IQR).",
-                    )
-                    for svg in plots.deviation_boxplots(_box_data(results))
-                ),
-                _figure(timeline, timeline_caption),
-                _figure(_loop_times(results), "Loop times as the paper's Fig. 8 (log scale)."),
-                _table(
-                    [
-                        "scenario",
-                        "runs",
-                        "worst true mm",
-                        "worst measured mm",
-                        "p50 mm",
-                        "p99 mm",
-                        "e-stops",
-                        "P(> ε)",
-                        "95 % upper (Clopper-Pearson)",
-                    ],
-                    scenario_rows,
-                ),
-            ]
-        ),
-        *_insertion_section(report, results),
-        "<h2>Requirements traceability</h2>",
-        _table(
-            [
-                "hazard",
-                "requirement",
-                "scenario",
-                "verdict",
-                "failed / applicable runs",
-                "worst",
-                "margin",
-                "witness run (replay)",
-            ],
-            trace_rows,
-        ),
-        "<h2>Fault coverage</h2>" if report.search is None else "",
-        ""
-        if report.search is not None
-        else _table(
-            [
-                "fault",
-                "runs",
-                "reached a loop",
-                "meant to be detected",
-                "detected",
-                "median detection",
-                "slowest",
-            ],
-            coverage_rows,
-        )
-        if coverage_rows
-        else f"<p>{_escape(NO_FAULTS)}</p>",
-        f"<h2>Notes</h2><ul>{notes}</ul>" if notes else "",
-    ]
-    body = "\n".join(s for s in sections if s)
-    return (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>rcm-bench report {_escape(report.directory)}</title><style>{STYLE}</style>"
-        f"</head><body>\n{body}\n</body></html>\n"
-    )
+    return f"<h2>Notes</h2><ul>{notes}</ul>" if notes else ""

@@ -212,8 +212,24 @@ def verdict_text(report: Report) -> str:
 
 
 def render_markdown(report: Report) -> str:
-    identity = report.identity
     lines = [
+        *_identity_markdown(report),
+        *_residual_risks_markdown(report),
+        *_traceability_markdown(report),
+        *(search_markdown(report.search, report.directory) if report.search is not None else []),
+        *_deviation_markdown(report),
+        *_insertion_markdown(report),
+        *_coverage_markdown(report),
+    ]
+    if report.notes:
+        lines += ["", "## Notes", ""] + [f"- {note}" for note in report.notes]
+    return "\n".join(lines) + "\n"
+
+
+def _identity_markdown(report: Report) -> list[str]:
+    """The title, the verdict, the campaign's identity and its configuration."""
+    identity = report.identity
+    return [
         f"# Campaign report: {report.directory}",
         "",
         f"**Verdict: {verdict_text(report)}**",
@@ -226,28 +242,38 @@ def render_markdown(report: Report) -> str:
         "",
         *configuration_markdown(report.configuration),
     ]
-    if report.residual_risks:
-        lines += [
-            "## Accepted residual risks",
-            "",
-            "Hazards the robot cannot sense, declared in the scenario files with their physical "
-            "reason and the mitigation outside the robot; judged in every run like any "
-            "requirement, and accepted.",
-            "",
-            "| scenario | requirement | hazard | violated / applicable runs | worst | why "
-            "| mitigation | witness (replay) |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
-        for risk in report.residual_risks:
-            lines.append(
-                f"| {risk.scenario} | `{risk.requirement}` | {risk.hazard} "
-                f"| {risk.runs_failed} / {risk.runs_applicable} | {_value(risk.worst, risk.unit)} "
-                f"| {risk.reason} | {risk.mitigation} | "
-                + ("-" if risk.replay is None else f"run {risk.witness_run}: `{risk.replay}`")
-                + " |"
-            )
-        lines.append("")
-    lines += [
+
+
+def _residual_risks_markdown(report: Report) -> list[str]:
+    """The accepted residual risks, if any."""
+    if not report.residual_risks:
+        return []
+    lines = [
+        "## Accepted residual risks",
+        "",
+        "Hazards the robot cannot sense, declared in the scenario files with their physical "
+        "reason and the mitigation outside the robot; judged in every run like any "
+        "requirement, and accepted.",
+        "",
+        "| scenario | requirement | hazard | violated / applicable runs | worst | why "
+        "| mitigation | witness (replay) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for risk in report.residual_risks:
+        lines.append(
+            f"| {risk.scenario} | `{risk.requirement}` | {risk.hazard} "
+            f"| {risk.runs_failed} / {risk.runs_applicable} | {_value(risk.worst, risk.unit)} "
+            f"| {risk.reason} | {risk.mitigation} | "
+            + ("-" if risk.replay is None else f"run {risk.witness_run}: `{risk.replay}`")
+            + " |"
+        )
+    lines.append("")
+    return lines
+
+
+def _traceability_markdown(report: Report) -> list[str]:
+    """Every requirement of every scenario: verdict, worst, margin, witness."""
+    lines = [
         "## Requirements traceability",
         "",
         "| hazard | requirement | scenario | verdict | failed / applicable runs | worst "
@@ -263,55 +289,71 @@ def render_markdown(report: Report) -> str:
             + ("-" if row.replay is None else f"run {row.witness_run}: `{row.replay}`")
             + " |"
         )
+    return lines
+
+
+def _deviation_markdown(report: Report) -> list[str]:
+    """The deviation per scenario (a search reports its own instead)."""
     if report.search is not None:
-        lines += search_markdown(report.search, report.directory)
-    else:
-        lines += [
-            "",
-            "## Deviation per scenario",
-            "",
-            "True deviation: the physical trocar point to the true needle axis. P(> eps): runs "
-            "that failed RCM-TRUE; its bound is the one-sided 95 % Clopper-Pearson upper bound.",
-            "",
-            "| scenario | runs | worst true mm | worst measured mm | p50 | p90 | p99 | e-stops "
-            "| P(> eps) | 95 % upper |",
-            "|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for s in report.scenarios:
-            lines.append(
-                f"| {s.scenario} | {s.runs} | {_mm(s.worst_true_deviation_mm, s.epsilon_mm)} "
-                f"| {_mm(s.worst_measured_deviation_mm, s.epsilon_mm)} "
-                f"| {_mm(s.p50_true_deviation_mm, s.epsilon_mm)} "
-                f"| {_mm(s.p90_true_deviation_mm, s.epsilon_mm)} "
-                f"| {_mm(s.p99_true_deviation_mm, s.epsilon_mm)} | {s.estop_runs} "
-                f"| {_probability(s.exceed_epsilon_probability)} "
-                f"| {_probability(s.exceed_epsilon_upper_95)} |"
-            )
-    if report.insertion:
-        lines += [
-            "",
-            "## Insertion depth",
-            "",
-            "True tip depth below the (deformed) surface; done: runs the program completed (done "
-            "without puncture: a false 'target reached'); final depth and overshoot (final depth "
-            "minus the target, negative: short of it) over the completed runs; the margin is the "
-            "hard limit minus the deepest point.",
-            "",
-            "| scenario | runs | punctured | done | done, never punctured | target µm "
-            "| final depth µm | overshoot µm (mean) "
-            "| overshoot µm (worst) | deepest µm | hard limit µm | margin µm "
-            "| puncture after assumed, µm |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for i in report.insertion:
-            lines.append(
-                f"| {i.scenario} | {i.runs} | {i.punctured_runs} | {i.completed_runs} "
-                f"| {i.done_unpunctured_runs} | {i.target_depth_um:.0f} "
-                f"| {_um(i.final_depth_mean_um)} | {_um(i.overshoot_mean_um)} "
-                f"| {_um(i.overshoot_worst_um)} | {_um(i.max_depth_um)} "
-                f"| {i.hard_limit_um:.0f} | {_um(i.limit_margin_um)} "
-                f"| {_um(i.puncture_lag_mean_um)} |"
-            )
+        return []
+    lines = [
+        "",
+        "## Deviation per scenario",
+        "",
+        "True deviation: the physical trocar point to the true needle axis. P(> eps): runs "
+        "that failed RCM-TRUE; its bound is the one-sided 95 % Clopper-Pearson upper bound.",
+        "",
+        "| scenario | runs | worst true mm | worst measured mm | p50 | p90 | p99 | e-stops "
+        "| P(> eps) | 95 % upper |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in report.scenarios:
+        lines.append(
+            f"| {s.scenario} | {s.runs} | {_mm(s.worst_true_deviation_mm, s.epsilon_mm)} "
+            f"| {_mm(s.worst_measured_deviation_mm, s.epsilon_mm)} "
+            f"| {_mm(s.p50_true_deviation_mm, s.epsilon_mm)} "
+            f"| {_mm(s.p90_true_deviation_mm, s.epsilon_mm)} "
+            f"| {_mm(s.p99_true_deviation_mm, s.epsilon_mm)} | {s.estop_runs} "
+            f"| {_probability(s.exceed_epsilon_probability)} "
+            f"| {_probability(s.exceed_epsilon_upper_95)} |"
+        )
+    return lines
+
+
+def _insertion_markdown(report: Report) -> list[str]:
+    """The insertion depth per insertion scenario, if any."""
+    if not report.insertion:
+        return []
+    lines = [
+        "",
+        "## Insertion depth",
+        "",
+        "True tip depth below the (deformed) surface; done: runs the program completed (done "
+        "without puncture: a false 'target reached'); final depth and overshoot (final depth "
+        "minus the target, negative: short of it) over the completed runs; the margin is the "
+        "hard limit minus the deepest point.",
+        "",
+        "| scenario | runs | punctured | done | done, never punctured | target µm "
+        "| final depth µm | overshoot µm (mean) "
+        "| overshoot µm (worst) | deepest µm | hard limit µm | margin µm "
+        "| puncture after assumed, µm |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for i in report.insertion:
+        lines.append(
+            f"| {i.scenario} | {i.runs} | {i.punctured_runs} | {i.completed_runs} "
+            f"| {i.done_unpunctured_runs} | {i.target_depth_um:.0f} "
+            f"| {_um(i.final_depth_mean_um)} | {_um(i.overshoot_mean_um)} "
+            f"| {_um(i.overshoot_worst_um)} | {_um(i.max_depth_um)} "
+            f"| {i.hard_limit_um:.0f} | {_um(i.limit_margin_um)} "
+            f"| {_um(i.puncture_lag_mean_um)} |"
+        )
+    return lines
+
+
+def _coverage_markdown(report: Report) -> list[str]:
+    """Which faults reached a loop and were detected, and how fast."""
+    lines: list[str] = []
     # A search's runs are chosen, not sampled: no coverage counts of them (report.coverage is
     # empty and the section is left out).
     if report.search is None:
@@ -330,9 +372,7 @@ def render_markdown(report: Report) -> str:
             f"| {c.detected_runs} | {_value(c.median_detection_s, 's')} "
             f"| {_value(c.worst_detection_s, 's')} |"
         )
-    if report.notes:
-        lines += ["", "## Notes", ""] + [f"- {note}" for note in report.notes]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _failure_message(row: TraceRow) -> str:

@@ -117,14 +117,8 @@ def rcm_step_kernel(
     and fills the targets and speeds (on a move) and ``figures`` (:data:`FIGURES`).
     ``robot``: (chain joints, needle points, needle length, unit spacing, joint lower and
     upper limits, motor lower and upper limits, motor speed limits)."""
-    joints, needle, length, spacing = robot[0], robot[1], robot[2], robot[3]
-    max_speeds = robot[8] * speed_scale
-    tolerance, rcm_tolerance = settings[0], settings[1]
-    max_iterations, max_halvings = int(settings[2]), int(settings[3])
-    decrease, min_lambda, max_tilt = settings[4] != 0.0, settings[5], settings[6]
     figures[:] = math.nan
     figures[0], figures[1], figures[2], figures[3], figures[8] = lambda_ratio, 0.0, 0.0, 0.0, 0.0
-
     # 0. The inputs the algorithm presumes: anything else is a corrupted request, not a motion.
     if not _inputs_valid(
         q,
@@ -138,90 +132,114 @@ def rcm_step_kernel(
     ):
         return BAD_INPUT
     # 1. The measured needle and its RCM error.
-    tip, base = _needle_points(q, joints, needle)
+    tip, base = _needle_points(q, robot[0], robot[1])
     e_now = rcm_line_error_kernel(x_rcm, tip, base)
     figures[7] = figures[5] = e_now
     if not (tip_translation != 0.0).any() and not (pivot_rotation != 0.0).any():
         return NO_MOTION
     # 2. What of the measured deviation this loop leaves for later loops.
-    direction_now = (base - tip) / length
     remainder = _uncorrected_deviation(x_rcm, lambda_ratio, tip, base, settings[7] * speed_scale)
+    # 3. The step, then decreased steps.
+    return _step_or_decrease(
+        q,
+        x_rcm,
+        lambda_ratio,
+        loop_period_s,
+        speed_scale,
+        tip_translation,
+        pivot_rotation,
+        settings,
+        robot,
+        (base - tip) / robot[2],
+        remainder,
+        e_now,
+        joint_targets,
+        motor_targets,
+        motor_speeds,
+        figures,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _step_or_decrease(
+    q: np.ndarray,
+    x_rcm: np.ndarray,
+    lambda_ratio: float,
+    loop_period_s: float,
+    speed_scale: float,
+    tip_translation: np.ndarray,
+    pivot_rotation: np.ndarray,
+    settings: np.ndarray,
+    robot: tuple,
+    direction_now: np.ndarray,
+    remainder: np.ndarray,
+    e_now: float,
+    joint_targets: np.ndarray,
+    motor_targets: np.ndarray,
+    motor_speeds: np.ndarray,
+    figures: np.ndarray,
+) -> int:
+    """Step 3: the whole step, then decreased ones, each through the algorithm's checks in
+    order; the first that passes them all is the move, else the last refusal is the outcome."""
+    joints, needle, length, spacing = robot[0], robot[1], robot[2], robot[3]
+    max_speeds = robot[8] * speed_scale
+    decrease, max_halvings = settings[4] != 0.0, int(settings[3])
     motors_now = np.empty(5)
     motors_from_joints_into(q, spacing, motors_now)
     rotation_angle = math.hypot(math.hypot(pivot_rotation[0], pivot_rotation[1]), pivot_rotation[2])
-    min_cos_tilt = math.cos(max_tilt)
     fraction, iterations, e_mid = 1.0, 0, math.nan
     dq_guess = np.zeros(5)
     points = np.empty((2, 3))
     refusal = MIDSTEP_DEVIATION
-    # 3. The step, then decreased steps.
     for reductions in range(max_halvings + 1):
+        # 3a. The ideal targets for this fraction of the motion, less the remainder.
         code, tip_target, base_target, new_lambda = _ideal_targets(
-            direction_now,
-            x_rcm,
-            lambda_ratio,
-            tip_translation,
-            pivot_rotation,
-            fraction,
-            length,
-            min_lambda,
-        )
+            direction_now, x_rcm, lambda_ratio, tip_translation, pivot_rotation, fraction,
+            length, settings[5],
+        )  # fmt: skip
         if code != TARGETS_OK:
             figures[2], figures[3] = iterations, reductions
             return code
         tip_target -= remainder
         base_target -= remainder
-        if (
-            _tilt_cosine(tip_target, base_target, direction_now, length, rotation_angle * fraction)
-            < min_cos_tilt
-        ):
+        # 3b. The per-loop tilt bound.
+        tilt_cos = _tilt_cosine(
+            tip_target, base_target, direction_now, length, rotation_angle * fraction
+        )
+        if tilt_cos < math.cos(settings[6]):
             refusal = STEP_TOO_LARGE
         else:
+            # 3c. Newton's iterations to the targets (eq. 6).
             dq = dq_guess.copy()
             updates, error = newton_kernel(
-                q, dq, tip_target, base_target, tolerance, max_iterations, joints, needle, points
-            )
-            converged = error <= tolerance
-            iterations += updates if converged else max_iterations
-            if not converged:
+                q, dq, tip_target, base_target, settings[0], int(settings[2]), joints, needle,
+                points,
+            )  # fmt: skip
+            iterations += updates if error <= settings[0] else int(settings[2])
+            if not error <= settings[0]:
                 figures[2], figures[3], figures[4] = iterations, reductions, error
                 return IK_NOT_CONVERGED
+            # 3d. Joint, motor and speed limits.
             limit, overspeed = check_move_kernel(
-                q,
-                dq,
-                motors_now,
-                loop_period_s,
-                max_speeds,
-                spacing,
-                robot[4],
-                robot[5],
-                robot[6],
-                robot[7],
-                joint_targets,
-                motor_targets,
-                motor_speeds,
-            )
+                q, dq, motors_now, loop_period_s, max_speeds, spacing, robot[4], robot[5],
+                robot[6], robot[7], joint_targets, motor_targets, motor_speeds,
+            )  # fmt: skip
             if limit != 0:
                 figures[2], figures[3] = iterations, reductions
                 return JOINT_LIMIT if limit == 1 else MOTOR_LIMIT
+            # 3e. The mid-step e_rcm check.
             e_end = rcm_line_error_kernel(x_rcm, points[0], points[1])
             e_mid = _midstep_error(x_rcm, motors_now, motor_targets, spacing, joints, needle)
             excess = e_mid - 0.5 * (e_now + e_end)
-            if not decrease or (overspeed <= 1.0 and excess <= rcm_tolerance):
-                saturated = overspeed > 1.0
-                if saturated:
-                    np.minimum(motor_speeds, max_speeds, motor_speeds)
-                figures[0], figures[1], figures[2], figures[3] = (
-                    new_lambda,
-                    fraction,
-                    iterations,
-                    reductions,
-                )
-                figures[4], figures[5], figures[6] = error, e_end, e_mid
-                figures[8] = 1.0 if saturated else 0.0
+            # 3f. Accept, scale to the motors' speed, or halve.
+            if not decrease or (overspeed <= 1.0 and excess <= settings[1]):
+                _accept(
+                    motor_speeds, max_speeds, overspeed, new_lambda, fraction, iterations,
+                    reductions, error, e_end, e_mid, figures,
+                )  # fmt: skip
                 return MOVED if reductions == 0 else MOVED_REDUCED
             dq_guess = 0.5 * dq
-            if excess <= rcm_tolerance:
+            if excess <= settings[1]:
                 # Only too fast: scale straight to what the slowest-to-arrive motor can do.
                 refusal = MOTOR_SPEED
                 scale = 0.999 / overspeed
@@ -234,6 +252,29 @@ def rcm_step_kernel(
         fraction *= 0.5
     figures[2], figures[3], figures[6] = iterations, max_halvings, e_mid
     return refusal
+
+
+@njit(cache=True, error_model="numpy")
+def _accept(
+    motor_speeds: np.ndarray,
+    max_speeds: np.ndarray,
+    overspeed: float,
+    new_lambda: float,
+    fraction: float,
+    iterations: int,
+    reductions: int,
+    error: float,
+    e_end: float,
+    e_mid: float,
+    figures: np.ndarray,
+) -> None:
+    """The move is taken: speeds capped at the motors' (a saturated step), its figures."""
+    saturated = overspeed > 1.0
+    if saturated:
+        np.minimum(motor_speeds, max_speeds, motor_speeds)
+    figures[0], figures[1], figures[2], figures[3] = new_lambda, fraction, iterations, reductions
+    figures[4], figures[5], figures[6] = error, e_end, e_mid
+    figures[8] = 1.0 if saturated else 0.0
 
 
 @njit(cache=True, error_model="numpy")

@@ -325,85 +325,146 @@ def simulate(
     a joystick ``profile``, or the programmed insertion of an :class:`InsertionTask`.
 
     ``injector`` applies a run's faults (:mod:`fault_scenarios.faults.injection`)."""
-    nominal = nominal or RobotModel.nominal()
-    children = np.random.SeedSequence(spec.seed).spawn(len(STREAMS))
-    streams = {
-        name: np.random.default_rng(child) for name, child in zip(STREAMS, children, strict=True)
-    }
-    bench = spec.setup == "register"
-    plant = _Plant(
-        true_model(nominal.description, streams["geometry"], spec.plant.manufacturing_sigma_m),
-        spec.plant,
-        streams,
-        trocar_lambda=spec.lambda_ratio if bench else 1.0,
-    )
-    supervisor_params = spec.supervisor
-    if bench:
-        supervisor_params = dataclasses.replace(
-            supervisor_params, registration_lambda=spec.lambda_ratio
+    run = _ClosedLoopRun(spec, nominal or RobotModel.nominal(), injector)
+    run.place_misregistered_trocar()
+    run.enable_register_and_insert()
+    insertion = run.operate(profile)
+    applied = () if injector is None else injector.applied(run.plant.time_s)
+    trace = run.trace()
+    return SimulationResult(spec, trace, _summarise(trace), applied, insertion)
+
+
+class _ClosedLoopRun:
+    """One run of the closed loop: the plant, the safety core, the faults and the rows of the
+    trace, stepped one control loop at a time by :meth:`loop`."""
+
+    def __init__(
+        self, spec: SimulationSpec, nominal: RobotModel, injector: FaultInjector | None
+    ) -> None:
+        self.spec = spec
+        self.nominal = nominal
+        self.injector = injector
+        children = np.random.SeedSequence(spec.seed).spawn(len(STREAMS))
+        self.streams = {
+            name: np.random.default_rng(child)
+            for name, child in zip(STREAMS, children, strict=True)
+        }
+        self.bench = spec.setup == "register"
+        self.plant = _Plant(
+            true_model(
+                nominal.description, self.streams["geometry"], spec.plant.manufacturing_sigma_m
+            ),
+            spec.plant,
+            self.streams,
+            trocar_lambda=spec.lambda_ratio if self.bench else 1.0,
         )
-    supervisor = SafetySupervisor(nominal, supervisor_params)
-    rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
-    periods = _Periods(spec.plant.timing, streams["timing"])
-    state: dict[str, object] = {
-        "operator_start": None,
-        "mode": Mode.IDLE.value,
-        "estop": False,
-        "overrides": None,
-    }
-    if injector is not None:
-        for fault in injector.faults:
+        self.supervisor_params = spec.supervisor
+        if self.bench:
+            self.supervisor_params = dataclasses.replace(
+                self.supervisor_params, registration_lambda=spec.lambda_ratio
+            )
+        self.supervisor = SafetySupervisor(nominal, self.supervisor_params)
+        self.rows: dict[str, list] = {k: [] for k in LoopTrace.__dataclass_fields__}
+        self.periods = _Periods(spec.plant.timing, self.streams["timing"])
+        # Shared with the insertion phase, which reads the last record and overrides.
+        self.state: dict[str, object] = {
+            "operator_start": None,
+            "mode": Mode.IDLE.value,
+            "estop": False,
+            "overrides": None,
+        }
+
+    def place_misregistered_trocar(self) -> None:
+        """A registration offset: the trocar is not where the robot will register it, from
+        the start."""
+        if self.injector is None:
+            return
+        for fault in self.injector.faults:
             if fault.key == "registration.offset":
-                # The trocar is not where the robot will register it: present from the start.
-                direction = injector.random_direction(fault, plant.cannula_axis)
-                plant.move_trocar(fault.values["magnitude_m"] * direction)
-                injector.start_now(fault, 0.0)
+                direction = self.injector.random_direction(fault, self.plant.cannula_axis)
+                self.plant.move_trocar(fault.values["magnitude_m"] * direction)
+                self.injector.start_now(fault, 0.0)
 
     def loop(
+        self,
         master: tuple[float, ...],
         command: Command | None,
         operating: bool,
         oct_reading: OctReading | None = None,
     ) -> LoopRecord:
-        now = plant.time_s
-        true_motors = plant.motors.copy()
-        frame = plant.readings()
-        readings: EncoderFrame | list[EncoderReading | None] = frame
-        overrides = None
-        if injector is not None:
-            started = injector.update(
-                now,
-                state["operator_start"],  # type: ignore[arg-type]
-                state["mode"],  # type: ignore[arg-type]
-                bool(state["estop"]),
-            )
-            for fault in started:
-                if fault.key == "eye.jerk":
-                    direction = injector.random_direction(fault)
-                    plant.jerk_eye(now, fault.values["magnitude_m"] * direction)
-                    injector.mark_permanent(fault)
-            readings = injector.readings(frame, now)
-            master = injector.master(master, now)
-        record = supervisor.step(
+        """One control loop: faults on the inputs, the safety core's step, faults on its
+        command, the plant running it for one period, the loop's row of the trace."""
+        now = self.plant.time_s
+        true_motors = self.plant.motors.copy()
+        readings, master = self._faulty_inputs(now, master)
+        record = self.supervisor.step(
             LoopInput(
                 time_s=now,
                 encoders=readings,
                 master=master,
-                loop_time_s=periods.last,
+                loop_time_s=self.periods.last,
                 oct=oct_reading,
                 command=command,
             )
         )
-        period = periods.next()
+        targets, speeds, period, overrides = self._faulty_command(now, record)
+        worst, force = self.plant.run(targets, speeds, period, overrides)
+        self._record(record, readings, true_motors, worst, force, operating)
+        self.state["record"] = record
+        self.state["mode"] = record.mode.value
+        self.state["estop"] = record.level is SafetyLevel.ESTOP
+        self.state["overrides"] = overrides
+        return record
+
+    def _faulty_inputs(
+        self, now: float, master: tuple[float, ...]
+    ) -> tuple[EncoderFrame | list[EncoderReading | None], tuple[float, ...]]:
+        """The encoders' frame and the master input as the safety core receives them: the
+        faults starting now act first (an eye jerk), then those on the readings and master."""
+        frame = self.plant.readings()
+        injector = self.injector
+        if injector is None:
+            return frame, master
+        started = injector.update(
+            now,
+            self.state["operator_start"],  # type: ignore[arg-type]
+            self.state["mode"],  # type: ignore[arg-type]
+            bool(self.state["estop"]),
+        )
+        for fault in started:
+            if fault.key == "eye.jerk":
+                direction = injector.random_direction(fault)
+                self.plant.jerk_eye(now, fault.values["magnitude_m"] * direction)
+                injector.mark_permanent(fault)
+        return injector.readings(frame, now), injector.master(master, now)
+
+    def _faulty_command(
+        self, now: float, record: LoopRecord
+    ) -> tuple[np.ndarray, np.ndarray, float, PlantOverrides | None]:
+        """The targets, speeds and loop period the plant runs, and the faults acting on it:
+        a lost command leaves the last one running, a loop fault changes the period."""
+        period = self.periods.next()
         targets, speeds = record.command.targets_m, record.command.speeds_m_s
-        if injector is not None:
-            injector.set_estop(record.level is SafetyLevel.ESTOP)
-            injector.note_command(now, record.command.speeds_m_s)
-            period = periods.replace_last(injector.period(period, now))
-            if injector.command_lost(now) and plant.last_command is not None:
-                targets, speeds = plant.last_command
-            overrides = injector.plant(now)
-        worst, force = plant.run(targets, speeds, period, overrides)
+        injector = self.injector
+        if injector is None:
+            return targets, speeds, period, None
+        injector.set_estop(record.level is SafetyLevel.ESTOP)
+        injector.note_command(now, record.command.speeds_m_s)
+        period = self.periods.replace_last(injector.period(period, now))
+        if injector.command_lost(now) and self.plant.last_command is not None:
+            targets, speeds = self.plant.last_command
+        return targets, speeds, period, injector.plant(now)
+
+    def _record(
+        self,
+        record: LoopRecord,
+        readings: EncoderFrame | list[EncoderReading | None],
+        true_motors: np.ndarray,
+        worst: float,
+        force: float,
+        operating: bool,
+    ) -> None:
+        rows = self.rows
         rows["time_s"].append(record.time_s)
         rows["mode"].append(record.mode.value)
         rows["level"].append(record.level.value)
@@ -419,60 +480,65 @@ def simulate(
         rows["true_motors_m"].append(true_motors)
         rows["trocar_force_n"].append(force)
         rows["operating"].append(operating)
-        state["record"] = record
-        state["mode"] = record.mode.value
-        state["estop"] = record.level is SafetyLevel.ESTOP
-        state["overrides"] = overrides
-        return record
 
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0)
-    loop(zero, Command.ENABLE, False)
-    loop(zero, Command.REGISTER, False)
-    depth_loops = (
-        int(
-            (1.0 - spec.lambda_ratio)
-            * nominal.needle_length_m
-            / (INSERTION_SPEED_M_S * spec.supervisor.loop_period_s)
+    def enable_register_and_insert(self) -> None:
+        """Enable, register at the trocar, insert to lambda (not on the bench, where the
+        needle is registered at lambda), and let the stick settle; the operator starts then."""
+        spec, zero = self.spec, (0.0, 0.0, 0.0, 0.0, 0.0)
+        self.loop(zero, Command.ENABLE, False)
+        self.loop(zero, Command.REGISTER, False)
+        depth_loops = (
+            int(
+                (1.0 - spec.lambda_ratio)
+                * self.nominal.needle_length_m
+                / (INSERTION_SPEED_M_S * spec.supervisor.loop_period_s)
+            )
+            + 40
         )
-        + 40
-    )
-    for _ in range(0 if bench else depth_loops):
-        record = state["record"]
-        if record.lambda_ratio <= spec.lambda_ratio + 1e-9:  # type: ignore[attr-defined]
-            break
-        loop((0.0, 0.0, -INSERTION_SPEED_M_S, 0.0, 0.0), None, False)
-    for _ in range(20):  # let the stick settle
-        loop(zero, None, False)
-    start = plant.time_s
-    state["operator_start"] = start
-    insertion: InsertionTrace | None = None
-    if isinstance(profile, InsertionTask):
-        loops_before = len(rows["time_s"])
-        phase = InsertionPhase(
-            profile, plant, supervisor_params, streams["tissue"], streams["oct"], injector
-        )
-        phase.run(loop, state, lambda: float(rows["measured_motors_m"][-1][4]))
-        insertion = phase.trace(loops_before)
-    else:
-        operator = streams["operator"]
-        while plant.time_s - start < profile.duration_s:
-            loop(profile.master(plant.time_s - start, operator), None, True)
+        for _ in range(0 if self.bench else depth_loops):
+            record = self.state["record"]
+            if record.lambda_ratio <= spec.lambda_ratio + 1e-9:  # type: ignore[attr-defined]
+                break
+            self.loop((0.0, 0.0, -INSERTION_SPEED_M_S, 0.0, 0.0), None, False)
+        for _ in range(20):  # let the stick settle
+            self.loop(zero, None, False)
+        self.state["operator_start"] = self.plant.time_s
 
-    applied = () if injector is None else injector.applied(plant.time_s)
-    trace = LoopTrace(
-        time_s=np.array(rows["time_s"]),
-        mode=rows["mode"],
-        level=rows["level"],
-        measured_deviation_m=np.array(rows["measured_deviation_m"], dtype=float),
-        true_deviation_m=np.array(rows["true_deviation_m"]),
-        vmax_scale=np.array(rows["vmax_scale"]),
-        commanded_motors_m=np.array(rows["commanded_motors_m"]),
-        measured_motors_m=np.array(rows["measured_motors_m"]),
-        true_motors_m=np.array(rows["true_motors_m"]),
-        trocar_force_n=np.array(rows["trocar_force_n"]),
-        operating=np.array(rows["operating"]),
-    )
-    return SimulationResult(spec, trace, _summarise(trace), applied, insertion)
+    def operate(self, profile: MasterProfile | InsertionTask) -> InsertionTrace | None:
+        """The operator's part: the joystick profile, or the programmed insertion."""
+        start = self.state["operator_start"]
+        if isinstance(profile, InsertionTask):
+            loops_before = len(self.rows["time_s"])
+            phase = InsertionPhase(
+                profile,
+                self.plant,
+                self.supervisor_params,
+                self.streams["tissue"],
+                self.streams["oct"],
+                self.injector,
+            )
+            phase.run(self.loop, self.state, lambda: float(self.rows["measured_motors_m"][-1][4]))
+            return phase.trace(loops_before)
+        operator = self.streams["operator"]
+        while self.plant.time_s - start < profile.duration_s:  # type: ignore[operator]
+            self.loop(profile.master(self.plant.time_s - start, operator), None, True)  # type: ignore[operator]
+        return None
+
+    def trace(self) -> LoopTrace:
+        rows = self.rows
+        return LoopTrace(
+            time_s=np.array(rows["time_s"]),
+            mode=rows["mode"],
+            level=rows["level"],
+            measured_deviation_m=np.array(rows["measured_deviation_m"], dtype=float),
+            true_deviation_m=np.array(rows["true_deviation_m"]),
+            vmax_scale=np.array(rows["vmax_scale"]),
+            commanded_motors_m=np.array(rows["commanded_motors_m"]),
+            measured_motors_m=np.array(rows["measured_motors_m"]),
+            true_motors_m=np.array(rows["true_motors_m"]),
+            trocar_force_n=np.array(rows["trocar_force_n"]),
+            operating=np.array(rows["operating"]),
+        )
 
 
 def _summarise(trace: LoopTrace) -> SimulationSummary:
