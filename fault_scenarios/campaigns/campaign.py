@@ -5,8 +5,8 @@ the scenario and the run's index through ``np.random.SeedSequence``, so a run's 
 depend on which worker ran it, in which order, or how many workers there were. :func:`execute_run`
 is the unit of work (a pure function of a :class:`RunSpec`, picklable for process pools and Dask
 workers): it builds the scenario, runs it, judges its requirements and returns a
-:class:`RunRecord`. Storage, progress and summaries are elsewhere (:mod:`campaign_store`,
-:mod:`campaign_runner`).
+:class:`RunRecord`. Storage, progress and summaries are elsewhere (:mod:`.store`,
+:mod:`.runner`).
 """
 
 from __future__ import annotations
@@ -91,7 +91,8 @@ class ScenarioRef:
 def resolve_scenarios(
     names: Sequence[str], overrides: Mapping[str, Any]
 ) -> tuple[ScenarioRef, ...]:
-    """Scenario ids, ``.toml`` files and suites (:mod:`suites`) as the refs a campaign runs."""
+    """Scenario ids, ``.toml`` files and suites (:mod:`fault_scenarios.scenarios.suites`) as
+    the refs a campaign runs."""
     return tuple(
         dataclasses.replace(resolve_scenario(name, settings), variant=variant)
         for name, variant, settings in expand(names, overrides)

@@ -1,7 +1,7 @@
 """The campaign commands of ``rcm-bench``: ``scenarios``, ``run`` and ``replay``.
 
-Argument parsing and rendering only: the work is in :mod:`campaign`, :mod:`campaign_runner` and
-:mod:`campaign_store`. Exit codes: 0 every requirement holds (replay: identical), 1 some
+Argument parsing and rendering only: the work is in :mod:`fault_scenarios.campaigns` (the
+plan, the runner, the store). Exit codes: 0 every requirement holds (replay: identical), 1 some
 requirement fails (replay: the run did not reproduce), 2 bad input, 128 + the signal when
 interrupted (Ctrl-C, SIGTERM, SIGHUP).
 """
