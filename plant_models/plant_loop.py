@@ -69,40 +69,45 @@ def plant_loop_kernel(
     time did not fall in this loop). ``forced_velocity_m_s`` overrides a motor's velocity
     whatever it is driven and loaded with (a fault: a runaway or slipping motor), NaN for none.
     """
-    period = timing[PERIOD]
-    substeps = int(timing[SUBSTEPS])
-    sample_at = timing[SAMPLE_AT]
-    dt = period / substeps
-    closing = (1.0 - math.exp(-servo_gain_per_s * dt)) / dt
-    motors = state[MOTORS].copy()
-    time_s = state[TIME]
-    previous_along = state[ALONG]
+    substeps, sample_at, dt, closing = _substep_timing(timing, servo_gain_per_s)
+    motors, time_s, previous_along, rotation = _unpack_state(state)
     sample = np.full(6, np.nan)
     worst = 0.0
     force_norm = 0.0
     rest, rest_axis = trocar_geometry[0], trocar_geometry[1]
     radius = eye_rotation_constants[0]
-    rotation = state[EYE_ROTATION].copy()
-    # Scratch, allocated once per loop: the sub-steps themselves allocate nothing.
     n = chain_joints.shape[0]
-    q = np.empty(n)
-    frames = np.empty((n, 6))
-    points = np.empty((2, 3))
-    jacobian = np.empty((6, n))
-    trocar = np.empty(3)
-    cannula_axis = np.empty(3)
-    eye_torque = np.empty(3)
-    vectors = np.empty((4, 3))
-    torques = np.empty(n)
-    loads = np.empty(n)
+    q, frames, points, jacobian, trocar, cannula_axis, eye_torque, vectors, torques, loads = (
+        _scratch(n)
+    )
     for _ in range(substeps):
         joints_from_motors_into(motors, unit_spacing_m, q)
         needle_points_and_jacobian_into(q, chain_joints, chain_needle, frames, points, jacobian)
         # The trocar and the cannula turn with the eye (small rotation vector about its centre,
         # which lies `radius` inside along the cannula's rest axis), and breathe with it.
         eye_offset_into(time_s, eye_table, eye_jerk, trocar)
-        _turn_with_the_eye_into(rotation, rest, rest_axis, radius, trocar, cannula_axis)
-        along = _trocar_along_needle(points, trocar)
+        wx, wy, wz = rotation[0], rotation[1], rotation[2]
+        cx, cy, cz = rest_axis[0], rest_axis[1], rest_axis[2]
+        turned_x, turned_y, turned_z = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+        trocar[0] += rest[0] + radius * turned_x
+        trocar[1] += rest[1] + radius * turned_y
+        trocar[2] += rest[2] + radius * turned_z
+        cannula_x, cannula_y, cannula_z = cx + turned_x, cy + turned_y, cz + turned_z
+        norm = math.sqrt(cannula_x**2 + cannula_y**2 + cannula_z**2)
+        cannula_axis[0], cannula_axis[1], cannula_axis[2] = (
+            cannula_x / norm,
+            cannula_y / norm,
+            cannula_z / norm,
+        )
+        ax = points[1, 0] - points[0, 0]
+        ay = points[1, 1] - points[0, 1]
+        az = points[1, 2] - points[0, 2]
+        length = math.sqrt(ax * ax + ay * ay + az * az)
+        along = (
+            (trocar[0] - points[0, 0]) * ax
+            + (trocar[1] - points[0, 1]) * ay
+            + (trocar[2] - points[0, 2]) * az
+        ) / length
         axial = 0.0 if math.isnan(previous_along) else (along - previous_along) / dt
         previous_along = along
         spiking = timing[SPIKE_FROM] <= time_s < timing[SPIKE_UNTIL]
@@ -120,7 +125,16 @@ def plant_loop_kernel(
             motor_loads_into(
                 jacobian, motors, unit_spacing_m, fraction, half, vectors, torques, loads
             )
-            _eye_reaction_into(trocar, rest, rest_axis, radius, vectors, eye_torque)
+            # The eye takes the opposite of the trocar force (at the trocar, `radius` out from
+            # its centre) and of the cannula's moment.
+            arm_x, arm_y, arm_z = trocar[0] - rest[0], trocar[1] - rest[1], trocar[2] - rest[2]
+            arm_x += radius * cx
+            arm_y += radius * cy
+            arm_z += radius * cz
+            fx, fy, fz = -vectors[FORCE, 0], -vectors[FORCE, 1], -vectors[FORCE, 2]
+            eye_torque[0] = arm_y * fz - arm_z * fy - vectors[MOMENT, 0]
+            eye_torque[1] = arm_z * fx - arm_x * fz - vectors[MOMENT, 1]
+            eye_torque[2] = arm_x * fy - arm_y * fx - vectors[MOMENT, 2]
         else:
             loads[:] = 0.0
             eye_torque[:] = 0.0
@@ -130,111 +144,65 @@ def plant_loop_kernel(
         )
         started = time_s
         time_s += dt
-        _drive_motors(
-            motors, targets_m, speeds_m_s, speed_factors, forced_velocity_m_s, loads,
-            motor_table, motor_constants, closing, dt, started, time_s, sample_at, sample,
-        )  # fmt: skip
-    out = np.empty(STATE_SIZE)
-    out[MOTORS] = motors
-    out[TIME] = time_s
-    out[ALONG] = previous_along
-    out[EYE_ROTATION] = rotation
-    return out, worst, force_norm, sample
+        sampling = started <= sample_at <= time_s
+        share = (sample_at - started) / dt
+        for i in range(n):
+            drive = servo_drive_kernel(targets_m[i], motors[i], speeds_m_s[i], closing)
+            velocity = motor_velocity_kernel(
+                drive, loads[i], speed_factors[i], motor_table[i], motor_constants
+            )
+            if not math.isnan(forced_velocity_m_s[i]):
+                velocity = forced_velocity_m_s[i]
+            if sampling:
+                # Taken exactly `latency` before the next loop, interpolated in the sub-step.
+                sample[i] = motors[i] + share * velocity * dt
+            motors[i] += velocity * dt
+        if sampling:
+            sample[5] = sample_at
+    return _state(motors, time_s, previous_along, rotation), worst, force_norm, sample
 
 
 @njit(cache=True, error_model="numpy")
-def _turn_with_the_eye_into(
-    rotation: np.ndarray,
-    rest: np.ndarray,
-    rest_axis: np.ndarray,
-    radius: float,
-    trocar: np.ndarray,
-    cannula_axis: np.ndarray,
-) -> None:
-    """Add to ``trocar`` (the eye's breathing offset) its rest point turned by the eye's small
-    rotation about its centre, `radius` inside along the cannula's rest axis; the cannula's
-    axis turned likewise into ``cannula_axis``."""
-    wx, wy, wz = rotation[0], rotation[1], rotation[2]
-    cx, cy, cz = rest_axis[0], rest_axis[1], rest_axis[2]
-    turned_x, turned_y, turned_z = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
-    trocar[0] += rest[0] + radius * turned_x
-    trocar[1] += rest[1] + radius * turned_y
-    trocar[2] += rest[2] + radius * turned_z
-    cannula_x, cannula_y, cannula_z = cx + turned_x, cy + turned_y, cz + turned_z
-    norm = math.sqrt(cannula_x**2 + cannula_y**2 + cannula_z**2)
-    cannula_axis[0], cannula_axis[1], cannula_axis[2] = (
-        cannula_x / norm,
-        cannula_y / norm,
-        cannula_z / norm,
+def _substep_timing(timing: np.ndarray, servo_gain_per_s: float) -> tuple:
+    """(sub-steps, sample time, sub-step length, the servo's closing rate per second)."""
+    substeps = int(timing[SUBSTEPS])
+    dt = timing[PERIOD] / substeps
+    closing = (1.0 - math.exp(-servo_gain_per_s * dt)) / dt
+    return substeps, timing[SAMPLE_AT], dt, closing
+
+
+@njit(cache=True, error_model="numpy")
+def _scratch(n: int) -> tuple:
+    """Scratch, allocated once per loop so that the sub-steps themselves allocate nothing:
+    joints, frames, needle points, Jacobian, trocar point, cannula axis, eye torque, contact
+    vectors, joint torques, motor loads."""
+    return (
+        np.empty(n),
+        np.empty((n, 6)),
+        np.empty((2, 3)),
+        np.empty((6, n)),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty((4, 3)),
+        np.empty(n),
+        np.empty(n),
     )
 
 
 @njit(cache=True, error_model="numpy")
-def _trocar_along_needle(points: np.ndarray, trocar: np.ndarray) -> float:
-    """How far along the needle, from its tip, the trocar point lies (metres)."""
-    ax = points[1, 0] - points[0, 0]
-    ay = points[1, 1] - points[0, 1]
-    az = points[1, 2] - points[0, 2]
-    length = math.sqrt(ax * ax + ay * ay + az * az)
-    return (
-        (trocar[0] - points[0, 0]) * ax
-        + (trocar[1] - points[0, 1]) * ay
-        + (trocar[2] - points[0, 2]) * az
-    ) / length
+def _unpack_state(state: np.ndarray) -> tuple:
+    """The plant's state at the start of the loop: motor positions and eye rotation (copies,
+    advanced in place by the sub-steps), time, and the trocar's last place along the needle."""
+    return state[MOTORS].copy(), state[TIME], state[ALONG], state[EYE_ROTATION].copy()
 
 
 @njit(cache=True, error_model="numpy")
-def _eye_reaction_into(
-    trocar: np.ndarray,
-    rest: np.ndarray,
-    rest_axis: np.ndarray,
-    radius: float,
-    vectors: np.ndarray,
-    eye_torque: np.ndarray,
-) -> None:
-    """The eye takes the opposite of the trocar force (at the trocar, `radius` out from its
-    centre) and of the cannula's moment."""
-    arm_x, arm_y, arm_z = trocar[0] - rest[0], trocar[1] - rest[1], trocar[2] - rest[2]
-    arm_x += radius * rest_axis[0]
-    arm_y += radius * rest_axis[1]
-    arm_z += radius * rest_axis[2]
-    fx, fy, fz = -vectors[FORCE, 0], -vectors[FORCE, 1], -vectors[FORCE, 2]
-    eye_torque[0] = arm_y * fz - arm_z * fy - vectors[MOMENT, 0]
-    eye_torque[1] = arm_z * fx - arm_x * fz - vectors[MOMENT, 1]
-    eye_torque[2] = arm_x * fy - arm_y * fx - vectors[MOMENT, 2]
-
-
-@njit(cache=True, error_model="numpy")
-def _drive_motors(
-    motors: np.ndarray,
-    targets_m: np.ndarray,
-    speeds_m_s: np.ndarray,
-    speed_factors: np.ndarray,
-    forced_velocity_m_s: np.ndarray,
-    loads: np.ndarray,
-    motor_table: np.ndarray,
-    motor_constants: np.ndarray,
-    closing: float,
-    dt: float,
-    started: float,
-    now: float,
-    sample_at: float,
-    sample: np.ndarray,
-) -> None:
-    """One sub-step of the servo driving the loaded motors, from ``started`` to ``now``; the
-    sample's positions and time if it is taken within it."""
-    sampling = started <= sample_at <= now
-    share = (sample_at - started) / dt
-    for i in range(motors.shape[0]):
-        drive = servo_drive_kernel(targets_m[i], motors[i], speeds_m_s[i], closing)
-        velocity = motor_velocity_kernel(
-            drive, loads[i], speed_factors[i], motor_table[i], motor_constants
-        )
-        if not math.isnan(forced_velocity_m_s[i]):
-            velocity = forced_velocity_m_s[i]
-        if sampling:
-            # Taken exactly `latency` before the next loop, interpolated in the sub-step.
-            sample[i] = motors[i] + share * velocity * dt
-        motors[i] += velocity * dt
-    if sampling:
-        sample[5] = sample_at
+def _state(motors: np.ndarray, time_s: float, along: float, eye_rotation: np.ndarray) -> np.ndarray:
+    """The plant's state at the end of the loop, as the next loop takes it."""
+    out = np.empty(STATE_SIZE)
+    out[MOTORS] = motors
+    out[TIME] = time_s
+    out[ALONG] = along
+    out[EYE_ROTATION] = eye_rotation
+    return out
