@@ -69,32 +69,17 @@ def plant_loop_kernel(
     time did not fall in this loop). ``forced_velocity_m_s`` overrides a motor's velocity
     whatever it is driven and loaded with (a fault: a runaway or slipping motor), NaN for none.
     """
-    period = timing[PERIOD]
-    substeps = int(timing[SUBSTEPS])
-    sample_at = timing[SAMPLE_AT]
-    dt = period / substeps
-    closing = (1.0 - math.exp(-servo_gain_per_s * dt)) / dt
-    motors = state[MOTORS].copy()
-    time_s = state[TIME]
-    previous_along = state[ALONG]
+    substeps, sample_at, dt, closing = _substep_timing(timing, servo_gain_per_s)
+    motors, time_s, previous_along, rotation = _unpack_state(state)
     sample = np.full(6, np.nan)
     worst = 0.0
     force_norm = 0.0
     rest, rest_axis = trocar_geometry[0], trocar_geometry[1]
     radius = eye_rotation_constants[0]
-    rotation = state[EYE_ROTATION].copy()
-    # Scratch, allocated once per loop: the sub-steps themselves allocate nothing.
     n = chain_joints.shape[0]
-    q = np.empty(n)
-    frames = np.empty((n, 6))
-    points = np.empty((2, 3))
-    jacobian = np.empty((6, n))
-    trocar = np.empty(3)
-    cannula_axis = np.empty(3)
-    eye_torque = np.empty(3)
-    vectors = np.empty((4, 3))
-    torques = np.empty(n)
-    loads = np.empty(n)
+    q, frames, points, jacobian, trocar, cannula_axis, eye_torque, vectors, torques, loads = (
+        _scratch(n)
+    )
     for _ in range(substeps):
         joints_from_motors_into(motors, unit_spacing_m, q)
         needle_points_and_jacobian_into(q, chain_joints, chain_needle, frames, points, jacobian)
@@ -174,9 +159,50 @@ def plant_loop_kernel(
             motors[i] += velocity * dt
         if sampling:
             sample[5] = sample_at
+    return _state(motors, time_s, previous_along, rotation), worst, force_norm, sample
+
+
+@njit(cache=True, error_model="numpy")
+def _substep_timing(timing: np.ndarray, servo_gain_per_s: float) -> tuple:
+    """(sub-steps, sample time, sub-step length, the servo's closing rate per second)."""
+    substeps = int(timing[SUBSTEPS])
+    dt = timing[PERIOD] / substeps
+    closing = (1.0 - math.exp(-servo_gain_per_s * dt)) / dt
+    return substeps, timing[SAMPLE_AT], dt, closing
+
+
+@njit(cache=True, error_model="numpy")
+def _scratch(n: int) -> tuple:
+    """Scratch, allocated once per loop so that the sub-steps themselves allocate nothing:
+    joints, frames, needle points, Jacobian, trocar point, cannula axis, eye torque, contact
+    vectors, joint torques, motor loads."""
+    return (
+        np.empty(n),
+        np.empty((n, 6)),
+        np.empty((2, 3)),
+        np.empty((6, n)),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty((4, 3)),
+        np.empty(n),
+        np.empty(n),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _unpack_state(state: np.ndarray) -> tuple:
+    """The plant's state at the start of the loop: motor positions and eye rotation (copies,
+    advanced in place by the sub-steps), time, and the trocar's last place along the needle."""
+    return state[MOTORS].copy(), state[TIME], state[ALONG], state[EYE_ROTATION].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def _state(motors: np.ndarray, time_s: float, along: float, eye_rotation: np.ndarray) -> np.ndarray:
+    """The plant's state at the end of the loop, as the next loop takes it."""
     out = np.empty(STATE_SIZE)
     out[MOTORS] = motors
     out[TIME] = time_s
-    out[ALONG] = previous_along
-    out[EYE_ROTATION] = rotation
-    return out, worst, force_norm, sample
+    out[ALONG] = along
+    out[EYE_ROTATION] = eye_rotation
+    return out

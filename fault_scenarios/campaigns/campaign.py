@@ -5,8 +5,8 @@ the scenario and the run's index through ``np.random.SeedSequence``, so a run's 
 depend on which worker ran it, in which order, or how many workers there were. :func:`execute_run`
 is the unit of work (a pure function of a :class:`RunSpec`, picklable for process pools and Dask
 workers): it builds the scenario, runs it, judges its requirements and returns a
-:class:`RunRecord`. Storage, progress and summaries are elsewhere (:mod:`campaign_store`,
-:mod:`campaign_runner`).
+:class:`RunRecord`. Storage, progress and summaries are elsewhere (:mod:`.store`,
+:mod:`.runner`).
 """
 
 from __future__ import annotations
@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from fault_scenarios.closed_loop import SimulationResult
-from fault_scenarios.fault_scenario import FaultScenario
-from fault_scenarios.faults import SampledFault
-from fault_scenarios.registry import make, scenario_ids
-from fault_scenarios.requirements import evaluate
-from fault_scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
-from fault_scenarios.suites import expand
+from fault_scenarios.faults.taxonomy import SampledFault
+from fault_scenarios.scenarios.fault_scenario import FaultScenario
+from fault_scenarios.scenarios.registry import make, scenario_ids
+from fault_scenarios.scenarios.requirements import evaluate
+from fault_scenarios.scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
+from fault_scenarios.scenarios.suites import expand
+from fault_scenarios.simulation.closed_loop import SimulationResult
 from safety_core.validation import ConfigError
 
 PAPER_REQUIREMENTS = ("RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS")
@@ -91,7 +91,8 @@ class ScenarioRef:
 def resolve_scenarios(
     names: Sequence[str], overrides: Mapping[str, Any]
 ) -> tuple[ScenarioRef, ...]:
-    """Scenario ids, ``.toml`` files and suites (:mod:`suites`) as the refs a campaign runs."""
+    """Scenario ids, ``.toml`` files and suites (:mod:`fault_scenarios.scenarios.suites`) as
+    the refs a campaign runs."""
     return tuple(
         dataclasses.replace(resolve_scenario(name, settings), variant=variant)
         for name, variant, settings in expand(names, overrides)
