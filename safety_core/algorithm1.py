@@ -35,6 +35,7 @@ from safety_core.needle_motion import (
     MAX_ROTATION_RAD,
     MAX_TRANSLATION_M,
     StepOutcome,
+    motion_length,
     rotate_about,
 )
 from safety_core.rcm_geometry import rcm_line_error_kernel, rcm_point_kernel
@@ -186,7 +187,7 @@ def _step_or_decrease(
     decrease, max_halvings = settings[4] != 0.0, int(settings[3])
     motors_now = np.empty(5)
     motors_from_joints_into(q, spacing, motors_now)
-    rotation_angle = math.hypot(math.hypot(pivot_rotation[0], pivot_rotation[1]), pivot_rotation[2])
+    rotation_angle = motion_length(pivot_rotation[0], pivot_rotation[1], pivot_rotation[2])
     fraction, iterations, e_mid = 1.0, 0, math.nan
     dq_guess = np.zeros(5)
     points = np.empty((2, 3))
@@ -301,8 +302,8 @@ def _inputs_valid(
         return False
     t, r = tip_translation, pivot_rotation
     return (
-        math.hypot(math.hypot(t[0], t[1]), t[2]) <= MAX_TRANSLATION_M
-        and math.hypot(math.hypot(r[0], r[1]), r[2]) <= MAX_ROTATION_RAD
+        motion_length(t[0], t[1], t[2]) <= MAX_TRANSLATION_M
+        and motion_length(r[0], r[1], r[2]) <= MAX_ROTATION_RAD
     )
 
 

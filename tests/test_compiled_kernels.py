@@ -11,6 +11,8 @@ puts the needle, and a Newton solve on Pinocchio's kinematics is its reference.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -234,3 +236,26 @@ def test_the_loop_kernel_is_the_monitors_own_updates(
         else:
             assert math.isnan(figures[5]) and math.isnan(figures[6])
         origin = motors
+
+
+ONE_TYPE_PER_KERNEL = """
+from fault_scenarios.cli import kernel_cache
+from fault_scenarios.registry import make
+for scenario in ("paper-pivot-v1", "motor-runaway-v1", "encoder-delayed-v1", "loop-overrun-v1"):
+    make(scenario).run(seed=4)
+for label, kernel in sorted(kernel_cache._our_kernels().items()):
+    if len(kernel.signatures) > 1:
+        print(label, len(kernel.signatures))
+"""
+
+
+def test_a_campaign_compiles_each_kernel_for_one_set_of_argument_types() -> None:
+    """Runs with and without faults, registered or not, hand every kernel the same types: a
+    second specialisation (a read-only array, an int where a float goes) is a second compile,
+    seconds on a cold cache in the middle of a run. In a fresh interpreter, so that the
+    other tests' calls do not count."""
+    done = subprocess.run(
+        [sys.executable, "-c", ONE_TYPE_PER_KERNEL], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout == "", f"kernels compiled for more than one set of types:\n{done.stdout}"

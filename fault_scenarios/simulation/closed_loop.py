@@ -183,6 +183,9 @@ class _Plant:
         self._motor_constants = params.motors.constants()
         self._trocar_constants = params.trocar.constants()
         self._eye_rotation_constants = params.eye.rotation_constants()
+        # Writable, as a fault's forced velocities are: numba compiles a read-only array as
+        # another type (a second compile of the plant's kernel, seconds on a cold cache).
+        self._no_force = NO_FORCE.copy()
 
     def trocar_point(self, time_s: float) -> np.ndarray:
         return self.trocar_rest + self.eye.offset_m(time_s)
@@ -221,7 +224,7 @@ class _Plant:
         self._draw_spike(period_s)
         targets = np.asarray(targets, dtype=float)
         speeds = np.asarray(speeds, dtype=float)
-        forced = NO_FORCE
+        forced = self._no_force
         trocar_constants, eye_table = self._trocar_constants, self._eye_table
         segments = [(targets, speeds, period_s)]
         if overrides is not None:
