@@ -114,10 +114,11 @@ def rcm_step_kernel(
     motor_speeds: np.ndarray,
     figures: np.ndarray,
 ) -> int:
-    """One RCM step (inputs already validated); returns the outcome code (:data:`OUTCOMES`)
-    and fills the targets and speeds (on a move) and ``figures`` (:data:`FIGURES`).
-    ``robot``: (chain joints, needle points, needle length, unit spacing, joint lower and
-    upper limits, motor lower and upper limits, motor speed limits)."""
+    """One RCM step (its input values checked first, step 0); returns the outcome code
+    (:data:`OUTCOMES`) and fills the targets and speeds (on a move) and ``figures``
+    (:data:`FIGURES`). ``robot``: (chain joints, needle points, needle length, unit
+    spacing, joint lower and upper limits, motor lower and upper limits, motor speed
+    limits)."""
     figures[:] = math.nan
     figures[0], figures[1], figures[2], figures[3], figures[8] = lambda_ratio, 0.0, 0.0, 0.0, 0.0
     # 0. The inputs the algorithm presumes: anything else is a corrupted request, not a motion.
