@@ -301,7 +301,10 @@ def test_ctrl_c_with_two_workers_stores_what_finished_and_resume_completes(
     os.killpg(process.pid, signal.SIGINT)
     _, error = process.communicate(timeout=60)
     if process.returncode != 130:
-        pytest.skip("the campaign finished before the interrupt reached it")
+        pytest.skip(
+            f"the campaign finished before the interrupt reached it (exit {process.returncode}, "
+            f"stderr {error.strip()[-300:]!r})"
+        )
     assert error.strip().count("\n") == 0 and "interrupted" in error and "Traceback" not in error
     _finish_and_compare(arguments, out, tmp_path / "whole")
 
