@@ -224,6 +224,9 @@ def _start_and_wait_for_runs(arguments: list[str], out: Path, runs: int) -> subp
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # As a terminal starts it: a suite launched in the background (bash without job control)
+        # inherits Ctrl-C ignored, and so would the campaign, which then never sees it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     database = out / "campaign.sqlite"
     deadline = time.monotonic() + 120
