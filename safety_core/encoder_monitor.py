@@ -79,8 +79,7 @@ class EncoderFrame:
     timestamps_s: np.ndarray
 
     def __post_init__(self) -> None:
-        for name in ("positions_m", "timestamps_s"):
-            value = getattr(self, name)
+        for name, value in (("positions_m", self.positions_m), ("timestamps_s", self.timestamps_s)):
             if type(value) is not np.ndarray or value.dtype != np.float64 or value.ndim != 1:
                 raise TypeError(f"{name}: a one-dimensional float64 array, got {value!r}")
         if self.positions_m.shape != self.timestamps_s.shape:

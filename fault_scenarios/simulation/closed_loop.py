@@ -186,6 +186,12 @@ class _Plant:
         # Writable, as a fault's forced velocities are: numba compiles a read-only array as
         # another type (a second compile of the plant's kernel, seconds on a cold cache).
         self._no_force = NO_FORCE.copy()
+        # The kernel's other inputs that do not change, and its loop inputs' arrays, filled in
+        # place each loop (the kernel keeps neither).
+        chain = model.chain
+        self._chain = (chain.joints, chain.needle_m, float(model.transmission.unit_spacing_m))
+        self._state_in = np.empty(STATE_SIZE)
+        self._timing = np.empty(5)
 
     def trocar_point(self, time_s: float) -> np.ndarray:
         return self.trocar_rest + self.eye.offset_m(time_s)
@@ -242,20 +248,16 @@ class _Plant:
         for segment_targets, segment_speeds, duration in segments:
             if duration <= 0.0:
                 continue
-            timing = np.array(
-                [
-                    duration,
-                    max(1, round(duration * params.substep_hz)),
-                    sample_at,
-                    self.spike_from,
-                    self.spike_until,
-                ]
-            )
-            state = np.empty(STATE_SIZE)
+            timing = self._timing
+            timing[0] = duration
+            timing[1] = max(1, round(duration * params.substep_hz))
+            timing[2], timing[3], timing[4] = sample_at, self.spike_from, self.spike_until
+            state = self._state_in
             state[0:5] = self.motors
             state[5] = self.time_s
             state[6] = math.nan if self.previous_along is None else self.previous_along
             state[7:10] = self.eye_rotation
+            joints, needle, spacing = self._chain
             state, segment_worst, force_norm, sample = plant_loop_kernel(
                 state,
                 segment_targets,
@@ -263,9 +265,9 @@ class _Plant:
                 factors,
                 forced,
                 timing,
-                self.model.chain.joints,
-                self.model.chain.needle_m,
-                self.model.transmission.unit_spacing_m,
+                joints,
+                needle,
+                spacing,
                 self._bank_table,
                 self._motor_constants,
                 trocar_constants,
