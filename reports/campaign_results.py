@@ -89,6 +89,17 @@ class CampaignResults:
         return f"rcm-bench replay {self.directory} {run_id} --trace run{run_id}.csv"
 
 
+def store_damage(connection: sqlite3.Connection) -> str | None:
+    """SQLite's first complaint about a campaign store's pages, or None when every page is
+    sound. ``PRAGMA quick_check`` reads every b-tree page and record in time linear in the
+    store's size (``integrity_check`` adds index-against-table checks these readers do not rely
+    on); every reader and ``run --resume`` ask it before trusting a store."""
+    problems = [row[0] for row in connection.execute("PRAGMA quick_check")]
+    if problems == ["ok"]:
+        return None
+    return problems[0] + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
+
+
 def scenario_configuration(summary: Mapping[str, Any], scenario: str) -> Mapping[str, Any]:
     """A scenario's stored configuration (empty for a campaign stored before it was kept)."""
     return ((summary.get("configuration") or {}).get("scenarios") or {}).get(scenario) or {}
@@ -123,9 +134,9 @@ def load_campaign(directory: str | Path) -> CampaignResults:
                     f"store version {version} is newer than this rcm-bench reads ({STORE_VERSION})",
                     str(directory),
                 )
-            check = connection.execute("PRAGMA quick_check").fetchone()[0]
-            if check != "ok":
-                raise ReportError(DATABASE, f"is damaged ({check})", str(directory))
+            damage = store_damage(connection)
+            if damage is not None:
+                raise ReportError(DATABASE, f"is damaged ({damage})", str(directory))
             rows = connection.execute(
                 "SELECT run_id, scenario, run_index, seed, parameters, faults, verdicts, "
                 "worst_true_deviation_m, worst_measured_deviation_m, estop_time_s, final_mode, "

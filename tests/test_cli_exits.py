@@ -118,19 +118,26 @@ def _copy(campaign: Path, to: Path) -> Path:
     return to
 
 
-@pytest.mark.parametrize("damage", ["garbage", "newer"])
+@pytest.mark.parametrize("damage", ["garbage", "pages", "newer"])
 def test_a_corrupt_or_newer_store_is_exit_two_for_every_reader(
     damage: str, campaign: Path, tmp_path: Path
 ) -> None:
+    """Everything after the header overwritten, or only pages 2-3 (the header intact, so
+    SQLite opens the file and only reading those pages finds them malformed), or a newer
+    version: every command that reads the store answers one line and exit 2, and leaves the
+    store as it was."""
     directory = _copy(campaign, tmp_path / "copy")
     database = directory / "campaign.sqlite"
-    if damage == "garbage":
+    if damage in ("garbage", "pages"):
         data = bytearray(database.read_bytes())
-        data[100 : len(data)] = b"\x5a" * (len(data) - 100)
+        start, end = (100, len(data)) if damage == "garbage" else (4096, 12288)
+        assert len(data) >= end, "the store has more pages than the damage"
+        data[start:end] = b"\x5a" * (end - start)
         database.write_bytes(bytes(data))
     else:
         with sqlite3.connect(database) as connection:
             connection.execute("PRAGMA user_version = 99")
+    damaged = database.read_bytes()
     good_baseline = tmp_path / "good.json"
     assert _cli("baseline", str(campaign), "--write", str(good_baseline)).returncode == 0
     for argv in (
@@ -144,6 +151,7 @@ def test_a_corrupt_or_newer_store_is_exit_two_for_every_reader(
         assert done.returncode == 2, (argv, done.stderr)
         assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert not (tmp_path / "b.json").exists()
+    assert database.read_bytes() == damaged, "a reader wrote to the damaged store"
 
 
 def test_a_directory_of_other_files_is_refused_and_left_untouched(tmp_path: Path) -> None:

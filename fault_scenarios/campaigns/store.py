@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from fault_scenarios.campaigns.campaign import RunRecord
-from reports.campaign_results import STORE_VERSION
+from reports.campaign_results import STORE_VERSION, store_damage
 from safety_core.validation import ConfigError
 
 DATABASE = "campaign.sqlite"
@@ -87,6 +87,7 @@ class CampaignStore:
             )
 
     def open(self) -> CampaignStore:
+        existed = self.exists()
         self.directory.mkdir(parents=True, exist_ok=True)
         connection = sqlite3.connect(self.path)
         try:
@@ -98,6 +99,12 @@ class CampaignStore:
                     "use the rcm-bench that wrote it",
                     str(self.directory),
                 )
+            if existed:
+                # Before anything is read or written: a damaged page anywhere is found here,
+                # not halfway through a resume.
+                damage = store_damage(connection)
+                if damage is not None:
+                    raise sqlite3.DatabaseError(damage)
             connection.execute("PRAGMA journal_mode=WAL")
             connection.execute("PRAGMA synchronous=NORMAL")
             columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
@@ -113,7 +120,9 @@ class CampaignStore:
         except sqlite3.DatabaseError as error:
             connection.close()
             raise ConfigError(
-                DATABASE, f"not a readable campaign store ({error})", str(self.directory)
+                DATABASE,
+                f"is damaged: not a readable campaign store ({error})",
+                str(self.directory),
             ) from None
         except BaseException:
             connection.close()
