@@ -36,7 +36,8 @@ CLEARING_CONDITIONS: dict[EStopCause, str] = {
     EStopCause.ENCODER_IMPLAUSIBLE: "every encoder reading plausible against its baseline for 3 "
     "loops (the baseline moves only with commanded motion; `rebaseline` in idle resets it)",
     EStopCause.MOTION_INCONSISTENT: "the motion-consistency filter agrees with the encoders "
-    "(innovation within its limit, no holding motor straying) for 3 loops",
+    "(innovation within its limit, no holding motor straying) for 3 loops (a hold's stray "
+    "counts from where the hold began, across every reset; `rebaseline` in idle starts it anew)",
     EStopCause.FOLLOWING_ERROR: "every motor follows its command (holding where it was told) "
     "for 3 loops",
     EStopCause.LOOP_OVERRUN: "3 consecutive loop periods on time, by the reported period and "

@@ -21,7 +21,9 @@ of arrays, as an encoder interface that reads every channel at once delivers the
 Only readings that pass every check become the reference (the *baseline*) for the next jump
 check. :meth:`EncoderMonitor.rebaseline` replaces the baselines with the current readings, as
 the operator's explicit act in idle with the motors unpowered (SPEC §5): the only way a reading
-that jumped becomes the motor's position.
+that jumped becomes the motor's position. A reading that creeps under the allowances, sample by
+sample, passes here; the motion-consistency monitor adds its strays up across every stop and
+reset (:mod:`safety_core.motion_consistency`).
 """
 
 from __future__ import annotations

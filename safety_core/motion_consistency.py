@@ -10,7 +10,11 @@ slipping motor, or the motion of a runaway one, accumulates in the innovation in
 forgiven loop by loop. The monitor trips when a motor's innovation stays beyond its limit
 (``innovation_limit_m``, widened in proportion to the commanded displacement so that a motor
 slowed by load is not a fault) for longer than ``latency_s``, or at once when a motor commanded
-to hold strays more than ``hold_tolerance_m`` from where its hold began.
+to hold strays more than ``hold_tolerance_m`` from where its hold began. The hold anchor, like
+the estimates, moves only with commanded motion (a loop that moves the motor ends its hold; the
+next hold begins where it then stands) or with the operator's ``rebaseline``: a ``reset`` keeps
+both, so that a reading creeping under every per-loop allowance adds up across stops and resets
+until it trips (issue 21).
 
 The five motors are independent: the filter of record is filterpy's ``KalmanFilter`` with
 F = H = B = I and diagonal Q, R and P (:func:`reference_filter`), which is exactly five scalar

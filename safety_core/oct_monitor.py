@@ -48,8 +48,9 @@ It serves twice:
 * the insertion guard: a fresh estimate within ``insertion_distance_m`` (0.5 mm [paper]) of the
   retina allows the switch to insertion mode;
 * in insertion, e-stop causes: no accepted reading for ``max_age_s`` is stale, and a depth beyond
-  ``max_depth_m`` is past the hard limit before the RPE. The insertion step may advance only up
-  to the hard limit (:meth:`DepthEstimator.depth_budget_m`), judged by the filtered depth and
+  ``max_depth_m`` is past the hard limit before the RPE. The slider may advance, in insertion
+  and in every other mode, only up to the hard limit (:meth:`DepthEstimator.advance_budget_m`;
+  :meth:`DepthEstimator.depth_budget_m` with a fresh estimate), judged by the filtered depth and
   by a bound: the depth below the least-deformed surface seen since insertion began. A tip
   pressing a soft tissue stores deformation that puncture releases in one jump (the surface
   springs back around the tip); the bound counts it before it happens, so that a tissue four
@@ -371,6 +372,23 @@ class DepthEstimator:
         if bound is not None:
             depth = max(depth, bound)
         return max(0.0, self.params.max_depth_m - depth)
+
+    def advance_budget_m(self, now_s: float, insertion: bool) -> float:
+        """How much further the slider may advance the tip along the needle this loop, in any
+        mode. In insertion, :meth:`depth_budget_m` (nothing without a fresh estimate, which is
+        an e-stop cause there). Outside it the hard limit bounds motion along the needle as
+        well (RCM translation along the needle drives the slider): with a fresh estimate the
+        same budget; with one that has gone stale, no closer than ``insertion_distance_m`` to
+        the surface it last placed (the eye moves, and nothing sees it now, so the tip may not
+        come near the retina on an old word, let alone past the limit); with no estimate at
+        all, the OCT has never seen the retina and bounds nothing (approaching it is the
+        surgeon's, under the microscope)."""
+        if insertion or self.fresh(now_s):
+            return self.depth_budget_m(now_s)
+        if self.accepted_stamp_s is None or not self._history:
+            return math.inf
+        distance = self._believed_surface() - self._history[-1][1]
+        return max(0.0, distance - self.params.insertion_distance_m)
 
     # -- internals ------------------------------------------------------------------------------
 

@@ -60,14 +60,18 @@ from safety_core.input_shaping import (
     SpeedLimits,
     shape_master_input,
 )
-from safety_core.insertion_motion import insertion_step
+from safety_core.insertion_motion import MIN_ADVANCE_M, SLIDER, insertion_step
 from safety_core.kinematics import RobotModel
 from safety_core.loop_measurements import FIGURES as MEASUREMENT_FIGURES
 from safety_core.loop_measurements import measure_loop_kernel
 from safety_core.loop_watchdog import LoopWatchdog, WatchdogParams, finite_real
 from safety_core.motion_consistency import MotionConsistencyMonitor, MotionConsistencyParams
 from safety_core.needle_motion import MotorMove, NeedleMotion, StepOutcome, StepResult
-from safety_core.oct_monitor import DepthEstimator, OctMonitorParams, OctReading
+from safety_core.oct_monitor import (
+    DepthEstimator,
+    OctMonitorParams,
+    OctReading,
+)
 from safety_core.rcm_controller import RcmController, RcmControllerParams
 from safety_core.rcm_geometry import rcm_point
 from safety_core.safety_machine import CommandResult, SafetyStateMachine
@@ -520,7 +524,7 @@ class SafetySupervisor:
             loop.master, previous_shaped, p.limits, p.loop_period_s, self._vmax_scale
         )
         self._shaped = shaped.speeds
-        budget = self._depth.depth_budget_m(now) if mode is Mode.INSERTION else 0.0
+        budget = self._depth.advance_budget_m(now, insertion=mode is Mode.INSERTION)
         outcome, fraction = self._move(mode, seen.q, seen.tip, seen.base, shaped.speeds, budget)
         if outcome in SOLVER_FAILURES:
             self._ik_streak += 1
@@ -727,12 +731,13 @@ class SafetySupervisor:
             self._following.reset()
             self._good.encoders = self._good.consistent = self._good.following = 0
         elif command is Command.RESET:
+            # The motion-consistency filter keeps its estimates and its hold anchors: a reading
+            # moves its baseline only by commanded motion or `rebaseline`, so strays add up
+            # across stops until they trip instead of starting over at every reset.
             self._latched_causes.clear()
             self._ik_streak = 0
             self._watchdog.reset()
             self._following.reset()
-            if motors is not None:
-                self._consistency.reset(motors)
         return result
 
     def _move(
@@ -744,9 +749,17 @@ class SafetySupervisor:
         speeds: np.ndarray,
         depth_budget_m: float,
     ) -> tuple[StepOutcome, float]:
+        """One loop's motion for ``mode``; in every mode the slider advances the tip along the
+        needle by at most ``depth_budget_m`` (the hard depth limit's budget): a translation
+        that would go deeper is shortened to fit, and any step whose slider target still lies
+        beyond it (a pivot that needs the slider, say) is held."""
         dt = self.params.loop_period_s
         scale = self._vmax_scale
         result: StepResult | MotorMove
+        inward = (tip - base) / self.model.needle_length_m
+        shortened = 1.0
+        if mode is not Mode.INSERTION:
+            speeds, shortened = _within_depth_budget(speeds, inward, depth_budget_m, dt)
         if mode is Mode.UNCONSTRAINED:
             result = self._free.step(q, NeedleMotion.from_speeds(speeds, dt), dt, scale)
         elif mode is Mode.RCM:
@@ -762,7 +775,6 @@ class SafetySupervisor:
                 np.array((motion[3], motion[4], 0.0)),
             )
         else:
-            inward = (tip - base) / self.model.needle_length_m
             advance = float(np.dot(speeds[:3], inward)) * dt
             result = insertion_step(
                 self.model,
@@ -776,14 +788,47 @@ class SafetySupervisor:
                 max_advance_m=depth_budget_m,
                 speed_scale=scale,
             )
-        if result.moved:
+        outcome, fraction = result.outcome, result.applied_fraction
+        # A step the budget allowed to end exactly at the limit is not held for the last bit
+        # of its sum (the slider's position plus the advance, rounded: well under 1e-15 m).
+        beyond = result.motor_targets_m[SLIDER] - q[SLIDER] - depth_budget_m > SUM_ROUNDING_M
+        if result.moved and beyond:
+            outcome, fraction = StepOutcome.HOLD_DEPTH_LIMIT, 0.0
+        elif shortened < 1.0:
+            if result.moved:
+                outcome, fraction = StepOutcome.MOVED_REDUCED, fraction * shortened
+            elif shortened == 0.0 or outcome is StepOutcome.NO_MOTION_REQUESTED:
+                outcome = StepOutcome.HOLD_DEPTH_LIMIT
+        if outcome.moved:
             self._targets = result.motor_targets_m
             self._speeds = result.motor_speeds_m_s
             if mode is not Mode.UNCONSTRAINED:
                 self._lambda = result.lambda_ratio
         else:
             self._speeds = np.zeros(5)
-        return result.outcome, result.applied_fraction
+        return outcome, fraction
+
+
+SUM_ROUNDING_M = 1.0e-12
+"""How far a sum of slider metres may round past the budget it was sized to: a picometre,
+a thousand times the last bit of a 25 mm stroke."""
+
+
+def _within_depth_budget(
+    speeds: np.ndarray, inward: np.ndarray, budget_m: float, loop_period_s: float
+) -> tuple[np.ndarray, float]:
+    """The master speeds with the translation scaled down so that its advance along the needle
+    (``inward``, the unit axis from base to tip) over the loop stays within ``budget_m``, and
+    the scale applied (1: unchanged). Scaling keeps the direction the surgeon asked for: a push
+    at the limit slows to nothing instead of turning sideways. A budget below one encoder
+    count is none, as in insertion: hold rather than creep."""
+    advance = float(np.dot(speeds[:3], inward)) * loop_period_s
+    if not advance > budget_m:
+        return speeds, 1.0
+    scale = budget_m / advance if budget_m > MIN_ADVANCE_M else 0.0
+    limited = speeds.copy()
+    limited[:3] *= scale
+    return limited, scale
 
 
 def _as_command(raw: object) -> Command | None:

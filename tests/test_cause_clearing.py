@@ -10,8 +10,10 @@ current pose, ``rebaseline`` in idle). Each test drives the supervisor on the ex
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
+import pytest
 
 from safety_core.encoder_monitor import EncoderReading
 from safety_core.oct_monitor import OctReading
@@ -354,4 +356,58 @@ def test_a_following_error_clears_after_exactly_three_loops_holding_where_told()
     refused = bench.loop(command=Command.RESET)
     assert not refused.command_result.accepted, "two loops holding are not three"
     assert "following_error" in refused.command_result.reason
+    assert bench.loop(command=Command.RESET).command_result.accepted
+
+
+def _creeping(motor: int, per_loop_m: float, stray: list[float]) -> Callable[[Readings], Readings]:
+    """An encoder whose reading creeps ``per_loop_m`` a loop while its motor stands still."""
+
+    def corrupt(readings: Readings) -> Readings:
+        stray[0] += per_loop_m
+        reading = readings[motor]
+        assert reading is not None
+        readings[motor] = EncoderReading(reading.position_m + stray[0], reading.timestamp_s)
+        return readings
+
+    return corrupt
+
+
+@pytest.mark.parametrize(
+    ("motor", "per_loop_um", "loops_per_stop"),
+    [(0, 0.4, 45), (1, 0.4, 45), (2, 0.1, 49), (3, 1.0, 10), (4, 0.4, 45), (2, 0.25, 30)],
+)
+def test_a_creeping_reading_trips_however_many_resets_come_between(
+    motor: int, per_loop_um: float, loops_per_stop: int
+) -> None:
+    """Issue 21: a reading creeping under every per-loop allowance (the encoder's 2 um jump,
+    the following monitor's 0.5 um floor) while its motor is still, in RCM mode, with the
+    operator pressing estop, waiting and reset, 17 times over. Each stop alone sees less than
+    the 20 um hold tolerance; the old reset re-anchored the hold at the crept reading, and the
+    reading ended 306 um off with no cause raised. A reading moves its baseline only by
+    commanded motion or rebaseline, so the strays add up across the stops: motion_inconsistent
+    trips before 25 um, and no reset is accepted after it (only a rebaseline in idle clears
+    it)."""
+    bench = Bench()
+    bench.into_rcm(insert_m=1e-3)
+    bench.run(10)
+    stray = [0.0]
+    bench.corrupt = _creeping(motor, per_loop_um * 1e-6, stray)
+    tripped_at = None
+    for _ in range(17):
+        assert bench.loop(command=Command.ESTOP).level is SafetyLevel.ESTOP
+        for _ in range(loops_per_stop):
+            record = bench.loop()
+            if tripped_at is None and EStopCause.MOTION_INCONSISTENT in record.present_causes:
+                tripped_at = stray[0]
+        reset = bench.loop(command=Command.RESET)
+        if tripped_at is not None:
+            assert not reset.command_result.accepted
+            assert "motion_inconsistent" in reset.command_result.reason
+    assert tripped_at is not None, f"no cause after {stray[0] * 1e6:.0f} um of stray"
+    assert tripped_at <= 25e-6
+    # The way out: power down, take the readings as the motors' positions, then reset.
+    bench.corrupt = None
+    assert bench.loop(command=Command.DISABLE).mode is Mode.IDLE
+    assert bench.loop(command=Command.REBASELINE).command_result.accepted
+    bench.run(3)
     assert bench.loop(command=Command.RESET).command_result.accepted

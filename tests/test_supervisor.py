@@ -427,21 +427,80 @@ def test_insertion_is_refused_for_a_tip_already_too_deep() -> None:
     assert EStopCause.OCT_DEPTH_LIMIT in record.present_causes, "RCM motion has the limit too"
 
 
-def test_rcm_motion_along_the_needle_stops_at_the_depth_limit() -> None:
-    """Issue 11 review: RCM mode's translation along the needle drives the slider too; with a
-    fresh depth estimate the hard limit holds there, within the loop that passes it."""
+def _depth_um(bench: Bench, slider_at_scan: float, distance_m: float, slider: float) -> float:
+    """The tip's depth below the surface one volume placed ``distance_m`` ahead of the tip when
+    the slider stood at ``slider_at_scan`` (the estimate's own slider coordinate), in um."""
+    return (slider - slider_at_scan - distance_m) * 1e6
+
+
+def test_rcm_motion_along_the_needle_holds_at_the_depth_limit() -> None:
+    """Issue 21: RCM mode's translation along the needle drives the slider too; with a fresh
+    depth estimate it stops at the 200 um hard limit, as insertion's budget does, instead of
+    passing it and tripping a loop later: neither the command nor the slider goes deeper, and
+    nothing trips."""
     bench = Bench()
     bench.into_rcm(insert_m=3e-3)
     bench.run(30)  # the insertion along the needle has come to rest
     bench.scan(0.3e-3)
     slider = bench.plant.motors_m[4]
-    for _ in range(300):
+    records = [bench.loop((0.0, 0.0, -1e-3, 0.0, 0.0)) for _ in range(300)]
+    deepest_target = max(_depth_um(bench, slider, 0.3e-3, r.command.targets_m[4]) for r in records)
+    assert deepest_target <= 200.0 + 1e-3
+    assert _depth_um(bench, slider, 0.3e-3, bench.plant.motors_m[4]) == pytest.approx(
+        200.0, abs=1e-3
+    )
+    assert records[-1].step_outcome is StepOutcome.HOLD_DEPTH_LIMIT
+    assert all(r.level is SafetyLevel.NORMAL for r in records)
+    # Backing out along the needle is still allowed (once Amax has turned the stick around).
+    backing = [bench.loop((0.0, 0.0, 1e-3, 0.0, 0.0)) for _ in range(40)]
+    assert backing[-1].step_outcome is StepOutcome.MOVED
+    assert _depth_um(bench, slider, 0.3e-3, bench.plant.motors_m[4]) < 200.0 - 10.0
+
+
+def test_leaving_insertion_at_the_limit_with_the_stick_pushed_goes_no_deeper() -> None:
+    """Issue 21: the slider held at exactly 200 um in insertion, then `to_rcm` with the master
+    still pushing along the needle: the old code accepted it with motion and its target took
+    the tip to 215 um before oct_depth_limit tripped a loop later. Now the loop that changes
+    mode, and every loop after it, holds at the limit."""
+    bench = Bench()
+    bench.into_rcm(insert_m=3e-3)
+    bench.run(30)
+    bench.scan(0.1e-3)
+    slider = bench.plant.motors_m[4]
+    assert bench.loop(command=Command.TO_INSERTION).mode is Mode.INSERTION
+    push = (0.0, 0.0, -1e-3, 0.0, 0.0)
+    for _ in range(200):
+        bench.loop(push)
+    assert _depth_um(bench, slider, 0.1e-3, bench.plant.motors_m[4]) == pytest.approx(
+        200.0, abs=1e-3
+    )
+    switched = bench.loop(push, command=Command.TO_RCM)
+    assert switched.mode is Mode.RCM and switched.command_result.accepted
+    records = [switched, *(bench.loop(push) for _ in range(50))]
+    for record in records:
+        assert _depth_um(bench, slider, 0.1e-3, record.command.targets_m[4]) <= 200.0 + 1e-3
+        assert record.step_outcome is StepOutcome.HOLD_DEPTH_LIMIT
+        assert record.level is SafetyLevel.NORMAL
+    assert _depth_um(bench, slider, 0.1e-3, bench.plant.motors_m[4]) <= 200.0 + 1e-3
+
+
+def test_a_stale_depth_near_the_retina_allows_no_advance_outside_insertion() -> None:
+    """With the OCT silent for longer than its maximum age, RCM translation along the needle
+    may not bring the tip within the insertion distance (0.5 mm) of the surface the last
+    volume placed: nothing sees the retina now, so the old estimate only ever forbids."""
+    bench = Bench()
+    bench.into_rcm(insert_m=3e-3)
+    bench.run(30)
+    bench.scan(0.8e-3)
+    slider = bench.plant.motors_m[4]
+    max_age = bench.supervisor.params.oct.max_age_s
+    bench.run(int(max_age / DT) + 2)  # the estimate goes stale with the slider still
+    assert math.isnan(bench.records[-1].oct_distance_m)
+    for _ in range(200):
         record = bench.loop((0.0, 0.0, -1e-3, 0.0, 0.0))
-        if record.level is SafetyLevel.ESTOP:
-            break
-    assert EStopCause.OCT_DEPTH_LIMIT in record.active_causes
-    depth = bench.plant.motors_m[4] - slider - 0.3e-3
-    assert 0.2e-3 <= depth <= 0.2e-3 + 1e-3 * DT * 1.01
+    advance = bench.plant.motors_m[4] - slider
+    assert advance == pytest.approx(0.8e-3 - 0.5e-3, abs=1e-9)
+    assert record.step_outcome is StepOutcome.HOLD_DEPTH_LIMIT
 
 
 def test_disable_in_estop_powers_down_and_keeps_the_cause_and_x_rcm() -> None:

@@ -28,6 +28,12 @@ is being injected.
     shove of the plant is no encoder fault), three loops on time for a timing cause, three
     clean loops for a motion cause.
 
+12. a reading moves its baseline only by commanded motion or ``rebaseline``: once a motor has
+    strayed more than 25 um (the 20 um hold tolerance and 5 um to spare) since it was last
+    commanded to move, summed over every stop and reset between, an encoder or
+    motion-consistency cause is present and the robot is in e-stop (issue 21: a creep of 18 um
+    per stop, reset 17 times, used to end 306 um off with no cause raised).
+
 A scripted tour through the rules (the same rules, fixed arguments) reaches every mode and
 level, the deviation thresholds, insertion and unconstrained motion and the recovery commands,
 so that the invariants are not passing vacuously; it does not depend on which examples
@@ -124,6 +130,12 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.oct_distance: float | None = None
         self.x_rcm: np.ndarray | None = None
         self._dirty = False
+        self.stray = np.zeros(5)
+        """Each motor's shoves since the consistency filter anchored its hold (signed, m)."""
+        self.unanchored = np.full(5, 3)
+        """Loops until a hold anchor includes every shove so far: the loop after a command that
+        moves the motor clears its anchor and the next one sets it where the motor is (the first
+        loops of a run anchor the filter itself); shoves before then are inside the anchor."""
 
     # -- driving ----------------------------------------------------------------------------
 
@@ -151,6 +163,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         self._dirty = False
         self._check_plant(before)
         self._check(record)
+        self._check_stray(record)
         self._check_latched(record)
         self._count(record)
         self.previous = record
@@ -202,6 +215,31 @@ class SupervisorMachine(RuleBasedStateMachine):
         inward = (tip - base) / np.linalg.norm(tip - base)
         return float((tip - self.x_rcm) @ inward) <= 50e-6 + 1e-6
 
+    def _shove(self, motor: int, distance: float) -> None:
+        """Move a motor without a command (a slip, or a reading creeping: to the safety core
+        the same), as the hold anchor will count it."""
+        self.bench.plant.shove(motor, distance)
+        if self.unanchored[motor] == 0:
+            self.stray[motor] += distance
+
+    def _check_stray(self, record: LoopRecord) -> None:
+        """12. strays add up across stops and resets until a cause trips."""
+        result = record.command_result
+        rebaselined = (
+            result is not None and result.accepted and result.command is Command.REBASELINE
+        )
+        moving = record.command.speeds_m_s > 0.0
+        self.unanchored = np.maximum(self.unanchored - 1, 0)
+        restart = moving | rebaselined
+        self.unanchored[restart] = 2
+        self.stray[restart] = 0.0
+        tolerance = self.bench.supervisor.params.motion.hold_tolerance_m
+        if tolerance >= 1.0 or not np.any(np.abs(self.stray) > tolerance + 5e-6):
+            return  # blinded, or nothing to see yet
+        seen = record.present_causes & (ENCODER_CAUSES | {EStopCause.MOTION_INCONSISTENT})
+        assert seen and record.level is SafetyLevel.ESTOP, (self.stray, record)
+        COVERAGE["strayed past the hold tolerance: tripped"] += 1
+
     def _check_plant(self, before: np.ndarray) -> None:
         """Over the loop just run the plant executed the previous command."""
         previous = self.previous
@@ -244,7 +282,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         every imported module, so the draws change as the code base grows)."""
         self.into_rcm(120)
         for _ in range(loops):
-            self.bench.plant.shove(motor, per_loop)
+            self._shove(motor, per_loop)
             self._dirty = True
             self._loop()
 
@@ -378,9 +416,35 @@ class SupervisorMachine(RuleBasedStateMachine):
     @rule(motor=st.integers(0, 4), distance=st.floats(-40e-6, 40e-6), loops=st.integers(1, 40))
     def plant_drift(self, motor: int, distance: float, loops: int) -> None:
         for _ in range(loops):
-            self.bench.plant.shove(motor, distance)
+            self._shove(motor, distance)
             self._dirty = abs(distance) >= 1e-6  # a motion the monitors can tell from noise
             self._loop()
+
+    @rule(
+        motor=st.integers(0, 4),
+        per_loop=st.floats(0.1e-6, 1.0e-6),
+        loops_per_stop=st.integers(5, 49),
+        cycles=st.integers(1, 20),
+    )
+    def creep_across_resets(
+        self, motor: int, per_loop: float, loops_per_stop: int, cycles: int
+    ) -> None:
+        """A motor that creeps while told to hold, below every per-loop allowance (0.1 to 1 um a
+        loop: under the encoder's 2 um jump allowance and the following monitor's 0.5 um
+        floor), and an operator who presses estop, waits and resets, over and over (issue 21);
+        invariant 12 holds the strays to add up across the stops."""
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
+        tripped = False
+        for _ in range(cycles):
+            self._loop(command=Command.ESTOP)
+            for _ in range(loops_per_stop):
+                self._shove(motor, per_loop)
+                self._loop()
+                assert self.previous is not None
+                tripped |= EStopCause.MOTION_INCONSISTENT in self.previous.present_causes
+            self._loop(command=Command.RESET)
+        if tripped:
+            COVERAGE["a creep across resets trips"] += 1
 
     @rule(loop_time=st.sampled_from([0.004, 0.015, 0.0151, 0.029, 0.031, 0.2, math.nan, -1.0]))
     def loop_timing(self, loop_time: float) -> None:
@@ -419,13 +483,18 @@ class SupervisorMachine(RuleBasedStateMachine):
                 self.latched = previous.command.targets_m[:4].copy()
             assert np.array_equal(targets[:4], self.latched)
             assert not np.any(speeds[:4])
-        # 2b. the slider is never sent beyond where the predicted depth reaches the hard limit
-        if record.mode is Mode.INSERTION and speeds[4] > 0.0 and self.bench.corrupt is None:
-            advance = targets[4] - self.bench.plant.motors_m[4]
+        # 2b. in every mode, the slider never advances the tip beyond where the predicted depth
+        # reaches the hard limit (in insertion, not at all without a fresh estimate); backing
+        # out is always allowed
+        advance = targets[4] - self.bench.plant.motors_m[4] if speeds[4] > 0.0 else 0.0
+        fresh = math.isfinite(record.oct_distance_m)
+        if advance > 0.0 and self.bench.corrupt is None:
+            assert fresh or record.mode is not Mode.INSERTION, record
+        if advance > 0.0 and self.bench.corrupt is None and fresh:
             depth_now = max(-record.oct_distance_m, np.nan_to_num(record.oct_depth_bound_m))
             depth_after = depth_now + advance
             assert depth_after <= params.oct.max_depth_m + 1e-9, (depth_after, record)
-            COVERAGE["slider advancing under the depth limit"] += 1
+            COVERAGE[f"slider advancing under the depth limit in {record.mode.value}"] += 1
         # 3. RCM motion only with x_rcm; free motion never with the needle in the eye
         if record.mode in (Mode.RCM, Mode.INSERTION):
             assert record.registered
@@ -508,6 +577,11 @@ def _tour(blind: bool) -> None:
     machine.reset(loops=3)
     machine.stuck_clock(loops=3)
     machine.reset(loops=3)
+    machine.into_rcm(depth_loops=60)
+    machine.creep_across_resets(motor=1, per_loop=0.4e-6, loops_per_stop=45, cycles=3)
+    machine.power_down()
+    machine.operator_command(Command.REBASELINE)
+    machine.reset(loops=3)
     machine.teardown()
 
 
@@ -543,6 +617,10 @@ REQUIRED = [
     "accepted to_insertion",
     "rcm/speed_limited",
     "insertion/estop",
-    "slider advancing under the depth limit",
+    "slider advancing under the depth limit in insertion",
+    "slider advancing under the depth limit in rcm",
     "a too-deep volume trips insertion",
+    "a creep across resets trips",
+    "strayed past the hold tolerance: tripped",
+    "accepted rebaseline",
 ]
