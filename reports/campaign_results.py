@@ -21,9 +21,9 @@ from reports.errors import ReportError
 
 SUMMARY = "summary.json"
 DATABASE = "campaign.sqlite"
-STORE_VERSION = 1
+STORE_VERSION = 2
 """The newest campaign store this package reads (``PRAGMA user_version``; 0: written before
-the version was kept, the same tables)."""
+the version was kept, the same tables; 2 added each run's platform)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +87,19 @@ class CampaignResults:
 
     def replay_command(self, run_id: int) -> str:
         return f"rcm-bench replay {self.directory} {run_id} --trace run{run_id}.csv"
+
+
+def describe_platform(identity: Mapping[str, Any] | None) -> str:
+    """One line: the CPU a run's figures were computed on, and what compiled and computed
+    them (a platform as :func:`fault_scenarios.campaigns.reproducibility.platform_identity`
+    records it)."""
+    if not identity:
+        return "an unrecorded platform (stored before platforms were kept)"
+    return (
+        f"{identity.get('cpu') or identity.get('machine')} (compiled for "
+        f"{identity.get('numba_cpu')}), numpy {identity.get('numpy')}, numba "
+        f"{identity.get('numba')}, Python {identity.get('python')} [platform {identity.get('id')}]"
+    )
 
 
 def store_damage(connection: sqlite3.Connection) -> str | None:

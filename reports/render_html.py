@@ -210,8 +210,9 @@ def _configuration_section(report: Report) -> list[str]:
         f"<code>{_escape(configuration.robot_fingerprint)}</code>); overrides (--set): "
         f"<code>{_escape(overrides)}</code>.</p>",
         _table(header, [[_escape(cell) for cell in row] for row in rows]),
-        "<p>Reproduce this campaign (every run bit-identically):</p>",
+        "<p>Reproduce this campaign:</p>",
         f"<pre>{_escape(commands)}</pre>",
+        f"<p>{_escape(configuration.reproducibility)}</p>",
         "<details><summary>Every setting</summary>",
         _table(
             ["setting", "value"],

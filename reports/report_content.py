@@ -27,6 +27,7 @@ import numpy as np
 from reports.campaign_results import (
     CampaignResults,
     StoredRun,
+    describe_platform,
     scenario_configuration,
     scenario_epsilon_mm,
 )
@@ -176,7 +177,9 @@ class Configuration:
     safety: tuple[SafetySettings, ...]
     settings: tuple[SettingRow, ...]
     reproduce: tuple[str, ...]
-    """The commands that run this campaign again, bit-identically."""
+    """The commands that run this campaign again."""
+    reproducibility: str
+    """What running it again gives, and on which platforms the stored figures were computed."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -390,6 +393,7 @@ def _configuration(results: CampaignResults) -> Configuration | None:
         f"--seed {summary.get('seed')}{sets} --out replayed",
     )
     return Configuration(
+        reproducibility=reproducibility_text(summary),
         document_id=document_id(summary),
         robot=str(robot.get("name", "unknown")),
         robot_fingerprint=robot.get("fingerprint"),
@@ -397,6 +401,28 @@ def _configuration(results: CampaignResults) -> Configuration | None:
         safety=tuple(safety),
         settings=tuple(rows),
         reproduce=reproduce,
+    )
+
+
+def reproducibility_text(summary: Mapping[str, Any]) -> str:
+    """What the commands that reproduce a campaign give, and where its figures were computed."""
+    stored = summary.get("reproducibility") or {}
+    tolerance = (stored.get("tolerance") or {}).get("relative")
+    platforms = stored.get("platforms") or {}
+    where = (
+        "; ".join(describe_platform(p) for _, p in sorted(platforms.items()))
+        if platforms
+        else describe_platform(None)
+    )
+    elsewhere = (
+        f"every figure within {tolerance:g} relative"
+        if tolerance is not None
+        else "every figure within the stated tolerance"
+    )
+    return (
+        f"Figures computed on {where}. On that platform every run replays bit-identically; on "
+        f"another (another CPU, numpy or numba) with the same seeds, run order, verdicts and "
+        f"counts, and {elsewhere} (rcm-bench replay DIR RUN says which)."
     )
 
 

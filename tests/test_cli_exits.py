@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from reports.campaign_results import STORE_VERSION
+
 CLI = [sys.executable, "-m", "fault_scenarios.cli"]
 
 
@@ -171,7 +173,7 @@ def test_the_store_is_versioned_and_readers_leave_no_side_files(
     campaign: Path, tmp_path: Path
 ) -> None:
     with sqlite3.connect(f"file:{campaign / 'campaign.sqlite'}?mode=ro", uri=True) as connection:
-        assert connection.execute("PRAGMA user_version").fetchone()[0] == 1
+        assert connection.execute("PRAGMA user_version").fetchone()[0] == STORE_VERSION
     assert _cli("report", str(campaign), "--out", str(tmp_path)).returncode == 0
     assert _cli("baseline", str(campaign), "--write", str(tmp_path / "b.json")).returncode == 0
     leftovers = {p.name for p in campaign.iterdir()} & {
@@ -188,7 +190,7 @@ def test_an_unversioned_store_is_migrated_on_resume(campaign: Path, tmp_path: Pa
     done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(directory), "--resume")
     assert done.returncode == 0, done.stderr
     with sqlite3.connect(directory / "campaign.sqlite") as connection:
-        assert connection.execute("PRAGMA user_version").fetchone()[0] == 1
+        assert connection.execute("PRAGMA user_version").fetchone()[0] == STORE_VERSION
 
 
 def _stored_runs(directory: Path) -> list[tuple]:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from fault_scenarios.campaigns.reproducibility import platform_identity
 from fault_scenarios.faults.taxonomy import SampledFault
 from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from fault_scenarios.scenarios.registry import make, scenario_ids
@@ -170,13 +171,19 @@ class RunRecord:
     wall_s: float
     trace: bytes | None = field(default=None, compare=False, repr=False)
     """The run's compact per-loop trace for reports (:func:`encode_trace`), stored apart."""
+    platform: Mapping[str, Any] | None = field(default=None, compare=False, repr=False)
+    """What computed the run's figures (:func:`platform_identity`; None: not recorded)."""
 
     @property
     def passed(self) -> bool:
         return all(v["passed"] for v in self.verdicts)
 
     def as_dict(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self.__dataclass_fields__ if name != "trace"}
+        return {
+            name: getattr(self, name)
+            for name in self.__dataclass_fields__
+            if name not in ("trace", "platform")
+        }
 
 
 TRACE_CHANNELS = ("time_s", "true_deviation_m", "measured_deviation_m", "vmax_scale")
@@ -236,7 +243,7 @@ def execute_run(run: RunSpec, keep_result: bool = False) -> RunRecord | tuple[Ru
             raise ConfigError("scenario", f"{run.scenario.key} has no fault parameters to choose")
         result = scenario.run(run.seed, faults=apply_point(scenario, run.seed, run.point))
     wall = time.perf_counter() - start
-    record = _record(run, scenario, result, wall)
+    record = dataclasses.replace(_record(run, scenario, result, wall), platform=platform_identity())
     return (record, result) if keep_result else record
 
 

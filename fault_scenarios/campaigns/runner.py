@@ -35,6 +35,7 @@ from fault_scenarios.campaigns.campaign import (
     plan,
 )
 from fault_scenarios.campaigns.configuration import campaign_configuration, configuration_of
+from fault_scenarios.campaigns.reproducibility import tolerance_record
 from fault_scenarios.campaigns.store import CampaignStore
 from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, residual_risks_of
@@ -317,6 +318,10 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "git_revision": identity.get("git_revision"),
         "created_utc": identity.get("created_utc"),
         "machine": identity.get("machine"),
+        "reproducibility": {
+            "platforms": identity.get("platforms") or {},
+            "tolerance": tolerance_record(),
+        },
         "configuration": configuration_of(identity),
         "runs_per_scenario": identity.get("runs_per_scenario"),
         "extended_from": identity.get("extended_from", []),

@@ -43,7 +43,12 @@ _COLUMNS = (
     ("simulated_s", "REAL"),
     ("wall_s", "REAL"),
     ("passed", "INTEGER NOT NULL"),
+    ("platform", "TEXT"),
 )
+"""The runs table. ``platform`` (store version 2) is the fingerprint of what computed the run
+(:func:`fault_scenarios.campaigns.reproducibility.platform_identity`); the campaign's
+``platforms`` entry describes each one. A store of version 1 is migrated by adding the column
+(its runs' platforms unrecorded)."""
 
 
 def _json(value: Any) -> str:
@@ -65,6 +70,8 @@ class CampaignStore:
         self.directory = Path(directory)
         self.path = self.directory / DATABASE
         self._connection: sqlite3.Connection | None = None
+        self._platforms: dict[str, Any] = {}
+        """The platforms the stored runs were computed on, by fingerprint."""
 
     def exists(self) -> bool:
         return self.path.exists()
@@ -109,6 +116,10 @@ class CampaignStore:
             connection.execute("PRAGMA synchronous=NORMAL")
             columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
             connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+            present = {row[1] for row in connection.execute("PRAGMA table_info(runs)")}
+            for name, kind in _COLUMNS:
+                if name not in present:  # an older store: the column it did not have yet
+                    connection.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}")
             connection.execute(
                 "CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)"
             )
@@ -128,6 +139,7 @@ class CampaignStore:
             connection.close()
             raise
         self._connection = connection
+        self._platforms = dict(self.identity().get("platforms") or {})
         return self
 
     def close(self) -> None:
@@ -206,10 +218,21 @@ class CampaignStore:
             record.simulated_s,
             record.wall_s,
             int(record.passed),
+            None if record.platform is None else record.platform["id"],
         )
+        names = ", ".join(name for name, _ in _COLUMNS)
         marks = ", ".join("?" for _ in _COLUMNS)
-        with self.connection:  # the run and its trace in one transaction
-            self.connection.execute(f"INSERT OR REPLACE INTO runs VALUES ({marks})", values)
+        with self.connection:  # the run, its platform and its trace in one transaction
+            self.connection.execute(
+                f"INSERT OR REPLACE INTO runs ({names}) VALUES ({marks})", values
+            )
+            platform = record.platform
+            if platform is not None and platform["id"] not in self._platforms:
+                self._platforms[platform["id"]] = dict(platform)
+                self.connection.execute(
+                    "INSERT OR REPLACE INTO campaign (key, value) VALUES (?, ?)",
+                    ("platforms", _json(self._platforms)),
+                )
             if record.trace is not None:
                 self.connection.execute(
                     "INSERT OR REPLACE INTO traces VALUES (?, ?)", (record.run_id, record.trace)
@@ -259,6 +282,7 @@ class CampaignStore:
                 final_level=data["final_level"],
                 simulated_s=data["simulated_s"],
                 wall_s=data["wall_s"],
+                platform=self._platforms.get(data["platform"]),
             )
 
     def record(self, run_id: int) -> RunRecord | None:

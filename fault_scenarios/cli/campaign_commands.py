@@ -1,8 +1,9 @@
 """The campaign commands of ``rcm-bench``: ``scenarios``, ``run`` and ``replay``.
 
 Argument parsing and rendering only: the work is in :mod:`fault_scenarios.campaigns` (the
-plan, the runner, the store). Exit codes: 0 every requirement holds (replay: identical), 1 some
-requirement fails (replay: the run did not reproduce), 2 bad input, 128 + the signal when
+plan, the runner, the store). Exit codes: 0 every requirement holds (replay: the run
+reproduced: bit-identical on the platform that recorded it, within the stated tolerance on
+another), 1 some requirement fails (replay: it did not), 2 bad input, 128 + the signal when
 interrupted (Ctrl-C, SIGTERM, SIGHUP).
 """
 
@@ -16,6 +17,7 @@ import math
 import sys
 import tomllib
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,11 @@ from fault_scenarios.campaigns.campaign import (
     resolve_scenarios,
 )
 from fault_scenarios.campaigns.interruption import interrupts_as_keyboard
+from fault_scenarios.campaigns.reproducibility import (
+    FigureComparison,
+    compare_figures,
+    describe_platform,
+)
 from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     resume_extends,
@@ -372,17 +379,7 @@ def _replay(args: argparse.Namespace) -> int:
         runs = plan(refs, identity["runs_per_scenario"], identity["seed"])
         run = next(r for r in runs if r.run_id == args.run_id)
     record, result = execute_run(run, keep_result=True)  # type: ignore[misc]
-    same = (
-        record.worst_true_deviation_m == stored.worst_true_deviation_m
-        and record.worst_measured_deviation_m == stored.worst_measured_deviation_m
-        and record.estop_time_s == stored.estop_time_s
-        and record.seed == stored.seed
-        and record.simulated_s == stored.simulated_s
-        # Every verdict's worst value, margin and time, and every fault's onset: what the
-        # reports rest on (an insertion's depth among them).
-        and _canonical(record.verdicts) == _canonical(stored.verdicts)
-        and _canonical(record.faults) == _canonical(stored.faults)
-    )
+    check = replay_check(stored, record)
     if args.trace:
         if not isinstance(result, SimulationResult):
             raise ConfigError("--trace", f"{run.scenario.key} has no per-loop trace")
@@ -395,7 +392,23 @@ def _replay(args: argparse.Namespace) -> int:
                     "scenario": run.scenario.label,
                     "index": run.index,
                     "seed": run.seed,
-                    "identical": same,
+                    "identical": check.comparison.identical,
+                    "within_tolerance": check.comparison.within_tolerance,
+                    "same_platform": check.same_platform,
+                    "reproduced": check.reproduced,
+                    "verdict": check.verdict,
+                    "relative_tolerance": check.comparison.relative_tolerance,
+                    "differences": [
+                        {
+                            "figure": d.path,
+                            "stored": d.expected,
+                            "replayed": d.actual,
+                            "relative": None if math.isinf(d.relative) else d.relative,
+                        }
+                        for d in (*check.comparison.mismatches, *check.comparison.differences)
+                    ],
+                    "recorded_on": stored.platform,
+                    "replayed_on": record.platform,
                     "replayed": record.as_dict(),
                     "stored": stored.as_dict(),
                     "trace": args.trace,
@@ -404,21 +417,58 @@ def _replay(args: argparse.Namespace) -> int:
                 default=str,
             )
         )
-        return EXIT_OK if same else EXIT_FAILED
+        return EXIT_OK if check.reproduced else EXIT_FAILED
     print(
         f"run {run.run_id} ({run.scenario.key} #{run.index}, seed {run.seed}): worst true "
         f"deviation {record.worst_true_deviation_m * 1e3:.6f} mm (stored "
         f"{stored.worst_true_deviation_m * 1e3:.6f}), e-stop "
         f"{_seconds(record.estop_time_s)} (stored {_seconds(stored.estop_time_s)}): "
-        + ("identical" if same else "DIFFERENT")
+        + check.verdict
     )
+    if not check.same_platform:
+        print(
+            f"recorded on {describe_platform(stored.platform)}; replayed on "
+            f"{describe_platform(record.platform)}"
+        )
     if args.trace:
         print(f"trace: {args.trace} ({len(result.trace.time_s)} loops)")
-    return EXIT_OK if same else EXIT_FAILED
+    return EXIT_OK if check.reproduced else EXIT_FAILED
 
 
-def _canonical(value: object) -> str:
-    return json.dumps(value, sort_keys=True, default=str)
+@dataclass(frozen=True, slots=True)
+class ReplayCheck:
+    """A stored run against its replay: the figures compared, whether both were computed on
+    one platform, and what that asks of them."""
+
+    comparison: FigureComparison
+    same_platform: bool
+
+    @property
+    def reproduced(self) -> bool:
+        """Bit-identical on the platform that recorded the run; elsewhere, the same verdicts
+        and counts and every figure within tolerance."""
+        if self.same_platform:
+            return self.comparison.identical
+        return self.comparison.within_tolerance
+
+    @property
+    def verdict(self) -> str:
+        words = self.comparison.verdict()
+        if self.same_platform and not self.comparison.identical:
+            return (
+                f"DIFFERENT on the platform that recorded it (it should be bit-identical): {words}"
+            )
+        return words
+
+
+def replay_check(stored: RunRecord, replayed: RunRecord) -> ReplayCheck:
+    """Every figure of a stored run beside its replay (its wall time apart)."""
+    comparison = compare_figures(
+        stored.as_dict(), replayed.as_dict(), ignore=lambda path: path == "wall_s"
+    )
+    same = stored.platform is not None and replayed.platform is not None
+    same = same and stored.platform["id"] == replayed.platform["id"]  # type: ignore[index]
+    return ReplayCheck(comparison, same)
 
 
 def _seconds(value: float | None) -> str:

@@ -160,10 +160,12 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         commands,
         "replay",
         "rcm-bench replay runs/stall 7 --trace runs/run7.csv",
-        help="re-simulate one stored run bit-identically",
-        description="Re-simulate run RUN_ID of the campaign in DIR, check it reproduces the "
-        "stored worst values exactly, optionally write its per-loop trace as CSV. Exit 0 "
-        "identical, 1 not, 2 bad input.",
+        help="re-simulate one stored run and check it reproduces",
+        description="Re-simulate run RUN_ID of the campaign in DIR and compare it with the "
+        "stored run: bit-identical where the platform (CPU, numpy, numba) that recorded it "
+        "replays it; from another platform the same verdicts and counts and every figure "
+        "within the stated relative tolerance, else the figures that differ. Optionally write "
+        "its per-loop trace as CSV. Exit 0 reproduced, 1 not, 2 bad input.",
     )
     replay.add_argument("directory", metavar="DIR")
     replay.add_argument("run_id", metavar="RUN_ID", type=int)
