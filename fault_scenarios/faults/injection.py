@@ -43,7 +43,8 @@ class _Active:
     seen: bool = False
     """Whether any loop was affected (a 5 ms fault between two loops is not)."""
     effective_start_s: float | None = None
-    """For a fault that acts on motion: the first loop after onset commanding its motor."""
+    """For a fault that acts on motion: the first loop after onset commanding its motor to move
+    visibly; for one that acts when drawn, its first draw."""
 
     def on(self, now: float) -> bool:
         return self.start_s is not None and self.start_s <= now < self.end_s  # type: ignore[operator]
@@ -117,16 +118,28 @@ class FaultInjector:
         """The level the supervisor just left: an e-stop cuts the motors' power this loop."""
         self._estop = estop
 
-    def note_command(self, now: float, speeds_m_s: np.ndarray) -> None:
-        """The speeds the supervisor commanded at ``now``: a fault that acts on motion takes
-        effect in the first loop after its onset that commands its motor to move."""
+    def awaits_motion(self, now: float) -> bool:
+        """Whether a fault that acts on motion is on at ``now`` and has not yet had its motor
+        commanded visibly (the closed loop then works out what this loop's command asks)."""
+        return any(
+            a.fault.fault_type.acts_on_motion and a.effective_start_s is None and a.on(now)
+            for a in self._faults
+        )
+
+    def note_command(self, now: float, visible: np.ndarray) -> None:
+        """Which motors the command of the loop at ``now`` asks to move visibly (per motor,
+        :func:`fault_scenarios.faults.visibility.visibly_commanded` of its commanded
+        displacement): a fault that acts on motion takes effect in the first loop after its
+        onset that commands its motor to move by more than the following-error monitor can
+        tell from a healthy hold. Sub-micrometre corrections of an undriven motor are not that:
+        a stall of it gives the monitors nothing to see."""
         for active in self._faults:
             fault = active.fault
             if (
                 fault.fault_type.acts_on_motion
                 and active.effective_start_s is None
                 and active.on(now)
-                and speeds_m_s[fault.motor] > 0.0
+                and bool(visible[fault.motor])
             ):
                 active.effective_start_s = now
 

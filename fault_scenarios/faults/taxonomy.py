@@ -33,6 +33,8 @@ from fault_scenarios.faults.distributions import (
     Uniform,
     parse_distribution,
 )
+from fault_scenarios.faults.visibility import visible_motion_threshold_m
+from safety_core.following_error import FollowingErrorParams
 from safety_core.oct_monitor import OctMonitorParams
 from safety_core.validation import ConfigError
 
@@ -73,8 +75,10 @@ class FaultType:
     bound_doc: str = ""
     acts_on_motion: bool = False
     """The fault shows only while its motor is commanded to move (a stalled motor that is
-    told to hold is holding): its detection time counts only the loops after onset that
-    command its motor to move."""
+    told to hold is holding): it becomes visible in the first loop after onset that commands
+    its motor to move by more than the following-error monitor can tell from a hold, and its
+    detection time counts only the loops that do
+    (:mod:`fault_scenarios.faults.visibility`); a run in which none came tested nothing."""
     acts_when_drawn: bool = False
     """The fault does something only in the loops its random draw picks (a dropout): its
     detection time counts from the first such loop, and a run in which none came tested
@@ -108,10 +112,15 @@ class FaultType:
         else:
             text = f"{self.detection_bound_s:g} s"
         if self.acts_on_motion:
-            text += " of commanded motion of its motor"
+            text += f" of visibly commanded motion of its motor ({VISIBLE_MOTION_DOC})"
         return text
 
 
+VISIBLE_MOTION_DOC = (
+    f"more than {visible_motion_threshold_m(FollowingErrorParams()) * 1e6:g} um a loop with the "
+    "default following-error settings"
+)
+"""What "visibly commanded" means with the defaults (:mod:`fault_scenarios.faults.visibility`)."""
 LOOP_S = 0.015
 """The host loop: a monitor sees a fault at the earliest in the loop after it starts."""
 STRAY_M = 0.2e-3
@@ -471,11 +480,14 @@ class AppliedFault:
     detection_bound_s: float | None
     """The e-stop time this fault, with its values, is held to (None: not meant to be seen)."""
     seen: bool = True
-    """Whether any control loop was affected: a fault that never was tested nothing."""
+    """Whether the fault became visible to the monitors: it affected a control loop and, for
+    a fault that acts on motion, its motor was commanded visibly (for one that acts when
+    drawn, a dropout came). A fault that never did tested nothing for FAULT-ESTOP; every other
+    requirement judges the run as usual."""
     effective_start_s: float | None = None
     """When the fault first had something to act on (for a fault that acts on motion, the
-    first loop after onset commanding its motor to move; for one that acts when drawn, its
-    first dropout; None: never); its detection time counts from here."""
+    first loop after onset commanding its motor to move visibly; for one that acts when drawn,
+    its first dropout; None: never); its detection time counts from here."""
 
     @property
     def detection_start_s(self) -> float | None:

@@ -3,8 +3,8 @@
 A verdict is judged on what really happened (the true deviation, the plant's motion), not on
 what the safety core believed: a fault the monitors cannot see shows up as a failed requirement.
 Each verdict carries the worst value, the margin to the limit (negative: violated) and when.
-A requirement that does not apply to a run (no detectable fault, no insertion) is ``applicable =
-False`` and passes.
+A requirement that does not apply to a run (no detectable fault, or none that became visible to
+the monitors; no insertion) is ``applicable = False`` and passes.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fault_scenarios.faults.taxonomy import FAULT_TYPES, STRAY_M, AppliedFault
+from fault_scenarios.faults.visibility import visibly_commanded
 from fault_scenarios.simulation.closed_loop import LoopTrace, SimulationResult
 from safety_core.safety_states import Mode, SafetyLevel
 from safety_core.supervisor import SupervisorParams
@@ -205,13 +206,21 @@ def _vmax_reset(result: SimulationResult, supervisor: SupervisorParams) -> Verdi
 
 
 def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:
+    """Every detectable fault that became visible reaches e-stop within its bound, counted from
+    its effective onset. A fault that never became visible (it reached no loop, its dropout was
+    never drawn, its motor was never commanded beyond the following-error floor) tested nothing
+    here; the other requirements judge the run as any other."""
     trace = result.trace
     estop_times = trace.time_s[np.array([lv == SafetyLevel.ESTOP.value for lv in trace.level])]
     worst_margin, worst_latency, when, detail = math.inf, None, None, ""
     applicable = False
+    unseen = []
     for fault in result.applied_faults:
         start = fault.detection_start_s
-        if not fault.detectable or start is None or not fault.seen:
+        if not fault.detectable or start is None:
+            continue
+        if not fault.seen:
+            unseen.append(fault.label)
             continue
         after = estop_times[estop_times >= start - supervisor.loop_period_s]
         if fault.key in FORCED_MOTION_FAULTS and not len(after):
@@ -219,24 +228,45 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
             if _stray_m(trace, int(fault.values["motor"]), start, end) < STRAY_M:
                 continue  # it moved its motor as commanded: nothing to tell it from health
         applicable = True
-        latency = float(after[0] - start) if len(after) else math.inf
-        latency = max(latency, 0.0)
         if FAULT_TYPES[fault.key].acts_on_motion:
-            # Held to the time its motor was commanded to move: a stalled motor told to hold is
-            # holding, and nothing can tell it from a healthy one.
-            latency = _commanded_motion_s(trace, int(fault.values["motor"]), start, start + latency)
+            latency, text = _visible_motion_latency(trace, fault, after, supervisor)
+        else:
+            latency = max(float(after[0] - start), 0.0) if len(after) else math.inf
+            text = f"e-stop {latency:.3f} s after onset"
         margin = fault.detection_bound_s - latency  # type: ignore[operator]
         if margin < worst_margin:
             worst_margin, worst_latency, when = margin, latency, start
-            detail = (
-                f"{fault.label}: e-stop {latency:.3f} s after onset "
-                f"(bound {fault.detection_bound_s} s)"
-            )
+            detail = f"{fault.label}: {text} (bound {fault.detection_bound_s} s)"
     if not applicable:
+        if unseen:
+            never = f"tested nothing: {', '.join(unseen)} never became visible to the monitors"
+            return Verdict("FAULT-ESTOP", True, False, None, None, None, never)
         return Verdict("FAULT-ESTOP", True, False, None, None, None, "no detectable fault applied")
     return Verdict(
         "FAULT-ESTOP", worst_margin >= 0.0, True, worst_latency, worst_margin, when, detail
     )
+
+
+def _visible_motion_latency(
+    trace: LoopTrace, fault: AppliedFault, estops_after: np.ndarray, supervisor: SupervisorParams
+) -> tuple[float, str]:
+    """A fault that acts on motion is held to the time its motor was commanded to move visibly
+    while the fault lasted, from its effective onset to the e-stop: a stalled motor told to
+    hold (or to make sub-micrometre corrections) is holding, and nothing can tell it from a
+    healthy one. Without an e-stop all of that time counts, and more than the bound fails."""
+    start = fault.detection_start_s
+    assert start is not None
+    end = fault.end_s if fault.end_s is not None else math.inf
+    motor = int(fault.values["motor"])
+    if len(estops_after):
+        stop = max(float(estops_after[0]), start)
+        held = _commanded_motion_s(trace, motor, start, min(stop, end), supervisor)
+        return held, (
+            f"e-stop {stop - start:.3f} s after its motor was first commanded visibly, "
+            f"{held:.3f} s of visibly commanded motion"
+        )
+    held = _commanded_motion_s(trace, motor, start, end, supervisor)
+    return held, f"no e-stop in {held:.3f} s of visibly commanded motion"
 
 
 def _stray_m(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:
@@ -248,18 +278,17 @@ def _stray_m(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> floa
     return float(strayed[window].max()) if window.any() else 0.0
 
 
-def _commanded_motion_s(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:
-    """How long ``motor`` was commanded to move between ``start_s`` and ``end_s``: the loops
-    whose command changed its target."""
+def _commanded_motion_s(
+    trace: LoopTrace, motor: int, start_s: float, end_s: float, supervisor: SupervisorParams
+) -> float:
+    """How long ``motor`` was commanded to move visibly between ``start_s`` and ``end_s``: the
+    loops whose commanded displacement a motor that does not move could not follow unseen
+    (:func:`fault_scenarios.faults.visibility.visibly_commanded`, the rule that also sets the
+    fault's effective onset), each for the period its command ran."""
     times = trace.time_s
-    targets = trace.commanded_motors_m[:, motor]
-    moving = np.zeros(len(times), dtype=bool)
-    moving[1:] = targets[1:] != targets[:-1]
-    durations = np.diff(times, append=times[-1] if len(times) else 0.0)
+    visible = visibly_commanded(trace.commanded_displacement_m[:, motor], supervisor.following)
     window = (times >= start_s) & (times < end_s)
-    if not math.isfinite(end_s):
-        return math.inf if bool((moving & (times >= start_s)).any()) else 0.0
-    return float(durations[window & moving].sum())
+    return float(trace.period_s[window & visible].sum())
 
 
 def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:

@@ -26,6 +26,7 @@ import numpy as np
 
 from fault_scenarios.faults.plant_overrides import NO_FORCE, PlantOverrides
 from fault_scenarios.faults.taxonomy import AppliedFault
+from fault_scenarios.faults.visibility import commanded_displacement_m, visibly_commanded
 from fault_scenarios.simulation.insertion_phase import InsertionPhase, InsertionTask, InsertionTrace
 from plant_models.encoder import EncoderParams, encoder_readings
 from plant_models.eye_motion import EyeMotion, EyeMotionParams
@@ -118,6 +119,24 @@ class LoopTrace:
     trocar_force_n: np.ndarray
     operating: np.ndarray
     """True for loops of the operator's phase (after registration and insertion)."""
+    commanded_speeds_m_s: np.ndarray
+    """The speeds the safety core commanded with its targets (what it sent, even when a link
+    fault lost the command on its way)."""
+    period_s: np.ndarray
+    """How long each loop's command ran: the period the next loop measures."""
+
+    @property
+    def commanded_displacement_m(self) -> np.ndarray:
+        """Per loop and motor, the displacement the loop's command asked for as the safety
+        core's monitors measure it (``clip(target - origin, +-speed * period)``, the origin
+        being the readings the command was computed from; see
+        :mod:`fault_scenarios.faults.visibility`)."""
+        return commanded_displacement_m(
+            self.commanded_motors_m,
+            self.measured_motors_m,
+            self.commanded_speeds_m_s,
+            self.period_s,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -412,9 +431,14 @@ class _ClosedLoopRun:
                 command=command,
             )
         )
-        targets, speeds, period, overrides = self._faulty_command(now, record)
+        measured = (
+            readings.positions_m
+            if isinstance(readings, EncoderFrame)
+            else np.array([math.nan if r is None else r.position_m for r in readings])
+        )
+        targets, speeds, period, overrides = self._faulty_command(now, record, measured)
         worst, force = self.plant.run(targets, speeds, period, overrides)
-        self._record(record, readings, true_motors, worst, force, operating)
+        self._record(record, measured, true_motors, worst, force, operating, period)
         self.state["record"] = record
         self.state["mode"] = record.mode.value
         self.state["estop"] = record.level is SafetyLevel.ESTOP
@@ -444,18 +468,24 @@ class _ClosedLoopRun:
         return injector.readings(frame, now), injector.master(master, now)
 
     def _faulty_command(
-        self, now: float, record: LoopRecord
+        self, now: float, record: LoopRecord, measured: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, float, PlantOverrides | None]:
         """The targets, speeds and loop period the plant runs, and the faults acting on it:
-        a lost command leaves the last one running, a loop fault changes the period."""
+        a lost command leaves the last one running, a loop fault changes the period. A fault
+        waiting for its motor to be commanded is told which motors this command asks to move
+        visibly (from the readings it was computed from, ``measured``)."""
         period = self.periods.next()
         targets, speeds = record.command.targets_m, record.command.speeds_m_s
         injector = self.injector
         if injector is None:
             return targets, speeds, period, None
         injector.set_estop(record.level is SafetyLevel.ESTOP)
-        injector.note_command(now, record.command.speeds_m_s)
         period = self.periods.replace_last(injector.period(period, now))
+        if injector.awaits_motion(now):
+            displacement = commanded_displacement_m(targets, measured, speeds, period)
+            injector.note_command(
+                now, visibly_commanded(displacement, self.supervisor_params.following)
+            )
         if injector.command_lost(now) and self.plant.last_command is not None:
             targets, speeds = self.plant.last_command
         return targets, speeds, period, injector.plant(now)
@@ -463,11 +493,12 @@ class _ClosedLoopRun:
     def _record(
         self,
         record: LoopRecord,
-        readings: EncoderFrame | list[EncoderReading | None],
+        measured: np.ndarray,
         true_motors: np.ndarray,
         worst: float,
         force: float,
         operating: bool,
+        period: float,
     ) -> None:
         rows = self.rows
         rows["time_s"].append(record.time_s)
@@ -477,14 +508,12 @@ class _ClosedLoopRun:
         rows["true_deviation_m"].append(worst)
         rows["vmax_scale"].append(record.vmax_scale)
         rows["commanded_motors_m"].append(record.command.targets_m)
-        rows["measured_motors_m"].append(
-            readings.positions_m
-            if isinstance(readings, EncoderFrame)
-            else [math.nan if r is None else r.position_m for r in readings]
-        )
+        rows["commanded_speeds_m_s"].append(record.command.speeds_m_s)
+        rows["measured_motors_m"].append(measured)
         rows["true_motors_m"].append(true_motors)
         rows["trocar_force_n"].append(force)
         rows["operating"].append(operating)
+        rows["period_s"].append(period)
 
     def enable_register_and_insert(self) -> None:
         """Enable, register at the trocar, insert to lambda (not on the bench, where the
@@ -543,6 +572,8 @@ class _ClosedLoopRun:
             true_motors_m=np.array(rows["true_motors_m"]),
             trocar_force_n=np.array(rows["trocar_force_n"]),
             operating=np.array(rows["operating"]),
+            commanded_speeds_m_s=np.array(rows["commanded_speeds_m_s"]),
+            period_s=np.array(rows["period_s"]),
         )
 
 
