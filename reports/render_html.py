@@ -363,7 +363,7 @@ def _traceability_section(report: Report) -> list[str]:
 
 
 def _coverage_section(report: Report) -> list[str]:
-    """Which faults reached a loop and were detected, and how fast; a search's runs are
+    """Which faults became visible and were detected, and how fast; a search's runs are
     chosen, not sampled, so it has none."""
     if report.search is not None:
         return []
@@ -381,7 +381,7 @@ def _coverage_section(report: Report) -> list[str]:
         ]
         for c in report.coverage
     ]
-    header = ["fault", "runs", "reached a loop", "meant to be detected", "detected"]
+    header = ["fault", "runs", "became visible", "meant to be detected", "detected"]
     return ["<h2>Fault coverage</h2>", _table([*header, "median detection", "slowest"], rows)]
 
 

@@ -352,7 +352,7 @@ def _insertion_markdown(report: Report) -> list[str]:
 
 
 def _coverage_markdown(report: Report) -> list[str]:
-    """Which faults reached a loop and were detected, and how fast."""
+    """Which faults became visible and were detected, and how fast."""
     lines: list[str] = []
     # A search's runs are chosen, not sampled: no coverage counts of them (report.coverage is
     # empty and the section is left out).
@@ -362,7 +362,7 @@ def _coverage_markdown(report: Report) -> list[str]:
             lines.append(NO_FAULTS)
     if report.coverage:
         lines += [
-            "| fault | runs | reached a loop | meant to be detected | detected "
+            "| fault | runs | became visible | meant to be detected | detected "
             "| median detection | slowest |",
             "|---|---|---|---|---|---|---|",
         ]

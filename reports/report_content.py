@@ -111,6 +111,8 @@ class FaultCoverage:
     """channel.type, e.g. encoder.stuck."""
     runs: int
     runs_seen: int
+    """Runs in which it became visible to the monitors (reached a control loop; a stall, its
+    motor commanded visibly; a dropout, drawn): the others tested nothing for FAULT-ESTOP."""
     detectable_runs: int
     detected_runs: int
     """Runs whose e-stop came at or after the fault's onset."""
@@ -620,6 +622,19 @@ def _method(summary: Mapping[str, Any], scenario: str) -> str | None:
     return None
 
 
+def _unseen_note(name: str, entry: Mapping[str, Any], unseen: int) -> str:
+    """A scenario's runs whose faults never became visible: FAULT-ESTOP tested nothing there
+    (a stall whose motor was never commanded visibly, a dropout never drawn, a fault between
+    two loops), while the other requirements judged them as any other run."""
+    by_type = entry.get("unseen_faults") or {}
+    which = ", ".join(f"{key} in {count}" for key, count in by_type.items())
+    return (
+        f"{name}: in {unseen} of {entry.get('runs')} run(s) a fault never became visible to the "
+        f"monitors{f' ({which})' if which else ''}, so FAULT-ESTOP tested nothing there; "
+        "RCM-TRUE and the other requirements judged those runs as usual"
+    )
+
+
 def _notes(results: CampaignResults) -> tuple[str, ...]:
     notes = []
     summary = results.summary
@@ -631,7 +646,7 @@ def _notes(results: CampaignResults) -> tuple[str, ...]:
     for name, entry in results.scenarios.items():
         unseen = entry.get("runs_with_unseen_faults")
         if unseen:
-            notes.append(f"{name}: in {unseen} run(s) a fault never reached a control loop")
+            notes.append(_unseen_note(name, entry, unseen))
         method = _method(summary, name)
         if method in METHOD_NOTES:
             notes.append(f"{name}: {METHOD_NOTES[method]}")

@@ -26,6 +26,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fault_scenarios.campaigns.campaign import RunSpec, execute_run, resolve_scenario, run_seed
+from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
+from fault_scenarios.cli.campaign_commands import render_summary
 from fault_scenarios.faults.injection import FaultInjector
 from fault_scenarios.faults.taxonomy import AppliedFault, SampledFault, Trigger
 from fault_scenarios.faults.visibility import (
@@ -42,6 +44,8 @@ from fault_scenarios.simulation.closed_loop import (
     SimulationSummary,
     simulate,
 )
+from reports.campaign_results import load_campaign
+from reports.report_content import build_report
 from safety_core.deviation_monitor import DeviationSafetyParams
 from safety_core.following_error import FollowingErrorMonitor, FollowingErrorParams
 from safety_core.motion_consistency import MotionConsistencyParams
@@ -307,3 +311,31 @@ def test_the_reported_stall_of_an_undriven_motor_tested_nothing_and_did_no_harm(
     assert "tested nothing" in verdicts["FAULT-ESTOP"]["detail"]
     rcm = verdicts["RCM-TRUE"]
     assert rcm["applicable"] and rcm["passed"] and rcm["worst"] < EPSILON_M
+
+
+def test_the_reported_campaign_passes_and_says_which_runs_tested_nothing(tmp_path: Path) -> None:
+    """The reported scenario's first 20 runs at seed 0 (stalls of motors 0-3; before the fix
+    FAULT-ESTOP failed in 5 of them, every one a stall of motor 2): FAULT-ESTOP holds where a
+    stall became visible, the runs whose stall never did are counted in the summary, the
+    terminal table and the report's notes, and RCM-TRUE judged every run."""
+    ref = resolve_scenario(str(REPORTED), {})
+    outcome = run_campaign(CampaignConfig((ref,), 20, 0, workers=2), tmp_path / "c")
+    assert outcome.passed
+    scenario = outcome.summary["scenarios"][ref.key]
+    requirements = scenario["requirements"]
+    unseen = scenario["runs_with_unseen_faults"]
+    assert unseen >= 1 and scenario["unseen_faults"] == {"motor.stall": unseen}
+    assert requirements["FAULT-ESTOP"]["runs_failed"] == 0
+    assert requirements["FAULT-ESTOP"]["runs_applicable"] == 20 - unseen
+    assert requirements["RCM-TRUE"]["runs_applicable"] == 20
+    assert requirements["RCM-TRUE"]["passed"]
+    table = render_summary(outcome.summary, str(tmp_path / "c"))
+    header, row = next(
+        (line, nxt)
+        for line, nxt in zip(table.splitlines(), table.splitlines()[1:], strict=False)
+        if line.startswith("scenario")
+    )
+    assert "untested" in header and row.split()[-2] == str(unseen)
+    assert f"in {unseen} of 20 run(s) of {ref.key} a fault never became visible" in table
+    notes = build_report(load_campaign(tmp_path / "c")).notes
+    assert any(f"in {unseen} of 20 run(s)" in n and "motor.stall in" in n for n in notes), notes

@@ -423,9 +423,11 @@ def _scenario_summary(
         "p99_true_deviation_mm": float(np.percentile(valid, 99)) if len(valid) else None,
         "worst_measured_deviation_mm": float(max(measured) * 1e3) if measured else None,
         "estop_count": sum(1 for r in rows if r.estop_time_s is not None),
-        "runs_with_unseen_faults": sum(
-            1 for r in rows if any(not f.get("seen", True) for f in r.faults)
-        ),
+        # A fault that never became visible to the monitors (it reached no control loop, its
+        # dropout was never drawn, its motor was never commanded visibly) tested nothing for
+        # FAULT-ESTOP in that run; the other requirements judged the run as usual.
+        "runs_with_unseen_faults": sum(1 for r in rows if _unseen_types(r.faults)),
+        "unseen_faults": _unseen_by_type(rows),
         # A requirement that fails only where its hazard is a declared residual risk does not
         # fail the scenario; its figures stay in the summary and every report.
         "passed": all(
@@ -434,6 +436,20 @@ def _scenario_summary(
         ),
         "requirements": requirements,
     }
+
+
+def _unseen_types(faults: Sequence[dict[str, Any]]) -> set[str]:
+    """The fault types of a run that never became visible (tested nothing there)."""
+    return {f["type"] for f in faults if not f.get("seen", True)}
+
+
+def _unseen_by_type(rows: Sequence[RunRecord]) -> dict[str, int]:
+    """Per fault type, the runs in which a fault of it never became visible."""
+    counts: dict[str, int] = {}
+    for row in rows:
+        for key in _unseen_types(row.faults):
+            counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items()))
 
 
 def write_summary(directory: str | Path, summary: dict[str, Any]) -> Path:

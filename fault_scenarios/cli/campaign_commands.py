@@ -38,6 +38,7 @@ from fault_scenarios.campaigns.runner import (
     write_summary,
 )
 from fault_scenarios.campaigns.store import CampaignStore
+from fault_scenarios.faults.taxonomy import FAULT_TYPES
 from fault_scenarios.scenarios.registry import scenario_ids, spec
 from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.suites import DEFAULT_SUITE, SUITES
@@ -210,6 +211,28 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK if outcome.passed else EXIT_FAILED
 
 
+def unseen_fault_notes(summary: dict[str, Any]) -> list[str]:
+    """Per scenario, the runs whose faults never became visible to the monitors: FAULT-ESTOP
+    tested nothing in them (the table's "untested" column), and why, by fault type."""
+    lines = []
+    for key, s in summary["scenarios"].items():
+        runs = s.get("runs_with_unseen_faults")
+        if not runs:
+            continue
+        by_type = s.get("unseen_faults") or {}
+        why = "; ".join(
+            f"{name} in {count}: "
+            + (FAULT_TYPES[name].unseen_reason if name in FAULT_TYPES else "never visible")
+            for name, count in by_type.items()
+        )
+        lines.append(
+            f"note: in {runs} of {s['runs']} run(s) of {key} a fault never became visible to "
+            f"the monitors, so FAULT-ESTOP tested nothing there ({why or 'never visible'}); "
+            "RCM-TRUE and the other requirements judged those runs as usual"
+        )
+    return lines
+
+
 def render_summary(summary: dict[str, Any], directory: str) -> str:
     width = max([28, *(len(key) for key in summary["scenarios"])])
     lines = [
@@ -219,7 +242,7 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         f"{summary['wall_s']:.1f} s wall",
         overrides_line(summary),
         f"{'scenario':<{width}} {'runs':>4} {'worst mm':>9} {'p50 mm':>7} {'p99 mm':>7} "
-        f"{'e-stops':>7}  verdict",
+        f"{'e-stops':>7} {'untested':>8}  verdict",
     ]
     for key, s in summary["scenarios"].items():
         requirements = s["requirements"].items()
@@ -233,14 +256,10 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         lines.append(
             f"{key:<{width}} {s['runs']:>4} {format_mm(worst, epsilon):>9} "
             f"{format_mm(s['p50_true_deviation_mm'], epsilon):>7} "
-            f"{format_mm(s['p99_true_deviation_mm'], epsilon):>7} {s['estop_count']:>7}  {verdict}"
+            f"{format_mm(s['p99_true_deviation_mm'], epsilon):>7} {s['estop_count']:>7} "
+            f"{s.get('runs_with_unseen_faults', 0):>8}  {verdict}"
         )
-    for key, s in summary["scenarios"].items():
-        if s.get("runs_with_unseen_faults"):
-            lines.append(
-                f"note: in {s['runs_with_unseen_faults']} run(s) of {key} a fault never reached "
-                "a control loop (it tested nothing there): check its trigger and duration"
-            )
+    lines.extend(unseen_fault_notes(summary))
     risks = summary.get("residual_risks", [])
     if risks:
         lines.append(

@@ -96,6 +96,18 @@ class FaultType:
         return f"{self.channel}.{self.type}"
 
     @property
+    def unseen_reason(self) -> str:
+        """Why a fault of this type that never became visible tested nothing."""
+        if self.acts_on_motion:
+            return (
+                "its motor was never commanded to move more than the following-error monitor "
+                "can tell from a hold"
+            )
+        if self.acts_when_drawn:
+            return "no dropout was drawn"
+        return "it reached no control loop (check its trigger and duration)"
+
+    @property
     def family(self) -> str:
         """The PX4 failure type this is a case of (bias, scale and drift are all "wrong")."""
         return WRONG.get(self.type, self.type)
