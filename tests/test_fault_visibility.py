@@ -260,6 +260,73 @@ def _seed_stalling(scenario: str, motor: int, **overrides: object) -> int:
     raise AssertionError(f"no stall of motor {motor} in 200 seeds of {scenario}")
 
 
+def _first_visible_loop(result: SimulationResult, motor: int, onset_s: float) -> int:
+    trace = result.trace
+    visible = visibly_commanded(
+        trace.commanded_displacement_m[:, motor], SupervisorParams().following
+    )
+    return int(np.flatnonzero(visible & (trace.time_s >= onset_s))[0])
+
+
+@pytest.mark.parametrize(("axis", "driven"), [("y", (0, 1, 4)), ("x", (2, 3, 4))])
+def test_a_pivot_drives_its_unit_and_the_slider_and_only_corrects_the_other_unit(
+    axis: str, driven: tuple[int, ...]
+) -> None:
+    """A healthy pivot of motor-stall-any-v1 (its stall left out): about y, unit A (q1 along x,
+    q2 about y) and the slider are commanded beyond 1 um in most of the operator's loops, unit
+    B never; about x the other way round. So the scenario's stalls over both axes include
+    motors the pivot drives and motors it does not."""
+    scenario = make("motor-stall-any-v1", axis=axis)
+    result = scenario.run(seed=run_seed(0, "motor-stall-any-v1", 0), faults=())
+    trace = result.trace
+    moving = trace.operating & (np.abs(trace.commanded_speeds_m_s).max(axis=1) > 0.0)
+    visible = visibly_commanded(
+        trace.commanded_displacement_m[moving], SupervisorParams().following
+    )
+    share = visible.mean(axis=0)
+    for motor in range(5):
+        if motor in driven:
+            assert share[motor] > 0.5, (motor, share)
+        else:
+            assert share[motor] == 0.0, (motor, share)
+
+
+@pytest.mark.parametrize(("axis", "motor"), [("y", 1), ("x", 3), ("y", 4)])
+def test_a_driven_motors_stall_reaches_estop_within_half_a_second_of_visible_motion(
+    axis: str, motor: int
+) -> None:
+    """A pivot about y drives unit A and the slider, about x unit B and the slider: a stall of
+    one of them is visible at once and stopped within its bound; its effective onset, set by
+    the injector during the run, is the first loop the trace shows it commanded visibly."""
+    scenario = make("motor-stall-any-v1", axis=axis)
+    result = scenario.run(seed=_seed_stalling("motor-stall-any-v1", motor, axis=axis))
+    (stall,) = result.applied_faults
+    assert int(stall.values["motor"]) == motor and stall.seen
+    first = _first_visible_loop(result, motor, stall.start_s)  # type: ignore[arg-type]
+    assert stall.effective_start_s == result.trace.time_s[first]
+    assert stall.effective_start_s - stall.start_s < 0.1  # type: ignore[operator]
+    (verdict,) = evaluate(("FAULT-ESTOP",), result, scenario.supervisor_params())
+    assert verdict.applicable and verdict.passed, verdict
+    assert verdict.worst <= STALL_BOUND_S  # type: ignore[operator]
+
+
+def test_a_stall_the_following_error_monitor_catches_trips_three_loops_after_its_first() -> None:
+    """Unit A is not driven in a pivot about x: a stall of motor 0 shows only once Algorithm 1's
+    correction for it grows beyond 1 um a loop, and the following-error monitor (three loops
+    astray in a row) stops it three loops after the first such loop: what the trace calls
+    visible is what the monitor counted."""
+    seed = _seed_stalling("motor-stall-any-v1", 0, axis="x")
+    result = make("motor-stall-any-v1", axis="x").run(seed=seed)
+    (stall,) = result.applied_faults
+    trace = result.trace
+    first = _first_visible_loop(result, 0, stall.start_s)  # type: ignore[arg-type]
+    onset = int(np.flatnonzero(trace.time_s >= stall.start_s)[0])
+    assert first > onset  # commanded corrections before, too small to see
+    assert (trace.commanded_speeds_m_s[onset:first, 0] > 0.0).any()
+    estop = trace.level.index("estop")
+    assert estop == first + FollowingErrorParams().streak_loops
+
+
 def _blinded() -> SupervisorParams:
     """The safety core with every monitor that could see a stall blinded: no streak ever long
     enough, no hazard budget, no consistency limit within reach, no d_rcm stop."""

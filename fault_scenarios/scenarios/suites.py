@@ -42,6 +42,7 @@ def _pivot_sweep() -> tuple[tuple[str, Mapping[str, Any]], ...]:
 _VESSEL = tuple(("paper-vessel-tracking-v1", {"operator": o}) for o in ("robot", "human"))
 _LOOP_TIME = tuple(("paper-loop-time-v1", {"load": load}) for load in ("idle", "busy"))
 _INSERTION = tuple(("paper-insertion-v1", {"tissue": t}) for t in ("phantom", "pig-eye"))
+_STALL_AXES = tuple(("motor-stall-any-v1", {"axis": axis}) for axis in PIVOT_AXES)
 DEFAULT_MEMBERS = tuple(
     (scenario, {})
     for scenario in (
@@ -80,6 +81,13 @@ SUITES: dict[str, Suite] = {
             "paper-insertion-sweep-v1",
             "OCT depth tracking (Figs. 13-14): phantom and pig eye",
             _INSERTION,
+        ),
+        Suite(
+            "motor-stall-all-v1",
+            "a stall of any of the five motors in a pivot about x and about y (the same stalls "
+            "in both): some of the pivot's motors, some of the other unit's, which it commands "
+            "only sub-micrometre corrections",
+            _STALL_AXES,
         ),
         Suite(
             "paper-v1",
