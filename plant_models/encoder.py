@@ -9,8 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.validation import require_non_negative, require_positive
 
 
@@ -38,7 +38,7 @@ def encoder_readings(
     return readings
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def quantise_into(
     true_positions_m: np.ndarray, noise_m: float, resolution_m: float, normal_draws: np.ndarray
 ) -> None:

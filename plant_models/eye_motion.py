@@ -21,8 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.validation import ConfigError, require_non_negative
 
 
@@ -124,7 +124,7 @@ class EyeMotion:
         return offset
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def eye_offset_into(time_s: float, table: np.ndarray, jerk: np.ndarray, offset: np.ndarray) -> None:
     """:meth:`EyeMotion.offset_m` compiled, from :attr:`EyeMotion.table` and ``jerk``."""
     offset[:] = 0.0
@@ -141,7 +141,7 @@ def eye_offset_into(time_s: float, table: np.ndarray, jerk: np.ndarray, offset: 
 RADIUS, STIFFNESS, DAMPING = range(3)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def eye_rotation_step(
     rotation: np.ndarray, load_torque_n_m: np.ndarray, dt_s: float, constants: np.ndarray
 ) -> None:

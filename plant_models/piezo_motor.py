@@ -20,8 +20,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.robot_description import RobotDescription
 from safety_core.validation import require_in_range, require_non_negative, require_positive
 
@@ -135,7 +135,7 @@ UNLOADED, BACKWARD, STALL, HOLDING = range(4)
 COULOMB, STATIC, STRIBECK, VISCOUS, SLIP_RATE = range(5)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def friction_kernel(speed_m_s: float, constants: np.ndarray) -> float:
     """Stribeck guide friction at ``speed_m_s`` (magnitude; zero at rest)."""
     if speed_m_s <= 0.0:
@@ -148,7 +148,7 @@ def friction_kernel(speed_m_s: float, constants: np.ndarray) -> float:
     )
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def available_speed_kernel(
     direction: float, load_n: float, motor: np.ndarray, constants: np.ndarray
 ) -> float:
@@ -159,7 +159,7 @@ def available_speed_kernel(
     return unloaded * min(1.0, max(0.0, 1.0 - (opposing + friction) / motor[STALL]))
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def motor_velocity_kernel(
     drive_m_s: float, load_n: float, speed_factor: float, motor: np.ndarray, constants: np.ndarray
 ) -> float:
@@ -220,7 +220,7 @@ def step_noise_factors(
     return factors
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def step_noise_into(
     speeds_m_s: np.ndarray,
     unloaded_speed_m_s: np.ndarray,

@@ -17,7 +17,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from plant_models.eye_motion import eye_offset_into, eye_rotation_step
 from plant_models.piezo_motor import motor_velocity_kernel
@@ -31,6 +30,7 @@ from plant_models.trocar import (
     motor_loads_into,
 )
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
+from safety_core.compiled import kernel
 from safety_core.transmission import joints_from_motors_into
 
 # Layout of the state vector: five motor positions, the time, the last axial position of the
@@ -41,7 +41,7 @@ STATE_SIZE = 10
 PERIOD, SUBSTEPS, SAMPLE_AT, SPIKE_FROM, SPIKE_UNTIL = range(5)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def plant_loop_kernel(
     state: np.ndarray,
     targets_m: np.ndarray,
@@ -162,7 +162,7 @@ def plant_loop_kernel(
     return _state(motors, time_s, previous_along, rotation), worst, force_norm, sample
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _substep_timing(timing: np.ndarray, servo_gain_per_s: float) -> tuple:
     """(sub-steps, sample time, sub-step length, the servo's closing rate per second)."""
     substeps = int(timing[SUBSTEPS])
@@ -171,7 +171,7 @@ def _substep_timing(timing: np.ndarray, servo_gain_per_s: float) -> tuple:
     return substeps, timing[SAMPLE_AT], dt, closing
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _scratch(n: int) -> tuple:
     """Scratch, allocated once per loop so that the sub-steps themselves allocate nothing:
     joints, frames, needle points, Jacobian, trocar point, cannula axis, eye torque, contact
@@ -190,14 +190,14 @@ def _scratch(n: int) -> tuple:
     )
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _unpack_state(state: np.ndarray) -> tuple:
     """The plant's state at the start of the loop: motor positions and eye rotation (copies,
     advanced in place by the sub-steps), time, and the trocar's last place along the needle."""
     return state[MOTORS].copy(), state[TIME], state[ALONG], state[EYE_ROTATION].copy()
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _state(motors: np.ndarray, time_s: float, along: float, eye_rotation: np.ndarray) -> np.ndarray:
     """The plant's state at the end of the loop, as the next loop takes it."""
     out = np.empty(STATE_SIZE)

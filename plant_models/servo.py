@@ -14,8 +14,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.validation import ConfigError, require_positive
 
 
@@ -60,7 +60,7 @@ def closing_rate(params: ServoParams, dt_s: float) -> float:
     return (1.0 - math.exp(-params.position_gain_per_s * dt_s)) / dt_s
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def servo_drive_kernel(
     target_m: float, position_m: float, speed_m_s: float, closing: float
 ) -> float:

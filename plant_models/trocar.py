@@ -21,8 +21,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.transmission import Transmission, motor_forces_into
 from safety_core.validation import ConfigError, require_non_negative
 
@@ -105,7 +105,7 @@ ENABLED, LATERAL, COULOMB, STATIC, STICK_SPEED, SPIKE_FORCE, TILT, CANNULA = ran
 OFFSET, FORCE, COUPLE, MOMENT = range(4)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def contact_into(
     points: np.ndarray,
     trocar: np.ndarray,
@@ -169,7 +169,7 @@ def contact_into(
     return True, fraction, 0.5 * constants[CANNULA] / length
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _add_point_torques(
     torques: np.ndarray,
     stacked_jacobian: np.ndarray,
@@ -187,7 +187,7 @@ def _add_point_torques(
             torques[j] += sign * column * vectors[row, r]
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def motor_loads_into(
     stacked_jacobian: np.ndarray,
     motors_m: np.ndarray,

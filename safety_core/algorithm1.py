@@ -27,9 +27,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
+from safety_core.compiled import kernel
 from safety_core.needle_ik import check_move_kernel, newton_kernel
 from safety_core.needle_motion import (
     MAX_ROTATION_RAD,
@@ -98,7 +98,7 @@ FIGURES = (
 """The order of the kernel's ``figures`` output."""
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def rcm_step_kernel(
     q: np.ndarray,
     x_rcm: np.ndarray,
@@ -162,7 +162,7 @@ def rcm_step_kernel(
     )
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _step_or_decrease(
     q: np.ndarray,
     x_rcm: np.ndarray,
@@ -256,7 +256,7 @@ def _step_or_decrease(
     return refusal
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _accept(
     motor_speeds: np.ndarray,
     max_speeds: np.ndarray,
@@ -279,7 +279,7 @@ def _accept(
     figures[8] = 1.0 if saturated else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _inputs_valid(
     q: np.ndarray,
     x_rcm: np.ndarray,
@@ -308,7 +308,7 @@ def _inputs_valid(
     )
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _needle_points(q: np.ndarray, joints: np.ndarray, needle: np.ndarray) -> tuple:
     """The needle tip and base in the world at joints ``q``."""
     n = q.shape[0]
@@ -317,7 +317,7 @@ def _needle_points(q: np.ndarray, joints: np.ndarray, needle: np.ndarray) -> tup
     return points[0].copy(), points[1].copy()
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _uncorrected_deviation(
     x_rcm: np.ndarray, lambda_ratio: float, tip: np.ndarray, base: np.ndarray, limit_m: float
 ) -> np.ndarray:
@@ -334,7 +334,7 @@ def _uncorrected_deviation(
     return shift * (1.0 - limit_m / distance)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _ideal_targets(
     direction: np.ndarray,
     x_rcm: np.ndarray,
@@ -375,7 +375,7 @@ def _ideal_targets(
     return TARGETS_OK, tip_target, base_target, new_lambda
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _tilt_cosine(
     tip_target: np.ndarray,
     base_target: np.ndarray,
@@ -389,7 +389,7 @@ def _tilt_cosine(
     return min(float(direction_target @ direction_now), math.cos(min(rotation_rad, math.pi)))
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _midstep_error(
     x_rcm: np.ndarray,
     motors_now: np.ndarray,

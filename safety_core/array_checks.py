@@ -8,10 +8,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from safety_core.compiled import kernel
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def all_finite(values: np.ndarray) -> bool:
     """Whether every element of the float array ``values`` is finite."""
     for value in values.flat:  # noqa: SIM110 (a generator in all() does not compile)
@@ -20,7 +21,7 @@ def all_finite(values: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def all_non_negative(values: np.ndarray) -> bool:
     """Whether every element of the float array ``values`` is finite and at least zero."""
     for value in values.flat:  # noqa: SIM110 (a generator in all() does not compile)

@@ -18,7 +18,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from safety_core.compiled import kernel
 
 PRISMATIC = 0
 REVOLUTE = 1
@@ -49,7 +50,7 @@ class ChainArrays:
         return chain
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def needle_points_and_jacobian_into(
     q: np.ndarray,
     joints: np.ndarray,

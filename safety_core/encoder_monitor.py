@@ -32,8 +32,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.kinematics import RobotModel
 from safety_core.safety_states import EStopCause
 from safety_core.validation import require_non_negative, require_positive
@@ -289,7 +289,7 @@ def _values(reading: object) -> tuple[float, float] | None:
         return math.inf, math.inf
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def extend_reach_kernel(
     reach_m: np.ndarray,
     speeds_m_s: np.ndarray,
@@ -306,7 +306,7 @@ def extend_reach_kernel(
         reach_m[i] += speed * elapsed_s
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def classify_readings_kernel(
     positions: np.ndarray,
     stamps: np.ndarray,

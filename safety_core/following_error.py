@@ -37,9 +37,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from safety_core.array_checks import motor_vector
+from safety_core.compiled import kernel
 from safety_core.transmission import joint_jacobian_of
 from safety_core.validation import (
     ConfigError,
@@ -200,7 +200,7 @@ class FollowingErrorMonitor:
         return FollowingCheck(error, not_following, accumulated, tripped)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def following_update_kernel(
     previous: np.ndarray,
     streaks: np.ndarray,
@@ -250,13 +250,13 @@ def following_update_kernel(
     return keep, tripped
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _norm3(v: np.ndarray) -> float:
     """|v| with math.hypot's rules: infinite if any component is, even beside a NaN."""
     return math.hypot(math.hypot(v[0], v[1]), v[2])
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def lateral_sensitivity(
     point_jacobian: np.ndarray, joint_jacobian: np.ndarray, needle_axis: np.ndarray
 ) -> np.ndarray:
@@ -266,7 +266,7 @@ def lateral_sensitivity(
     return (across @ point_jacobian) @ joint_jacobian
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def guarded_point_sensitivity(
     jacobian: np.ndarray,
     tip: np.ndarray,

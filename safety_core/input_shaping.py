@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
-from numba import njit
 
 from safety_core.array_checks import all_finite
+from safety_core.compiled import kernel
 from safety_core.validation import require_positive
 
 AXIS_COUNT = 5
@@ -175,7 +175,7 @@ def shape_master_input(
     return ShapedInput(speeds, None if dominant < 0 else dominant, reason, clamped, limited)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def shape_kernel(
     master: np.ndarray,
     previous: np.ndarray,

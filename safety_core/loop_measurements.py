@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
+from safety_core.compiled import kernel
 from safety_core.following_error import following_update_kernel, guarded_point_sensitivity
 from safety_core.motion_consistency import consistency_update_kernel
 from safety_core.rcm_geometry import rcm_deviation_kernel, rcm_line_error_kernel
@@ -39,7 +39,7 @@ FIGURES = (
 not registered; a monitor's figures NaN and no trip when it was not updated)."""
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def measure_loop_kernel(
     motors: np.ndarray,
     targets: np.ndarray,

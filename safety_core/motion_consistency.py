@@ -27,9 +27,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from safety_core.array_checks import motor_vector
+from safety_core.compiled import kernel
 from safety_core.validation import require_positive
 
 MOTORS = 5
@@ -94,7 +94,7 @@ def reference_filter(params: MotionConsistencyParams, anchor_m: np.ndarray) -> A
     return kf
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def consistency_update_kernel(
     state: np.ndarray,
     measured: np.ndarray,

@@ -17,9 +17,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from safety_core.chain_kinematics import needle_points_and_jacobian_into
+from safety_core.compiled import kernel
 from safety_core.kinematics import KinematicsWorkspace, RobotModel
 from safety_core.needle_motion import StepOutcome
 from safety_core.transmission import motors_from_joints_into
@@ -67,7 +67,7 @@ def solve_needle_ik(
     return IkSolution(solution, points[0], points[1], iterations, error, True)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def newton_kernel(
     q: np.ndarray,
     dq: np.ndarray,
@@ -124,7 +124,7 @@ def newton_kernel(
     return max_iterations, error
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def _cholesky_solve_in_place(lower: np.ndarray, rhs: np.ndarray) -> bool:
     """Solve A x = rhs for symmetric positive definite A given by its lower triangle in
     ``lower`` (overwritten with the factor); x replaces ``rhs``. False if A is singular (a
@@ -203,7 +203,7 @@ LIMIT_OUTCOMES = (None, StepOutcome.HOLD_JOINT_LIMIT, StepOutcome.HOLD_MOTOR_LIM
 """:func:`check_move_kernel`'s codes: within limits, a joint limit, a motor limit."""
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def check_move_kernel(
     q: np.ndarray,
     dq: np.ndarray,

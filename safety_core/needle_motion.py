@@ -14,8 +14,8 @@ from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from safety_core.compiled import kernel
 from safety_core.kinematics import RobotModel
 
 MAX_TRANSLATION_M = 1.0
@@ -47,7 +47,7 @@ class StepOutcome(StrEnum):
 _MOVED_OUTCOMES = frozenset({StepOutcome.MOVED, StepOutcome.MOVED_REDUCED})
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def motion_length(x: float, y: float, z: float) -> float:
     """|(x, y, z)| as every bound on a motion request measures it (here and in Algorithm 1's
     kernel), so that a request at a bound is judged alike by both."""
@@ -135,7 +135,7 @@ class StepResult:
         return self.outcome.moved
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def rotate_about(
     point: np.ndarray, center: np.ndarray, rho: tuple[float, float, float]
 ) -> np.ndarray:

@@ -20,12 +20,13 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
+
+from safety_core.compiled import kernel
 
 Vector = Sequence[float]
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def rcm_line_error_kernel(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float:
     """:func:`rcm_line_error` on float arrays."""
     ax, ay, az = x_rcm[0] - x_tip[0], x_rcm[1] - x_tip[1], x_rcm[2] - x_tip[2]
@@ -35,7 +36,7 @@ def rcm_line_error_kernel(x_rcm: Vector, x_tip: Vector, x_base: Vector) -> float
     return math.sqrt(cx * cx + cy * cy + cz * cz) / length
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def rcm_point_kernel(lambda_ratio: float, x_tip: Vector, x_base: Vector) -> tuple:
     """:func:`rcm_point` on float arrays."""
     return (
@@ -45,7 +46,7 @@ def rcm_point_kernel(lambda_ratio: float, x_tip: Vector, x_base: Vector) -> tupl
     )
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def rcm_deviation_kernel(x_rcm: Vector, lam: float, x_tip: Vector, x_base: Vector) -> float:
     """:func:`rcm_deviation` on float arrays."""
     px, py, pz = rcm_point_kernel(lam, x_tip, x_base)

@@ -18,9 +18,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from safety_core.array_checks import motor_vector
+from safety_core.compiled import kernel
 from safety_core.validation import require_positive
 
 
@@ -60,7 +60,7 @@ class Transmission:
         return jac
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def joint_jacobian_of(motors: np.ndarray, unit_spacing_m: float) -> np.ndarray:
     """dq/dL at motor positions L (5x5, block diagonal)."""
     d = unit_spacing_m
@@ -73,7 +73,7 @@ def joint_jacobian_of(motors: np.ndarray, unit_spacing_m: float) -> np.ndarray:
     return jac
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def motors_from_joints_into(joints: np.ndarray, unit_spacing_m: float, motors: np.ndarray) -> None:
     """Motor positions L for joint vector q (inverse of eq. 1-2), into ``motors``."""
     d = unit_spacing_m
@@ -82,7 +82,7 @@ def motors_from_joints_into(joints: np.ndarray, unit_spacing_m: float, motors: n
     motors[3] = joints[2] + d * math.tan(joints[3])
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def joints_from_motors_into(motors: np.ndarray, unit_spacing_m: float, q: np.ndarray) -> None:
     """Joint vector q for motor positions L (eq. 1-2), into ``q``."""
     d = unit_spacing_m
@@ -91,7 +91,7 @@ def joints_from_motors_into(motors: np.ndarray, unit_spacing_m: float, q: np.nda
     q[3] = math.atan((motors[3] - motors[2]) / d)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel
 def motor_forces_into(
     motors: np.ndarray, unit_spacing_m: float, joint_torques: np.ndarray, forces: np.ndarray
 ) -> None:

@@ -1,11 +1,13 @@
 """Whether the compiled numerical kernels are in numba's on-disk cache, and the one-line notice
 a command prints before the first run compiles them.
 
-The kernels (``@njit(cache=True)`` in safety_core and plant_models) compile on their first call
-after an install or a change of their source (some 10 s on this machine) and are loaded from
-``__pycache__`` afterwards; without a notice the first campaign is silent for that long.
-Whether a kernel is cached is read from numba's own index file, which also records the source
-it was compiled from, so an edited kernel counts as uncompiled.
+The kernels (``@kernel`` of :mod:`safety_core.compiled`, in safety_core and plant_models)
+compile on their first call after an install or a change of their source (some 10 s on this
+machine) and are loaded from ``__pycache__`` (or ``NUMBA_CACHE_DIR``) afterwards; without a
+notice the first campaign is silent for that long. Whether a kernel is cached is read from
+numba's own index file, which also records the source it was compiled from, so an edited kernel
+counts as uncompiled; each build of the kernels (the ``RCM_BENCH_KERNEL_FP_CONTRACT`` switch)
+has index files of its own, so a build whose own entries are missing counts as uncompiled too.
 """
 
 from __future__ import annotations
