@@ -24,7 +24,8 @@ from pathlib import Path
 FIGURES = ("worst_true_deviation_m", "worst_measured_deviation_m", "estop_time_s")
 
 
-def _runs(directory: str) -> dict[tuple[str, int], dict]:
+def read_runs(directory: str | Path) -> dict[tuple[str, int], dict]:
+    """The stored runs of campaign ``directory`` by (scenario, index), each row as a dict."""
     path = Path(directory) / "campaign.sqlite"
     if not path.is_file():
         raise SystemExit(f"same_results: error: {path} is not a campaign store")
@@ -80,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tolerance-m", type=float, default=1e-9)
     args = parser.parse_args(argv)
     try:
-        before, after = _runs(args.before), _runs(args.after)
+        before, after = read_runs(args.before), read_runs(args.after)
     except SystemExit as error:
         print(error, file=sys.stderr)
         return 2

@@ -78,3 +78,92 @@ def test_same_results_tells_equal_campaigns_from_different_ones(tmp_path: Path) 
     moved = compare()
     assert moved.returncode == 1
     assert "DIFFERS paper-pivot-v1 #1: worst_true_deviation_m" in moved.stdout
+
+
+def _cross_build_directory(tmp_path: Path, store: Path) -> Path:
+    """A directory as ``cross_build.py --keep`` leaves it, both builds' campaigns a copy of
+    ``store`` (each build's figures then edited by the test)."""
+    import shutil
+
+    directory = tmp_path / "cross"
+    for build in ("default", "fp-contract"):
+        shutil.copytree(store, directory / build / "campaign")
+    meta = {
+        "scenarios": ["paper-pivot-v1", "encoder-stuck-v1"],
+        "runs": 2,
+        "seed": 3,
+        "workers": 1,
+        "builds": {
+            name: {"record": {"build": name, "fastmath": fastmath}, "wall_s": 1.0}
+            for name, fastmath in (("default", []), ("fp-contract", ["contract"]))
+        },
+    }
+    (directory / "cross_build.json").write_text(json.dumps(meta), encoding="utf-8")
+    return directory
+
+
+def test_cross_build_compares_two_stores_run_by_run(tmp_path: Path) -> None:
+    """benchmarks/cross_build.py --compare-only: two equal stores are bit-identical with no
+    tolerance needed; a worst deviation moved by 3e-12 relative is that figure's difference and
+    asks for a 1e-10 tolerance; an e-stop time present in one build only is a diverged run, and
+    a verdict's worst found 20 loops away a moved worst, both apart from the tolerance; a
+    verdict that passes in one build only is a flip and exit 1."""
+    import sqlite3
+
+    cli = [sys.executable, "-m", "fault_scenarios.cli"]
+    store = tmp_path / "store"
+    arguments = ["run", "paper-pivot-v1", "encoder-stuck-v1", "--runs", "2", "--seed", "3", "-q"]
+    done = subprocess.run(
+        [*cli, *arguments, "--out", str(store)], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    directory = _cross_build_directory(tmp_path, store)
+    script = [sys.executable, str(BENCHMARKS / "cross_build.py"), "--compare-only", str(directory)]
+
+    def compare() -> tuple[int, dict]:
+        done = subprocess.run([*script, "--json"], capture_output=True, text=True, timeout=600)
+        assert "Traceback" not in done.stderr, done.stderr[-3000:]
+        return done.returncode, json.loads(done.stdout.strip().splitlines()[-1])
+
+    code, same = compare()
+    assert code == 0 and same["run_order_same"]
+    assert same["bit_identical_runs"] == same["runs"] == 4
+    assert same["recommended_relative_tolerance"] is None and same["verdict_flips"] == []
+
+    def edit(sql: str) -> None:
+        with sqlite3.connect(directory / "fp-contract" / "campaign" / "campaign.sqlite") as db:
+            db.execute(sql)
+
+    edit(
+        "UPDATE runs SET worst_true_deviation_m = worst_true_deviation_m * (1 + 3e-12) "
+        "WHERE run_id = 0"
+    )
+    edit("UPDATE runs SET estop_time_s = NULL WHERE run_id = 2")
+    with sqlite3.connect(directory / "fp-contract" / "campaign" / "campaign.sqlite") as db:
+        verdicts = json.loads(
+            db.execute("SELECT verdicts FROM runs WHERE run_id = 3").fetchone()[0]
+        )
+        rcm = next(v for v in verdicts if v["requirement"] == "RCM-TRUE")
+        rcm["when_s"] += 0.3 if rcm["when_s"] < 5.0 else -0.3  # 20 loops away: a near-tie
+        db.execute("UPDATE runs SET verdicts = ? WHERE run_id = 3", (json.dumps(verdicts),))
+    code, moved = compare()
+    assert code == 0 and moved["bit_identical_runs"] == 1
+    figure = moved["figures"]["worst_true_deviation_m"]["agreeing"]
+    assert figure["differ"] == 1 and abs(figure["max"] - 3e-12) < 1e-13
+    assert moved["recommended_relative_tolerance"] == 1e-10  # the moved worst's time left out
+    assert [c["run"] for c in moved["discrete_changes"]] == ["run 2 encoder-stuck-v1 #0"]
+    assert moved["discrete_changes"][0]["changes"][0].startswith("estop_time_s ")
+    assert [m["run"] for m in moved["worst_moved"]] == ["run 3 encoder-stuck-v1 #1"]
+    assert moved["figures"]["RCM-TRUE.when_s"]["all"]["differ"] == 1
+
+    edit(
+        "UPDATE runs SET verdicts = replace(verdicts, '\"passed\": true', '\"passed\": false') "
+        "WHERE run_id = 1"
+    )
+    code, flipped = compare()
+    assert code == 1
+    assert flipped["verdict_flips"][0]["run"] == "run 1 paper-pivot-v1 #1"
+    text = subprocess.run(script, capture_output=True, text=True, timeout=600).stdout
+    assert (
+        "FLIP run 1 paper-pivot-v1 #1: " in text and "recommended relative tolerance: 1e-10" in text
+    )
