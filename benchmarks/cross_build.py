@@ -36,9 +36,10 @@ trajectory and no small tolerance covers them (a comparison has to report the di
     python benchmarks/cross_build.py --compare-only DIR [--json]   # what --keep DIR left
 
 Default: the whole fault catalogue (every scenario tagged ``fault``, 32), 10 runs each, seed 21,
-2 workers: 320 runs per build. Measured on the 2-core development machine: 15.5 min wall
-(the two campaigns 436 s and 487 s, each compiling the kernels in both workers for about 2.5 min
-of it) while the VM's other jobs kept its load at 3.5-5.
+2 workers: 320 runs per build. Measured on the 2-core development machine: 5.4 min wall (the
+two campaigns 135 s and 180 s, each compiling the kernels in both workers first) with the VM's
+load at 1.3-2, 15.5 min (436 s and 487 s) while its other jobs kept the load at 3.5-5; the
+figures were the same both times.
 Exit 1 when any verdict flips (or the stores' runs differ), 2 on bad input (an unknown
 scenario), 3 when a build's campaign fails otherwise, 0 otherwise.
 """
