@@ -40,7 +40,11 @@ Default: the whole fault catalogue (every scenario tagged ``fault``, 32), 10 run
 two campaigns 135 s and 180 s, each compiling the kernels in both workers first) with the VM's
 load at 1.3-2, 15.5 min (436 s and 487 s) while its other jobs kept the load at 3.5-5; the
 figures were the same both times.
-Exit 1 when any verdict flips (or the stores' runs differ), 2 on bad input (an unknown
+Last, every run pair is held to the rule ``rcm-bench replay`` applies to a run recorded on
+another platform (the bench's stated RELATIVE_TOLERANCE; verdicts, counts, seeds exactly): the
+bar is that it calls every run bit-identical or within tolerance.
+Exit 1 when any verdict flips, the stores' runs differ, or a run is beyond the stated tolerance,
+2 on bad input (an unknown
 scenario), 3 when a build's campaign fails otherwise, 0 otherwise.
 """
 
@@ -433,6 +437,36 @@ def headroom(
     return dict(sorted(closest.items()))
 
 
+def replay_rule(store_a: Path, store_b: Path) -> dict[str, Any]:
+    """The build-b runs held to the build-a runs by the rule ``rcm-bench replay`` applies to a
+    run recorded elsewhere (:func:`fault_scenarios.campaigns.reproducibility.replay_check`:
+    the same verdicts, counts and seeds, every figure within the stated tolerance): how many
+    it calls bit-identical, within tolerance, or different, and why."""
+    from fault_scenarios.campaigns.reproducibility import RELATIVE_TOLERANCE, replay_check
+    from fault_scenarios.campaigns.store import CampaignStore
+
+    with CampaignStore(store_a) as a, CampaignStore(store_b) as b:
+        records_a = list(a.records())
+        records_b = {record.run_id: record for record in b.records()}
+    counts = {"bit-identical": 0, "within tolerance": 0, "different": 0}
+    different = []
+    for record in records_a:
+        other = records_b.get(record.run_id)
+        if other is None:
+            continue
+        # Held to the rule for a run recorded elsewhere whatever the stores' platform records
+        # say (two builds are two platforms, by definition of this benchmark).
+        comparison = replay_check(record, other).comparison
+        if comparison.identical:
+            counts["bit-identical"] += 1
+        elif comparison.within_tolerance:
+            counts["within tolerance"] += 1
+        else:
+            counts["different"] += 1
+            different.append(f"run {record.run_id} ({record.scenario}): {comparison.verdict()}")
+    return {"relative_tolerance": RELATIVE_TOLERANCE, **counts, "different_runs": different}
+
+
 def recommended_tolerance(largest: float) -> float | None:
     """The smallest power of ten at least 10x ``largest`` (None: nothing differed)."""
     if largest <= 0.0:
@@ -471,6 +505,7 @@ def summarise(
         else {"figure": name, "run": run.label, "absolute": run.absolute.get(name, 0.0)},
         "largest_relative_difference_diverged": diverged_largest,
         "recommended_relative_tolerance": recommended_tolerance(agreeing_largest),
+        "replay_rule": replay_rule(store_a, store_b),
     }
 
 
@@ -523,6 +558,14 @@ def render(summary: Mapping[str, Any], meta: Mapping[str, Any]) -> str:
     lines += _render_figures(summary["figures"])
     lines += _render_headroom(summary["headroom"])
     lines += _render_tolerance(summary)
+    rule = summary["replay_rule"]
+    lines.append(
+        f"rcm-bench replay's rule across platforms (relative tolerance "
+        f"{rule['relative_tolerance']:g}): {rule['bit-identical']} runs bit-identical, "
+        f"{rule['within tolerance']} within tolerance, {rule['different']} different"
+        + ("" if rule["different"] else " (bar: none)")
+    )
+    lines += [f"  {line}" for line in rule["different_runs"][:10]]
     return "\n".join(lines)
 
 
@@ -624,7 +667,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(_finite({**meta, **summary}), allow_nan=False))
     else:
         print(render(summary, meta))
-    return 1 if summary["verdict_flips"] or problems else 0
+    beyond = summary["replay_rule"]["different"]
+    return 1 if summary["verdict_flips"] or problems or beyond else 0
 
 
 META = "cross_build.json"

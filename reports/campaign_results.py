@@ -95,9 +95,11 @@ def describe_platform(identity: Mapping[str, Any] | None) -> str:
     records it)."""
     if not identity:
         return "an unrecorded platform (stored before platforms were kept)"
+    build = identity.get("kernel_build")
+    built = f", kernels built {build}" if build and build != "default" else ""
     return (
         f"{identity.get('cpu') or identity.get('machine')} (compiled for "
-        f"{identity.get('numba_cpu')}), numpy {identity.get('numpy')}, numba "
+        f"{identity.get('numba_cpu')}{built}), numpy {identity.get('numpy')}, numba "
         f"{identity.get('numba')}, Python {identity.get('python')} [platform {identity.get('id')}]"
     )
 

@@ -106,8 +106,9 @@ def test_cross_build_compares_two_stores_run_by_run(tmp_path: Path) -> None:
     """benchmarks/cross_build.py --compare-only: two equal stores are bit-identical with no
     tolerance needed; a worst deviation moved by 3e-12 relative is that figure's difference and
     asks for a 1e-10 tolerance; an e-stop time present in one build only is a diverged run, and
-    a verdict's worst found 20 loops away a moved worst, both apart from the tolerance; a
-    verdict that passes in one build only is a flip and exit 1."""
+    a verdict's worst found 20 loops away a moved worst, both apart from the tolerance (the
+    diverged run fails replay's rule: exit 1); a verdict that passes in one build only is a
+    flip and exit 1."""
     import sqlite3
 
     cli = [sys.executable, "-m", "fault_scenarios.cli"]
@@ -147,7 +148,12 @@ def test_cross_build_compares_two_stores_run_by_run(tmp_path: Path) -> None:
         rcm["when_s"] += 0.3 if rcm["when_s"] < 5.0 else -0.3  # 20 loops away: a near-tie
         db.execute("UPDATE runs SET verdicts = ? WHERE run_id = 3", (json.dumps(verdicts),))
     code, moved = compare()
-    assert code == 0 and moved["bit_identical_runs"] == 1
+    # The e-stop present in one build only is beyond any tolerance: replay's rule calls that run
+    # different, the bar fails; a moved worst's time and a 3e-12 figure are within it.
+    assert code == 1 and moved["bit_identical_runs"] == 1
+    rule = moved["replay_rule"]
+    assert (rule["bit-identical"], rule["within tolerance"], rule["different"]) == (1, 2, 1)
+    assert rule["different_runs"][0].startswith("run 2 (encoder-stuck-v1): DIFFERENT")
     figure = moved["figures"]["worst_true_deviation_m"]["agreeing"]
     assert figure["differ"] == 1 and abs(figure["max"] - 3e-12) < 1e-13
     assert moved["recommended_relative_tolerance"] == 1e-10  # the moved worst's time left out

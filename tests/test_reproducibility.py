@@ -58,6 +58,11 @@ def test_structure_none_nan_and_text_compare_as_a_reviewer_reads_them() -> None:
     assert compare_figures(base, texts).within_tolerance
     assert compare_figures({"d": 0.0}, {"d": 1e-18}).within_tolerance
     assert not compare_figures({"d": 0.0}, {"d": 1e-12}).within_tolerance
+    # The time of a worst value is an argmax: on a plateau another loop may win by its last
+    # bits (cross_build.py measured it); it counts for bit-identity, not across platforms.
+    moved = compare_figures({"worst": 1e-4, "when_s": 9.84}, {"worst": 1e-4, "when_s": 10.575})
+    assert not moved.identical and moved.within_tolerance
+    assert moved.verdict().startswith("within tolerance")
 
 
 def test_the_platform_names_what_computes_the_figures() -> None:

@@ -32,26 +32,35 @@ from pathlib import Path
 from typing import Any
 
 from reports.campaign_results import describe_platform
+from safety_core.compiled import KERNEL_BUILD
 
 __all__ = [
     "ABSOLUTE_TOLERANCE",
     "RELATIVE_TOLERANCE",
     "FigureComparison",
     "FigureDifference",
+    "ReplayCheck",
     "compare_figures",
     "describe_platform",
     "platform_identity",
+    "replay_check",
     "tolerance_record",
 ]
 
-RELATIVE_TOLERANCE = 1.0e-9
-"""How far a figure may move between platforms, relative to the larger of the two values."""
+RELATIVE_TOLERANCE = 1.0e-5
+"""How far a figure may move between platforms, relative to the larger of the two values.
+Sized by ``benchmarks/cross_build.py``: the fault catalogue (320 runs) compiled with and without
+floating-point contraction moved no verdict and no discrete outcome, and every figure by at
+most 1.2e-7 relative (p99 7e-11); the tolerance is the power of ten at least ten times that."""
 ABSOLUTE_TOLERANCE = 1.0e-15
 """Below this (metres, seconds: a femtometre) two figures are the same whatever their ratio:
 a deviation of 1e-18 m on one platform and 0 on another is no difference."""
-TEXT_FIELDS = frozenset({"detail"})
-"""Free text rendered from figures (a verdict's detail): a figure's last digit may differ between
-platforms, so the text is not compared; the figures it renders are."""
+UNCOMPARED_FIELDS = frozenset({"detail", "when_s"})
+"""Compared for bit-identity only, not across platforms: a verdict's ``detail`` is text rendered
+from figures (a last digit may differ; the figures it renders are compared), and its ``when_s``
+is the time its worst value was reached, an argmax: where the signal is flat to 1e-14 (12 of
+the 320 cross-build runs, insertion runs after the e-stop) the last bits choose another loop.
+The worst value itself is compared."""
 
 _PACKAGES = ("numpy", "numba", "llvmlite", "scipy", "pin")
 
@@ -72,6 +81,7 @@ def platform_identity() -> dict[str, Any]:
         "libc": " ".join(platform.libc_ver()).strip() or None,
         **{name: _version(name) for name in _PACKAGES},
         **_compile_target(),
+        "kernel_build": KERNEL_BUILD.name,
     }
     text = json.dumps(identity, sort_keys=True)
     identity["id"] = hashlib.sha256(text.encode()).hexdigest()[:12]
@@ -158,7 +168,11 @@ class FigureComparison:
             return "bit-identical"
         if self.within_tolerance:
             largest = self.largest
-            assert largest is not None
+            if largest is None:
+                return (
+                    "within tolerance (every figure equal; only a worst value's time or a "
+                    "verdict's text differs)"
+                )
             return (
                 f"within tolerance (every figure within {self.relative_tolerance:g} relative; "
                 f"the largest difference {largest.relative:.2g}, {largest.path})"
@@ -179,7 +193,7 @@ def compare_figures(
     """Compare two JSON-like structures (mappings, sequences, scalars): booleans, integers,
     strings and None exactly (verdicts, counts, seeds, run order, names), floats within
     ``relative_tolerance`` of the larger of the two, or ``absolute_tolerance`` apart. Keys in
-    :data:`TEXT_FIELDS`, and paths ``ignore`` names, are left out."""
+    :data:`UNCOMPARED_FIELDS` count only for bit-identity; paths ``ignore`` names not at all."""
     mismatches: list[FigureDifference] = []
     differences: list[FigureDifference] = []
     identical = [True]
@@ -189,7 +203,7 @@ def compare_figures(
             return
         if isinstance(a, Mapping) and isinstance(b, Mapping):
             for key in sorted(set(a) | set(b), key=str):
-                if key in TEXT_FIELDS:
+                if key in UNCOMPARED_FIELDS:
                     identical[0] = identical[0] and a.get(key) == b.get(key)
                     continue
                 where = f"{path}.{key}" if path else str(key)
@@ -247,3 +261,40 @@ def _relative(a: float, b: float, absolute_tolerance: float) -> float:
     if gap <= absolute_tolerance:
         return 0.0
     return gap / max(abs(a), abs(b))
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayCheck:
+    """A stored run against its replay: the figures compared, whether both were computed on
+    one platform, and what that asks of them."""
+
+    comparison: FigureComparison
+    same_platform: bool
+
+    @property
+    def reproduced(self) -> bool:
+        """Bit-identical on the platform that recorded the run; elsewhere, the same verdicts
+        and counts and every figure within tolerance."""
+        if self.same_platform:
+            return self.comparison.identical
+        return self.comparison.within_tolerance
+
+    @property
+    def verdict(self) -> str:
+        words = self.comparison.verdict()
+        if self.same_platform and not self.comparison.identical:
+            return (
+                f"DIFFERENT on the platform that recorded it (it should be bit-identical): {words}"
+            )
+        return words
+
+
+def replay_check(stored: Any, replayed: Any) -> ReplayCheck:
+    """Every figure of a stored run beside its replay (its wall time apart): two
+    :class:`~fault_scenarios.campaigns.campaign.RunRecord` of one run."""
+    comparison = compare_figures(
+        stored.as_dict(), replayed.as_dict(), ignore=lambda path: path == "wall_s"
+    )
+    same = stored.platform is not None and replayed.platform is not None
+    same = same and stored.platform["id"] == replayed.platform["id"]  # type: ignore[index]
+    return ReplayCheck(comparison, same)

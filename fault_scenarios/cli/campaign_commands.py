@@ -17,7 +17,6 @@ import math
 import sys
 import tomllib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,11 +31,7 @@ from fault_scenarios.campaigns.campaign import (
     resolve_scenarios,
 )
 from fault_scenarios.campaigns.interruption import interrupts_as_keyboard
-from fault_scenarios.campaigns.reproducibility import (
-    FigureComparison,
-    compare_figures,
-    describe_platform,
-)
+from fault_scenarios.campaigns.reproducibility import describe_platform, replay_check
 from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     resume_extends,
@@ -452,42 +447,6 @@ def _replay(args: argparse.Namespace) -> int:
     if args.trace:
         print(f"trace: {args.trace} ({len(result.trace.time_s)} loops)")
     return EXIT_OK if check.reproduced else EXIT_FAILED
-
-
-@dataclass(frozen=True, slots=True)
-class ReplayCheck:
-    """A stored run against its replay: the figures compared, whether both were computed on
-    one platform, and what that asks of them."""
-
-    comparison: FigureComparison
-    same_platform: bool
-
-    @property
-    def reproduced(self) -> bool:
-        """Bit-identical on the platform that recorded the run; elsewhere, the same verdicts
-        and counts and every figure within tolerance."""
-        if self.same_platform:
-            return self.comparison.identical
-        return self.comparison.within_tolerance
-
-    @property
-    def verdict(self) -> str:
-        words = self.comparison.verdict()
-        if self.same_platform and not self.comparison.identical:
-            return (
-                f"DIFFERENT on the platform that recorded it (it should be bit-identical): {words}"
-            )
-        return words
-
-
-def replay_check(stored: RunRecord, replayed: RunRecord) -> ReplayCheck:
-    """Every figure of a stored run beside its replay (its wall time apart)."""
-    comparison = compare_figures(
-        stored.as_dict(), replayed.as_dict(), ignore=lambda path: path == "wall_s"
-    )
-    same = stored.platform is not None and replayed.platform is not None
-    same = same and stored.platform["id"] == replayed.platform["id"]  # type: ignore[index]
-    return ReplayCheck(comparison, same)
 
 
 def _seconds(value: float | None) -> str:
