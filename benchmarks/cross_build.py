@@ -35,11 +35,12 @@ trajectory and no small tolerance covers them (a comparison has to report the di
         [--scenarios ID ...] [--keep DIR] [--json]
     python benchmarks/cross_build.py --compare-only DIR [--json]   # what --keep DIR left
 
-Default: the whole fault catalogue (every scenario tagged ``fault``, 32), 10 runs each, seed 21,
-2 workers: 320 runs per build. Measured on the 2-core development machine: 5.4 min wall (the
-two campaigns 135 s and 180 s, each compiling the kernels in both workers first) with the VM's
-load at 1.3-2, 15.5 min (436 s and 487 s) while its other jobs kept the load at 3.5-5; the
-figures were the same both times.
+Default: the whole fault catalogue (every scenario tagged ``fault``: 32, then 33 with
+motor-stall-any-v1), 10 runs each, seed 21, 2 workers: 330 runs per build. Measured on the
+2-core development machine: 5.4 min wall for 320 runs (the two campaigns 135 s and 180 s, each
+compiling the kernels in both workers first) with the VM's load at 1.3-2, 15.5 min (436 s and
+487 s) while its other jobs kept the load at 3.5-5, 6.4 min for 330; the figures were the same
+each time (330 runs: replay's rule called all 330 within tolerance).
 Last, every run pair is held to the rule ``rcm-bench replay`` applies to a run recorded on
 another platform (the bench's stated RELATIVE_TOLERANCE; verdicts, counts, seeds exactly): the
 bar is that it calls every run bit-identical or within tolerance.

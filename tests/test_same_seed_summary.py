@@ -14,10 +14,14 @@ the same command and says so.
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 from fault_scenarios.campaigns.reproducibility import compare_figures
 from fault_scenarios.cli import main
+from safety_core.compiled import FP_CONTRACT_VARIABLE
 
 EXPECTED = Path(__file__).parent / "data" / "same_seed_summary.json"
 COMMAND = [
@@ -43,3 +47,29 @@ def test_same_campaign_and_seed_give_the_pinned_summary(tmp_path: Path) -> None:
         summary.pop(key)
     comparison = compare_figures(json.loads(EXPECTED.read_text(encoding="utf-8")), summary)
     assert comparison.within_tolerance, comparison.verdict()
+
+
+def test_another_build_gives_the_pinned_summary_within_tolerance(tmp_path: Path) -> None:
+    """As on another CPU: the kernels compiled with floating-point contraction (fused
+    multiply-adds, ``RCM_BENCH_KERNEL_FP_CONTRACT=1``) give other last bits, so the summary is
+    not bit-identical to the pinned one, but every verdict and count is the same and every
+    figure within the stated tolerance (benchmarks/cross_build.py measures the same over the
+    fault catalogue)."""
+    out = tmp_path / "contracted"
+    environment = {**os.environ, FP_CONTRACT_VARIABLE: "1"}
+    done = subprocess.run(
+        [sys.executable, "-m", "fault_scenarios.cli", *COMMAND, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=environment,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    (platform,) = summary["reproducibility"]["platforms"].values()
+    assert platform["kernel_build"] == "fp-contract"
+    for key in VOLATILE:
+        summary.pop(key)
+    comparison = compare_figures(json.loads(EXPECTED.read_text(encoding="utf-8")), summary)
+    assert comparison.within_tolerance, comparison.verdict()
+    assert not comparison.identical, "contraction changed no bit: the build switch did nothing"

@@ -49,7 +49,7 @@ __all__ = [
 
 RELATIVE_TOLERANCE = 1.0e-5
 """How far a figure may move between platforms, relative to the larger of the two values.
-Sized by ``benchmarks/cross_build.py``: the fault catalogue (320 runs) compiled with and without
+Sized by ``benchmarks/cross_build.py``: the fault catalogue (330 runs) compiled with and without
 floating-point contraction moved no verdict and no discrete outcome, and every figure by at
 most 1.2e-7 relative (p99 7e-11); the tolerance is the power of ten at least ten times that."""
 ABSOLUTE_TOLERANCE = 1.0e-15
@@ -59,7 +59,7 @@ UNCOMPARED_FIELDS = frozenset({"detail", "when_s"})
 """Compared for bit-identity only, not across platforms: a verdict's ``detail`` is text rendered
 from figures (a last digit may differ; the figures it renders are compared), and its ``when_s``
 is the time its worst value was reached, an argmax: where the signal is flat to 1e-14 (12 of
-the 320 cross-build runs, insertion runs after the e-stop) the last bits choose another loop.
+the 330 cross-build runs, OCT and tissue runs) the last bits choose another loop.
 The worst value itself is compared."""
 
 _PACKAGES = ("numpy", "numba", "llvmlite", "scipy", "pin")
