@@ -19,6 +19,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from fault_scenarios.campaigns.reproducibility import compare_figures
 from fault_scenarios.cli import main
 from safety_core.compiled import FP_CONTRACT_VARIABLE
@@ -49,12 +51,14 @@ def test_same_campaign_and_seed_give_the_pinned_summary(tmp_path: Path) -> None:
     assert comparison.within_tolerance, comparison.verdict()
 
 
+@pytest.mark.slow
 def test_another_build_gives_the_pinned_summary_within_tolerance(tmp_path: Path) -> None:
     """As on another CPU: the kernels compiled with floating-point contraction (fused
     multiply-adds, ``RCM_BENCH_KERNEL_FP_CONTRACT=1``) give other last bits, so the summary is
     not bit-identical to the pinned one, but every verdict and count is the same and every
     figure within the stated tolerance (benchmarks/cross_build.py measures the same over the
-    fault catalogue)."""
+    fault catalogue). Slow: the contraction build compiles every kernel a second time, about
+    a minute on a fresh clone (``python -m pytest -m slow tests/test_same_seed_summary.py``)."""
     out = tmp_path / "contracted"
     environment = {**os.environ, FP_CONTRACT_VARIABLE: "1"}
     done = subprocess.run(
