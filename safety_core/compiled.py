@@ -24,7 +24,9 @@ and the function's bytecode, not on the fast-math flags, so a build with contrac
 the default build's machine code from a shared cache (and the reverse). The contraction build
 therefore keeps its own cache files beside the default ones (``name.fp-contract-LINE.pyXY.nbi``
 instead of ``name-LINE.pyXY.nbi``), so neither build can be handed the other's code in any cache
-directory; ``tests/test_kernel_build.py`` holds that against numba.
+directory; ``tests/test_kernel_build.py`` holds that against numba. Nor does numba's cache see a
+callee change in another module (it stamps a kernel with its own file): every kernel's stamp
+also carries :func:`kernel_sources_digest`, so that no kernel runs a callee's old code.
 
 ``KERNEL_BUILD`` is the build in effect; ``KERNEL_BUILD.as_dict()`` is the JSON-ready record of
 it (the build's name, the switch's value and numba's options) for a campaign's platform record.
@@ -32,13 +34,22 @@ it (the build's name, the switch's value and numba's options) for a campaign's p
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Final, TypeVar, cast
+from pathlib import Path
+from typing import Any, ClassVar, Final, TypeVar, cast
 
 from numba import njit
-from numba.core.caching import CompileResultCacheImpl, FunctionCache
+from numba.core.caching import (
+    CompileResultCacheImpl,
+    FunctionCache,
+    InTreeCacheLocator,
+    UserProvidedCacheLocator,
+    UserWideCacheLocator,
+)
 
 from safety_core.validation import ConfigError
 
@@ -104,26 +115,76 @@ KERNEL_BUILD: Final = build_from_environment()
 _NJIT_OPTIONS: Final = KERNEL_BUILD.njit_options()
 
 
-class _ContractBuildCacheImpl(CompileResultCacheImpl):
-    """numba's cache files of one kernel, named apart for the contraction build."""
+_KERNEL_PACKAGES: Final = ("safety_core", "plant_models")
+"""The packages whose modules hold kernels (and only they: a kernel calls kernels alone)."""
+
+
+@functools.cache
+def kernel_sources_digest() -> str:
+    """A digest of every module of :data:`_KERNEL_PACKAGES` that declares a kernel. numba stamps
+    a cached kernel with its own file alone, but compiles its callees into it, so a kernel
+    whose callee changed in another module would load machine code of the callee's old source
+    (seen here: the motion-consistency kernel edited, the loop kernel that calls it ran the
+    old rule from ``__pycache__``). Every kernel's stamp carries this digest too: changing
+    any kernel's module recompiles them all, changing other code recompiles none."""
+    digest = hashlib.sha256()
+    root = Path(__file__).resolve().parent.parent
+    for package in _KERNEL_PACKAGES:
+        for path in sorted((root / package).glob("*.py")):
+            text = path.read_bytes()
+            if b"@kernel" in text:
+                digest.update(path.name.encode() + b"\0" + text)
+    return digest.hexdigest()
+
+
+class _KernelSourcesStamp:
+    """A numba cache locator whose source stamp is its file's and every kernel module's."""
+
+    def get_source_stamp(self) -> Any:
+        return (super().get_source_stamp(), kernel_sources_digest())  # type: ignore[misc]
+
+
+class _InTreeLocator(_KernelSourcesStamp, InTreeCacheLocator):
+    pass
+
+
+class _UserProvidedLocator(_KernelSourcesStamp, UserProvidedCacheLocator):
+    pass
+
+
+class _UserWideLocator(_KernelSourcesStamp, UserWideCacheLocator):
+    pass
+
+
+class _KernelCacheImpl(CompileResultCacheImpl):
+    """numba's cache of one kernel, stamped with every kernel module's source; named apart for
+    the contraction build."""
+
+    # numba's own order: NUMBA_CACHE_DIR, then __pycache__ beside the source, then the user's.
+    _locator_classes: ClassVar[list[type]] = [
+        _UserProvidedLocator,
+        _InTreeLocator,
+        _UserWideLocator,
+    ]
 
     def get_filename_base(self, fullname: str, abiflags: str) -> str:
-        return super().get_filename_base(f"{fullname}.{_CONTRACT_TAG}", abiflags)
+        if KERNEL_BUILD.fp_contract:
+            fullname = f"{fullname}.{_CONTRACT_TAG}"
+        return super().get_filename_base(fullname, abiflags)
 
 
-class _ContractBuildCache(FunctionCache):
-    _impl_class = _ContractBuildCacheImpl
+class _KernelCache(FunctionCache):
+    _impl_class = _KernelCacheImpl
 
 
 def kernel(function: F) -> F:
     """Compile ``function`` as a kernel of this build (``numba.njit`` with the build's options,
-    cached in the build's own cache files)."""
+    cached in the build's own cache files, stamped with every kernel module's source)."""
     dispatcher = njit(**_NJIT_OPTIONS)(function)
-    if KERNEL_BUILD.fp_contract:
-        if type(dispatcher._cache) is not FunctionCache:  # pragma: no cover - a numba change
-            raise RuntimeError(
-                f"numba's dispatcher cache is {type(dispatcher._cache).__name__}, not "
-                "FunctionCache: the fp-contract build cannot keep its own cache files"
-            )
-        dispatcher._cache = _ContractBuildCache(dispatcher.py_func)
+    if type(dispatcher._cache) is not FunctionCache:  # pragma: no cover - a numba change
+        raise RuntimeError(
+            f"numba's dispatcher cache is {type(dispatcher._cache).__name__}, not "
+            "FunctionCache: the kernels cannot keep their own cache stamps"
+        )
+    dispatcher._cache = _KernelCache(dispatcher.py_func)
     return cast(F, dispatcher)

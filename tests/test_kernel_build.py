@@ -206,7 +206,7 @@ print(json.dumps({
 
 @pytest.mark.parametrize(
     ("switch", "fastmath", "cache"),
-    [("0", [], "FunctionCache"), ("1", ["contract"], "_ContractBuildCache")],
+    [("0", [], "_KernelCache"), ("1", ["contract"], "_KernelCache")],
 )
 def test_the_switch_reaches_every_kernel_the_compile_notice_finds(
     tmp_path: Path, switch: str, fastmath: list[str], cache: str
@@ -280,7 +280,7 @@ def test_numba_alone_keys_its_cache_on_neither_build_which_is_why_the_build_name
     """The premise of the separate cache files: with plain ``njit(cache=True, fastmath=...)``
     the second build run against a shared cache loads the first one's machine code (numba's
     index key is the signature, the CPU and the bytecode). If this fails, numba keys on the
-    fast-math flags now and _ContractBuildCache in safety_core/compiled.py may be dropped."""
+    fast-math flags now and the fp-contract file names in safety_core/compiled.py may be dropped."""
     if not _host_has_fma():
         pytest.skip("this CPU has no FMA: the two builds' machine code computes the same")
     script = tmp_path / "unkeyed.py"
@@ -299,3 +299,52 @@ def test_numba_alone_keys_its_cache_on_neither_build_which_is_why_the_build_name
         return float.fromhex(done.stdout.strip())
 
     assert [run("0"), run("1")] == [0.0, 0.0]  # the contraction build ran the default's code
+
+
+STAMP = """
+import json
+from safety_core.compiled import kernel_sources_digest
+from safety_core.motion_consistency import consistency_update_kernel
+from safety_core.loop_measurements import measure_loop_kernel
+stamps = [k._cache._impl.locator.get_source_stamp() for k in (consistency_update_kernel,
+          measure_loop_kernel)]
+print(json.dumps({"digest": kernel_sources_digest(), "carried": [s[1] for s in stamps]}))
+"""
+
+
+def test_a_callee_changed_in_another_module_stales_every_kernel_that_inlines_it(
+    tmp_path: Path,
+) -> None:
+    """numba stamps a cached kernel with its own source file only, and compiles its callees into
+    it: with the motion-consistency kernel edited, the loop kernel that calls it loaded the old
+    rule from __pycache__ (seen while changing it). Every kernel's stamp carries a digest of
+    every kernel module: an edit to any of them changes every stamp; an edit to a module
+    without kernels (the supervisor) changes none."""
+    import shutil
+
+    for package in ("safety_core", "plant_models"):
+        shutil.copytree(
+            ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__")
+        )
+
+    def stamp() -> dict:
+        done = subprocess.run(
+            [sys.executable, "-c", STAMP],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            env={**_environment(tmp_path / "cache", "0"), "PYTHONPATH": str(tmp_path)},
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stderr[-3000:]
+        return json.loads(done.stdout)
+
+    before = stamp()
+    assert before["carried"] == [before["digest"]] * 2
+    supervisor = tmp_path / "safety_core" / "supervisor.py"
+    supervisor.write_text(supervisor.read_text(encoding="utf-8") + "\n# no kernel here\n")
+    assert stamp() == before
+    callee = tmp_path / "safety_core" / "motion_consistency.py"
+    callee.write_text(callee.read_text(encoding="utf-8") + "\n# a kernel module edited\n")
+    after = stamp()
+    assert after["digest"] != before["digest"] and after["carried"] == [after["digest"]] * 2
