@@ -9,16 +9,28 @@ the commands more than a single sample (small process noise), so the shortfall o
 slipping motor, or the motion of a runaway one, accumulates in the innovation instead of being
 forgiven loop by loop. The monitor trips when a motor's innovation stays beyond its limit
 (``innovation_limit_m``, widened in proportion to the commanded displacement so that a motor
-slowed by load is not a fault) for longer than ``latency_s``, or at once when a motor commanded
-to hold strays more than ``hold_tolerance_m`` from where its hold began. The hold anchor, like
-the estimates, moves only with commanded motion (a loop that moves the motor ends its hold; the
-next hold begins where it then stands) or with the operator's ``rebaseline``: a ``reset`` keeps
-both, so that a reading creeping under every per-loop allowance adds up across stops and resets
-until it trips (issue 21).
+slowed by load is not a fault) for longer than ``latency_s``, or at once when a motor's
+reading strays more than ``hold_tolerance_m`` from its *anchor*, where its commands have taken
+it.
+
+The anchor is the motor's baseline, and a reading moves it only by commanded motion (or the
+operator's ``rebaseline``, which re-anchors every motor): each loop it moves by the commanded
+displacement ``u`` and by as much of the loop's following error as the command explains, up to
+``|u|`` either way (a motor slowed by load, a stall, an overshoot: the innovation and the
+following-error monitor judge how well a motor follows). What no command explains (a reading
+that moves while its motor holds, or moves more than its sub-micrometre corrections allow, a
+slip) stays between the reading and the anchor and adds up, across every stop, ``reset`` and
+motion, until it trips; ``reset`` keeps the anchor and the estimates. Issue 21: a creep of
+0.4 um a loop, under every per-loop allowance, ended 306 um off when each reset re-anchored;
+a hold anchor that restarted at every commanded motion, however small (a 1.5 nm touch of the
+stick, Algorithm 1's own sub-micrometre corrections of the deviation the creep fakes), let it
+pass the same way, to a true deviation past eps with no cause raised. Where a motor is
+commanded to move faster than a reading creeps, the creep hides inside the motion: that is an
+encoder drift during motion, which the fault taxonomy does not hold the monitors to see.
 
 The five motors are independent: the filter of record is filterpy's ``KalmanFilter`` with
 F = H = B = I and diagonal Q, R and P (:func:`reference_filter`), which is exactly five scalar
-filters. The loop runs those scalar equations, with the limits, timers and hold anchors, in one
+filters. The loop runs those scalar equations, with the limits, timers and anchors, in one
 compiled kernel (:func:`consistency_update_kernel`): the same arithmetic as filterpy's
 ``predict`` and ``update`` (Joseph form), without its per-call matrix allocations.
 ``tests/test_motion_consistency.py`` holds the kernel to filterpy on the same inputs.
@@ -57,8 +69,9 @@ class MotionConsistencyParams:
     displacement would give (``|u| / K``): a motor slowed by load (step size falls with load,
     SPEC §6) is not a fault, a motor that delivers less than 70 % of its steps is."""
     hold_tolerance_m: float = 20.0e-6
-    """Stick-slip motors hold position unpowered: a motor commanded to hold that strays this
-    far from where its hold began has slipped or runs away, at whatever speed."""
+    """Stick-slip motors hold position unpowered and move only as driven: a reading this far
+    from where the commands have taken the motor (its anchor) means a slip, a runaway or an
+    encoder that creeps, at whatever speed it came."""
 
     def __post_init__(self) -> None:
         require_positive("innovation_limit_m", self.innovation_limit_m)
@@ -77,7 +90,7 @@ class ConsistencyCheck:
     """How long each motor's innovation has stayed beyond the limit."""
     tripped_motors: tuple[int, ...]
     hold_drift_m: np.ndarray
-    """How far each holding motor is from where its hold began (0 for moving motors)."""
+    """How far each motor's reading is from its anchor, where its commands have taken it."""
 
     @property
     def tripped(self) -> bool:
@@ -109,15 +122,22 @@ def consistency_update_kernel(
     drift: np.ndarray,
     tripped: np.ndarray,
 ) -> float:
-    """One loop of the monitor, in place. ``state`` (4, 5): the estimate x, its variance P,
-    the time beyond the limit, the hold anchor (NaN: not holding). ``settings``: process
-    variance rate, measurement variance, innovation limit, shortfall fraction, latency, hold
-    tolerance. Fills ``innovation`` (measured - predicted), ``drift`` and ``tripped``; returns
-    the largest |innovation|.
+    """One loop of the monitor, in place. ``state`` (5, 5): the estimate x, its variance P,
+    the time beyond the limit, the anchor (where the commands have taken the motor; NaN
+    anchors it at this reading) and the last measured position. ``settings``: process variance rate,
+    measurement variance, innovation limit, shortfall fraction, latency, stray tolerance.
+    Fills ``innovation`` (measured - predicted), ``drift`` (measured - anchor, in size) and
+    ``tripped``; returns the largest |innovation|.
 
     Per motor, filterpy's predict (x += u; P = F P F' + Q) and update (y = z - x; S = P + R;
     K = P / S; x += K y; P = (1 - K) P (1 - K) + K R K), then the limit on y widened by the
-    shortfall a steady loss of the commanded displacement gives (|u| / K)."""
+    shortfall a steady loss of the commanded displacement gives (|u| / K). The anchor moves by
+    the commanded displacement ``u`` and by as much of this loop's following error ``f = d - u``
+    (``d`` the measured displacement) as the command explains, up to ``|u|`` either way (a
+    motor may deliver anything from none to twice its command: lag and stalls are the
+    innovation's and the following-error monitor's to judge); what is left of ``f`` stays
+    between the reading and the anchor and adds up, loop after loop, while holding (``u = 0``:
+    nothing is explained) as while moving."""
     q_variance = settings[0] * dt_s
     r_variance, limit_m, shortfall, latency_s, hold_tolerance_m = (
         settings[1],
@@ -141,13 +161,16 @@ def consistency_update_kernel(
             state[2, i] += dt_s
         else:
             state[2, i] = 0.0
-        if u == 0.0:
-            if math.isnan(state[3, i]):
-                state[3, i] = measured[i]
-            drift[i] = abs(measured[i] - state[3, i])
+        if math.isnan(state[3, i]):
+            state[3, i] = measured[i]
+        elif math.isnan(state[4, i]):
+            state[3, i] += measured[i]  # after a gap: the stray it held, from here (skip)
         else:
-            state[3, i] = math.nan
-            drift[i] = 0.0
+            following = (measured[i] - state[4, i]) - u
+            explained = abs(u)
+            state[3, i] += u + min(max(following, -explained), explained)
+        state[4, i] = measured[i]
+        drift[i] = abs(measured[i] - state[3, i])
         tripped[i] = state[2, i] >= latency_s or drift[i] > hold_tolerance_m
         worst = max(worst, abs(y))
         undefined = undefined or math.isnan(y)  # NaN wins, as in np.max
@@ -172,7 +195,7 @@ class MotionConsistencyMonitor:
                 p.hold_tolerance_m,
             ]
         )
-        self._state = np.zeros((4, MOTORS))
+        self._state = np.zeros((5, MOTORS))
         self._anchored = False
         self._worst = np.zeros(1)
 
@@ -186,8 +209,17 @@ class MotionConsistencyMonitor:
         state[0] = np.asarray(measured_m, dtype=float)
         state[1] = self.params.measurement_noise_m**2
         state[2] = 0.0
-        state[3] = np.nan
+        state[3] = state[0]  # the stray is measured from here on
+        state[4] = state[0]
         self._anchored = True
+
+    def skip(self) -> None:
+        """This loop had no valid readings: the next displacement spans a gap whose command is
+        not known here, so the next update takes the motors where they are then, keeping the
+        stray each had (the gap may hide one loop's creep; it is an encoder cause itself)."""
+        if self._anchored and not np.isnan(self._state[4]).any():
+            self._state[3] -= self._state[4]  # minus the stray, until the next reading
+            self._state[4] = np.nan
 
     @property
     def worst_innovation_m(self) -> float:

@@ -57,7 +57,8 @@ def test_the_consistency_kernel_is_filterpys_kalman_filter_and_the_monitors_rule
     kf = reference_filter(params, np.array(anchor))
     truth = np.array(anchor)
     beyond = np.zeros(MOTORS)
-    hold_anchor = np.full(MOTORS, np.nan)
+    anchor = np.array(anchor, dtype=float)  # the first update anchored the stray here
+    previous = anchor.copy()
     for displacement, error, dt in loops:
         u = np.array(displacement)
         truth = truth + u + np.array(error)
@@ -75,9 +76,11 @@ def test_the_consistency_kernel_is_filterpys_kalman_filter_and_the_monitors_rule
 
         limit = params.innovation_limit_m + params.shortfall_fraction * np.abs(u) / gain
         beyond = np.where(np.abs(innovation) > limit, beyond + dt, 0.0)
-        holding = u == 0.0
-        hold_anchor = np.where(holding, np.where(np.isnan(hold_anchor), truth, hold_anchor), np.nan)
-        drift = np.where(holding, np.abs(truth - hold_anchor), 0.0)
+        # The anchor moves by the command and the part of the following error it explains.
+        explained = np.abs(u)
+        anchor = anchor + u + np.clip((truth - previous) - u, -explained, explained)
+        previous = truth
+        drift = np.abs(truth - anchor)
         expected = (beyond >= params.latency_s) | (drift > params.hold_tolerance_m)
         np.testing.assert_allclose(check.beyond_s, beyond, rtol=1e-12)
         np.testing.assert_allclose(check.hold_drift_m, drift, rtol=1e-12, atol=1e-18)

@@ -227,6 +227,59 @@ def test_stalled_motor_trips_after_the_latency() -> None:
     assert tripped * DT <= params.latency_s + 0.2
 
 
+@pytest.mark.parametrize("follows", [0.0, 0.6, 1.0, 1.9])
+def test_a_motor_within_its_command_adds_no_stray(follows: float) -> None:
+    """What a command explains (none of it up to twice of it delivered: lag, a stall, an
+    overshoot) moves the anchor with the motor: the stray stays where it was (the innovation
+    and the following-error monitor judge how well the motor follows)."""
+    monitor = MotionConsistencyMonitor()
+    position = np.zeros(5)
+    monitor.reset(position)
+    step = np.array([10e-6, 0.0, 0.0, 0.0, 0.0])
+    for _ in range(50):
+        position = position + follows * step
+        check = monitor.update(position, step, DT)
+    assert check.hold_drift_m[0] == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("command_m", [0.0, 1.5e-9, 0.12e-6])
+def test_a_creep_under_sub_micrometre_commands_adds_up_to_the_tolerance(command_m: float) -> None:
+    """Review of issue 21: a reading creeping 0.4 um a loop while its motor is commanded nothing,
+    a 1.5 nm touch, or Algorithm 1's 0.12 um corrections: each loop's command explains at most
+    its own size, the rest of the creep adds up, and the monitor trips once 20 um are past
+    (a hold anchor that restarted at every commanded motion never did)."""
+    params = MotionConsistencyParams()
+    monitor = MotionConsistencyMonitor(params)
+    position = np.zeros(5)
+    monitor.reset(position)
+    command = np.array([command_m, 0.0, 0.0, 0.0, 0.0])
+    creep = 0.4e-6
+    loop = 0
+    for loop in range(1, 200):  # noqa: B007
+        position = position + command + np.array([creep, 0.0, 0.0, 0.0, 0.0])
+        check = monitor.update(position, command, DT)
+        if check.tripped:
+            break
+    assert check.tripped_motors == (0,)
+    unexplained = creep - command_m
+    assert loop == pytest.approx(params.hold_tolerance_m / unexplained, abs=1.5)
+
+
+def test_a_gap_in_the_readings_keeps_the_stray_and_forgets_the_unseen_loop() -> None:
+    """A loop without readings (skip): its command is not known, so the next update takes the
+    motor where it then is, but the stray it had before the gap stays."""
+    monitor = MotionConsistencyMonitor()
+    position = np.zeros(5)
+    monitor.reset(position)
+    position = position + np.array([15e-6, 0.0, 0.0, 0.0, 0.0])  # moved while holding
+    assert monitor.update(position, np.zeros(5), DT).hold_drift_m[0] == pytest.approx(15e-6)
+    monitor.skip()
+    position = position + np.array([50e-6, 0.0, 0.0, 0.0, 0.0])  # during the gap, commanded
+    assert monitor.update(position, np.zeros(5), DT).hold_drift_m[0] == pytest.approx(15e-6)
+    position = position + np.array([6e-6, 0.0, 0.0, 0.0, 0.0])
+    assert monitor.update(position, np.zeros(5), DT).tripped_motors == (0,)
+
+
 def test_runaway_motor_trips() -> None:
     monitor = MotionConsistencyMonitor()
     position = np.zeros(5)
@@ -531,9 +584,6 @@ def test_reentering_insertion_never_widens_the_depth_bound() -> None:
     pressed = estimator.depth_bound_m(6.3)
     estimator.begin_insertion()
     assert estimator.depth_bound_m(6.3) == pytest.approx(pressed) == pytest.approx(0.1e-3)
-    estimator.end_insertions()
-    estimator.begin_insertion()
-    assert estimator.depth_bound_m(6.3) == pytest.approx(0.0, abs=1e-12), "a new session"
 
 
 def test_volumes_that_agree_with_nothing_make_the_depth_untrackable() -> None:

@@ -28,11 +28,13 @@ is being injected.
     shove of the plant is no encoder fault), three loops on time for a timing cause, three
     clean loops for a motion cause.
 
-12. a reading moves its baseline only by commanded motion or ``rebaseline``: once a motor has
-    strayed more than 25 um (the 20 um hold tolerance and 5 um to spare) since it was last
-    commanded to move, summed over every stop and reset between, an encoder or
-    motion-consistency cause is present and the robot is in e-stop (issue 21: a creep of 18 um
-    per stop, reset 17 times, used to end 306 um off with no cause raised).
+12. a reading moves its baseline only by commanded motion or ``rebaseline``: once the motion of
+    a motor that no command explained (of each loop's following error, what exceeds the
+    commanded displacement) adds up to more than 25 um (the 20 um tolerance and 5 um to
+    spare), over every stop, reset and motion between, an encoder or motion-consistency cause
+    is present and the robot is in e-stop (issue 21: a creep of 18 um per stop, reset 17
+    times, used to end 306 um off with no cause raised; a creep under sub-micrometre commands
+    passed the same way).
 
 A scripted tour through the rules (the same rules, fixed arguments) reaches every mode and
 level, the deviation thresholds, insertion and unconstrained motion and the recovery commands,
@@ -131,11 +133,11 @@ class SupervisorMachine(RuleBasedStateMachine):
         self.x_rcm: np.ndarray | None = None
         self._dirty = False
         self.stray = np.zeros(5)
-        """Each motor's shoves since the consistency filter anchored its hold (signed, m)."""
-        self.unanchored = np.full(5, 3)
-        """Loops until a hold anchor includes every shove so far: the loop after a command that
-        moves the motor clears its anchor and the next one sets it where the motor is (the first
-        loops of a run anchor the filter itself); shoves before then are inside the anchor."""
+        """Each motor's motion that no command explained since the filter anchored (signed, m):
+        of each loop's following error f = d - u, what exceeds |u| (SPEC's "a reading moves its
+        baseline only by commanded motion"; the command explains none to twice itself)."""
+        self._measured: np.ndarray | None = None
+        """The readings of the last loop the filter took (None: none yet, or a gap since)."""
 
     # -- driving ----------------------------------------------------------------------------
 
@@ -163,7 +165,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         self._dirty = False
         self._check_plant(before)
         self._check(record)
-        self._check_stray(record)
+        self._check_stray(record, loop_time)
         self._check_latched(record)
         self._count(record)
         self.previous = record
@@ -217,22 +219,32 @@ class SupervisorMachine(RuleBasedStateMachine):
 
     def _shove(self, motor: int, distance: float) -> None:
         """Move a motor without a command (a slip, or a reading creeping: to the safety core
-        the same), as the hold anchor will count it."""
+        the same)."""
         self.bench.plant.shove(motor, distance)
-        if self.unanchored[motor] == 0:
-            self.stray[motor] += distance
 
-    def _check_stray(self, record: LoopRecord) -> None:
-        """12. strays add up across stops and resets until a cause trips."""
+    def _check_stray(self, record: LoopRecord, loop_time: object) -> None:
+        """12. strays add up across stops, resets and motions until a cause trips."""
         result = record.command_result
-        rebaselined = (
-            result is not None and result.accepted and result.command is Command.REBASELINE
+        readings_taken = self.bench.corrupt is None and not (
+            (record.present_causes | record.new_causes)
+            & (ENCODER_CAUSES | {EStopCause.INPUT_UNREADABLE})
         )
-        moving = record.command.speeds_m_s > 0.0
-        self.unanchored = np.maximum(self.unanchored - 1, 0)
-        restart = moving | rebaselined
-        self.unanchored[restart] = 2
-        self.stray[restart] = 0.0
+        measured = self.bench.plant.motors_m.copy()
+        previous = self.previous
+        if readings_taken and self._measured is not None and previous is not None:
+            elapsed = loop_time if isinstance(loop_time, float) and loop_time > 0.0 else DT
+            command = previous.command
+            reach = command.speeds_m_s * elapsed
+            u = np.clip(command.targets_m - self._measured, -reach, reach)
+            following = (measured - self._measured) - u
+            self.stray += following - np.clip(following, -np.abs(u), np.abs(u))
+        if result is not None and result.accepted and result.command is Command.REBASELINE:
+            self.stray[:] = 0.0
+        # A gap (or a corrupted reading) the model cannot follow: the filter keeps its stray
+        # and takes the motors where they are next; the model then forgets what it cannot know.
+        self._measured = measured if readings_taken else None
+        if not readings_taken:
+            self.stray[:] = 0.0
         tolerance = self.bench.supervisor.params.motion.hold_tolerance_m
         if tolerance >= 1.0 or not np.any(np.abs(self.stray) > tolerance + 5e-6):
             return  # blinded, or nothing to see yet
@@ -430,7 +442,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         self, motor: int, per_loop: float, loops_per_stop: int, cycles: int
     ) -> None:
         """A motor that creeps while told to hold, below every per-loop allowance (0.1 to 1 um a
-        loop: under the encoder's 2 um jump allowance and the following monitor's 0.5 um
+        loop: under the encoder's 22 um between good samples and the following monitor's 0.5 um
         floor), and an operator who presses estop, waits and resets, over and over (issue 21);
         invariant 12 holds the strays to add up across the stops."""
         self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -445,6 +457,31 @@ class SupervisorMachine(RuleBasedStateMachine):
             self._loop(command=Command.RESET)
         if tripped:
             COVERAGE["a creep across resets trips"] += 1
+
+    @rule(
+        motor=st.integers(0, 4),
+        per_loop=st.floats(0.1e-6, 1.0e-6),
+        every=st.integers(2, 45),
+        nudge=st.sampled_from([1e-12, 1e-7, 2e-5]),
+        loops=st.integers(20, 200),
+    )
+    def creep_while_nudged(
+        self, motor: int, per_loop: float, every: int, nudge: float, loops: int
+    ) -> None:
+        """The review of issue 21: the same creep while the stick is touched one loop in
+        ``every`` (a sub-micrometre command to every motor, Algorithm 1's corrections of the
+        deviation the creep fakes among them): a command explains no more than itself, so the
+        creep still adds up (invariant 12)."""
+        tripped = False
+        for index in range(loops):
+            self.master = (nudge, 0.0, 0.0, 0.0, 0.0) if index % every == 0 else (0.0,) * 5
+            self._shove(motor, per_loop)
+            self._loop()
+            assert self.previous is not None
+            tripped |= EStopCause.MOTION_INCONSISTENT in self.previous.present_causes
+        self.master = (0.0, 0.0, 0.0, 0.0, 0.0)
+        if tripped:
+            COVERAGE["a creep between touches of the stick trips"] += 1
 
     @rule(loop_time=st.sampled_from([0.004, 0.015, 0.0151, 0.029, 0.031, 0.2, math.nan, -1.0]))
     def loop_timing(self, loop_time: float) -> None:
@@ -484,8 +521,8 @@ class SupervisorMachine(RuleBasedStateMachine):
             assert np.array_equal(targets[:4], self.latched)
             assert not np.any(speeds[:4])
         # 2b. in every mode, the slider never advances the tip beyond where the predicted depth
-        # reaches the hard limit (in insertion, not at all without a fresh estimate); backing
-        # out is always allowed
+        # reaches the hard limit (in insertion, not at all without a fresh estimate); the budget
+        # never holds backing out
         advance = targets[4] - self.bench.plant.motors_m[4] if speeds[4] > 0.0 else 0.0
         fresh = math.isfinite(record.oct_distance_m)
         if advance > 0.0 and self.bench.corrupt is None:
@@ -582,6 +619,11 @@ def _tour(blind: bool) -> None:
     machine.power_down()
     machine.operator_command(Command.REBASELINE)
     machine.reset(loops=3)
+    machine.into_rcm(depth_loops=60)
+    machine.creep_while_nudged(motor=2, per_loop=0.4e-6, every=45, nudge=1e-7, loops=150)
+    machine.power_down()
+    machine.operator_command(Command.REBASELINE)
+    machine.reset(loops=3)
     machine.teardown()
 
 
@@ -621,6 +663,7 @@ REQUIRED = [
     "slider advancing under the depth limit in rcm",
     "a too-deep volume trips insertion",
     "a creep across resets trips",
+    "a creep between touches of the stick trips",
     "strayed past the hold tolerance: tripped",
     "accepted rebaseline",
 ]
