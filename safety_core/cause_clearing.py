@@ -33,11 +33,13 @@ CLEARING_CONDITIONS: dict[EStopCause, str] = {
     "for 3 loops",
     EStopCause.ENCODER_FROZEN: "every encoder reading present, finite, fresh and plausible for "
     "3 loops",
-    EStopCause.ENCODER_IMPLAUSIBLE: "every encoder reading plausible against its baseline for 3 "
-    "loops (the baseline moves only with commanded motion; `rebaseline` in idle resets it)",
+    EStopCause.ENCODER_IMPLAUSIBLE: "every encoder reading plausible against its last good "
+    "sample for 3 loops (the allowance grows only with commanded motion, so a jump stays "
+    "implausible; `rebaseline` in idle takes the current readings)",
     EStopCause.MOTION_INCONSISTENT: "the motion-consistency filter agrees with the encoders "
-    "(innovation within its limit, no holding motor straying) for 3 loops (a hold's stray "
-    "counts from where the hold began, across every reset; `rebaseline` in idle starts it anew)",
+    "(innovation within its limit, no motor's reading 20 um from where its commands took it) "
+    "for 3 loops (that stray adds up across every stop, reset and motion; `rebaseline` in "
+    "idle starts it anew)",
     EStopCause.FOLLOWING_ERROR: "every motor follows its command (holding where it was told) "
     "for 3 loops",
     EStopCause.LOOP_OVERRUN: "3 consecutive loop periods on time, by the reported period and "

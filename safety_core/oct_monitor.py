@@ -341,17 +341,12 @@ class DepthEstimator:
     def begin_insertion(self) -> None:
         """Insertion (re)starts: the rest surface becomes the surface as it is now, unless an
         earlier insertion saw it nearer; the bound only ever tightens until the needle leaves
-        RCM mode (:meth:`end_insertions`)."""
+        the eye (the supervisor then starts a new estimator)."""
         if self.accepted_stamp_s is None:
             return
         surface = float(self._filter.x[0, 0])
         rest = self._rest_surface
         self._rest_surface = surface if rest is None else min(rest, surface)
-
-    def end_insertions(self) -> None:
-        """The needle leaves the eye's frame of reference (RCM mode ends): forget the rest
-        surface."""
-        self._rest_surface = None
 
     def depth_bound_m(self, now_s: float) -> float | None:
         """The deepest the tip can be below the surface: its depth below the least-deformed

@@ -389,6 +389,7 @@ class SafetySupervisor:
                 self._depth.record_slider(now, float(seen.motors[4]))
         else:
             self._following.skip()
+            self._consistency.skip()
             good.consistent = good.following = 0
         self._depth.observe(loop.oct, now)
         if self._watchdog.check(loop.loop_time_s, clock_period):
@@ -600,6 +601,7 @@ class SafetySupervisor:
         )
         self._good.readable = 0
         self._following.skip()
+        self._consistency.skip()
         self._trip({EStopCause.INPUT_UNREADABLE}, now)
         self._present_before = frozenset({EStopCause.INPUT_UNREADABLE})
         seen = _Monitors()
@@ -712,7 +714,9 @@ class SafetySupervisor:
             self._x_rcm = None
             self._lambda = 1.0
             self._latched = None
-            self._depth.end_insertions()
+            # The needle is out of the eye: where the OCT placed the retina, in slider
+            # coordinates, describes that insertion only, and must not bound the next.
+            self._depth = DepthEstimator(p.oct)
         elif command is Command.DISABLE:
             self._latched = None
         elif command is Command.TO_INSERTION:
@@ -731,7 +735,7 @@ class SafetySupervisor:
             self._following.reset()
             self._good.encoders = self._good.consistent = self._good.following = 0
         elif command is Command.RESET:
-            # The motion-consistency filter keeps its estimates and its hold anchors: a reading
+            # The motion-consistency filter keeps its estimates and its anchors: a reading
             # moves its baseline only by commanded motion or `rebaseline`, so strays add up
             # across stops until they trip instead of starting over at every reset.
             self._latched_causes.clear()
@@ -789,16 +793,21 @@ class SafetySupervisor:
                 speed_scale=scale,
             )
         outcome, fraction = result.outcome, result.applied_fraction
+        advance = float(result.motor_targets_m[SLIDER] - q[SLIDER]) if result.moved else 0.0
         # A step the budget allowed to end exactly at the limit is not held for the last bit
-        # of its sum (the slider's position plus the advance, rounded: well under 1e-15 m).
-        beyond = result.motor_targets_m[SLIDER] - q[SLIDER] - depth_budget_m > SUM_ROUNDING_M
-        if result.moved and beyond:
+        # of its sum; an undefined budget holds. (A non-finite target is a defect the last
+        # guard names, command_non_finite: not hidden here as a depth hold.)
+        if (
+            result.moved
+            and math.isfinite(advance)
+            and not advance - depth_budget_m <= SUM_ROUNDING_M
+        ):
             outcome, fraction = StepOutcome.HOLD_DEPTH_LIMIT, 0.0
         elif shortened < 1.0:
             if result.moved:
                 outcome, fraction = StepOutcome.MOVED_REDUCED, fraction * shortened
-            elif shortened == 0.0 or outcome is StepOutcome.NO_MOTION_REQUESTED:
-                outcome = StepOutcome.HOLD_DEPTH_LIMIT
+            elif outcome is StepOutcome.NO_MOTION_REQUESTED:
+                outcome = StepOutcome.HOLD_DEPTH_LIMIT  # (a solver failure stays one)
         if outcome.moved:
             self._targets = result.motor_targets_m
             self._speeds = result.motor_speeds_m_s
@@ -810,8 +819,9 @@ class SafetySupervisor:
 
 
 SUM_ROUNDING_M = 1.0e-12
-"""How far a sum of slider metres may round past the budget it was sized to: a picometre,
-a thousand times the last bit of a 25 mm stroke."""
+"""How far a sum of slider metres may round past the budget it was sized to: a picometre, some
+three hundred thousand times the last bit of a 25 mm stroke, and a millionth of an encoder
+count."""
 
 
 def _within_depth_budget(
@@ -822,6 +832,8 @@ def _within_depth_budget(
     the scale applied (1: unchanged). Scaling keeps the direction the surgeon asked for: a push
     at the limit slows to nothing instead of turning sideways. A budget below one encoder
     count is none, as in insertion: hold rather than creep."""
+    if math.isnan(budget_m):
+        budget_m = 0.0  # an undefined budget allows nothing
     advance = float(np.dot(speeds[:3], inward)) * loop_period_s
     if not advance > budget_m:
         return speeds, 1.0

@@ -379,7 +379,7 @@ def _creeping(motor: int, per_loop_m: float, stray: list[float]) -> Callable[[Re
 def test_a_creeping_reading_trips_however_many_resets_come_between(
     motor: int, per_loop_um: float, loops_per_stop: int
 ) -> None:
-    """Issue 21: a reading creeping under every per-loop allowance (the encoder's 2 um jump,
+    """Issue 21: a reading creeping under every per-loop allowance (the encoder's 22 um,
     the following monitor's 0.5 um floor) while its motor is still, in RCM mode, with the
     operator pressing estop, waiting and reset, 17 times over. Each stop alone sees less than
     the 20 um hold tolerance; the old reset re-anchored the hold at the crept reading, and the

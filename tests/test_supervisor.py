@@ -503,6 +503,30 @@ def test_a_stale_depth_near_the_retina_allows_no_advance_outside_insertion() -> 
     assert record.step_outcome is StepOutcome.HOLD_DEPTH_LIMIT
 
 
+def test_leaving_the_eye_forgets_where_the_oct_placed_the_retina() -> None:
+    """The review of issue 21: an estimate gone stale near the retina holds the slider 0.5 mm
+    short of the surface it last placed; after the needle is withdrawn and `to_unconstrained`,
+    that surface described another insertion (slider coordinates of a needle that has left
+    the eye) and bounds nothing: registering again and inserting along the needle moves."""
+    bench = Bench()
+    bench.into_rcm(insert_m=1e-3)
+    bench.run(30)
+    bench.scan(0.6e-3)
+    bench.run(int(bench.supervisor.params.oct.max_age_s / DT) + 2)  # the estimate goes stale
+    out = (0.0, 0.0, 1e-3, 0.0, 0.0)
+    for _ in range(200):
+        record = bench.loop(out)
+        if (1.0 - record.lambda_ratio) * bench.supervisor.model.needle_length_m <= 40e-6:
+            break
+    bench.run(10)
+    assert bench.loop(command=Command.TO_UNCONSTRAINED).mode is Mode.UNCONSTRAINED
+    assert bench.loop(command=Command.REGISTER).mode is Mode.RCM
+    slider = bench.plant.motors_m[4]
+    records = [bench.loop((0.0, 0.0, -1e-3, 0.0, 0.0)) for _ in range(150)]
+    assert bench.plant.motors_m[4] - slider > 1.0e-3
+    assert all(r.step_outcome is not StepOutcome.HOLD_DEPTH_LIMIT for r in records)
+
+
 def test_disable_in_estop_powers_down_and_keeps_the_cause_and_x_rcm() -> None:
     """A deviation e-stop that cannot clear while the robot holds: disable powers down with
     the needle in the eye, x_rcm and the cause kept (reset refused), and re-registering at the
