@@ -408,8 +408,9 @@ class SafetySupervisor:
     def _measure(self, seen: _Monitors, elapsed: float) -> None:
         """The pose, the motion-consistency and following-error updates and d_rcm from the
         accepted readings, in one compiled call (:mod:`safety_core.loop_measurements`); a
-        monitor with no previous readings to measure from (the first loop, after a gap or a
-        reset) is anchored at them instead, as its own update would."""
+        monitor with no previous readings to measure from (the first loop; for the
+        following-error monitor also after a gap or a reset) is anchored at them instead, as
+        its own update would. (After a gap the consistency filter keeps each motor's stray.)"""
         p, good, motors = self.params, self._good, seen.motors
         assert motors is not None
         budget, tip_weight = self._guarded_budget()
