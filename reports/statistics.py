@@ -5,8 +5,11 @@ All of them come from scipy: the Clopper-Pearson bound from the beta distributio
 configuration*; a comparison says whether it is paired (common random numbers: run i of both
 campaigns shares its seed) or not.
 
-* :func:`clopper_pearson_upper`: a one-sided exact upper bound on a probability seen k times in
-  n independent runs.
+* :func:`clopper_pearson_upper`, :func:`clopper_pearson_lower`: one-sided exact bounds on a
+  probability seen k times in n independent runs (the runs' outcomes independent with one
+  probability: what a campaign's runs of one scenario are, each with its own seed);
+  :func:`clopper_pearson_interval` the two-sided exact interval; :func:`runs_to_show` how many
+  runs with at most k failures show a probability below a target.
 * :func:`failures_increased`: is the candidate's failure probability larger? Paired: the exact
   McNemar test (a one-sided binomial test on the discordant pairs: under no change a pair that
   now fails and one that now passes are equally likely). Unpaired: Fisher's exact test,
@@ -23,6 +26,7 @@ campaigns shares its seed) or not.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -38,6 +42,52 @@ def clopper_pearson_upper(failures: int, runs: int, confidence: float = 0.95) ->
     if runs <= 0 or failures >= runs:
         return 1.0
     return float(stats.beta.ppf(confidence, failures + 1, runs - failures))
+
+
+def clopper_pearson_lower(failures: int, runs: int, confidence: float = 0.95) -> float:
+    """The one-sided Clopper-Pearson lower confidence bound: the beta distribution's
+    ``1 - confidence`` quantile with parameters (failures, runs - failures + 1); 0 with no
+    failure."""
+    if runs <= 0 or failures <= 0:
+        return 0.0
+    return float(stats.beta.ppf(1.0 - confidence, failures, runs - failures + 1))
+
+
+def clopper_pearson_interval(
+    failures: int, runs: int, confidence: float = 0.95
+) -> tuple[float, float]:
+    """The two-sided exact (Clopper-Pearson) interval at ``confidence``: each end the one-sided
+    bound at (1 + confidence) / 2, so that it covers the probability at least ``confidence`` of
+    the time whatever the probability is."""
+    one_sided = 0.5 * (1.0 + confidence)
+    return (
+        clopper_pearson_lower(failures, runs, one_sided),
+        clopper_pearson_upper(failures, runs, one_sided),
+    )
+
+
+def runs_to_show(target: float, confidence: float = 0.95, failures: int = 0) -> int:
+    """The fewest independent runs with ``failures`` failures among them whose one-sided
+    Clopper-Pearson upper bound at ``confidence`` is at or below ``target``: with no failure
+    ln(1 - confidence) / ln(1 - target) rounded up (2,995 for 1e-3 at 95 %)."""
+    if not 0.0 < target < 1.0:
+        raise ValueError(f"target must be in (0, 1), got {target!r}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if failures < 0:
+        raise ValueError(f"failures must be at least 0, got {failures!r}")
+
+    def shows(runs: int) -> bool:
+        return clopper_pearson_upper(failures, runs, confidence) <= target
+
+    low = failures  # never shows: the bound is 1 until a run has passed
+    high = max(failures + 1, math.ceil(math.log1p(-confidence) / math.log1p(-target)))
+    while not shows(high):
+        low, high = high, 2 * high
+    while high - low > 1:  # the bound falls as runs grow: bisect for the first that shows
+        middle = (low + high) // 2
+        low, high = (low, middle) if shows(middle) else (middle, high)
+    return high
 
 
 @dataclass(frozen=True, slots=True)

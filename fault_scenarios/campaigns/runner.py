@@ -16,9 +16,9 @@ import platform
 import signal
 import subprocess
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -34,15 +34,22 @@ from fault_scenarios.campaigns.campaign import (
     execute_run,
     plan,
 )
+from fault_scenarios.campaigns.claims import CampaignClaims
 from fault_scenarios.campaigns.configuration import campaign_configuration, configuration_of
 from fault_scenarios.campaigns.reproducibility import tolerance_record
 from fault_scenarios.campaigns.store import CampaignStore
 from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, residual_risks_of
+from fault_scenarios.scenarios.scenario_file import declared_claims
+from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, evidence_of
 from safety_core.validation import ConfigError
 
 LOGGER = logging.getLogger(__name__)
 SUMMARY = "summary.json"
+PASS, FAIL, ACCEPTED, INCONCLUSIVE = "pass", "fail", "accepted", "inconclusive"
+"""A requirement's outcome in a scenario, and a scenario's or campaign's (pass, fail or
+inconclusive): inconclusive when a target is set that the runs neither show nor refute."""
+TARGET_OUTCOMES = {SHOWN: PASS, NOT_SHOWN: INCONCLUSIVE, EXCEEDED: FAIL}
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +63,9 @@ class CampaignConfig:
     requested: tuple[str, ...] = ()
     """The scenario ids, files or suites as the command line named them (for "reproduce
     this"; not part of the configuration hash)."""
+    claims: CampaignClaims = field(default_factory=CampaignClaims)
+    """Targets to show (:mod:`fault_scenarios.campaigns.claims`); given, they replace the
+    stored ones, which they never change the runs of (not part of the configuration hash)."""
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -113,6 +123,8 @@ def run_campaign(
             store.check_same_campaign(config.config_hash, package_version(), _git_revision())
             if not store.identity():
                 store.write_identity(_identity(config))
+            if not config.claims.empty:
+                store.write_identity({"claims": config.claims.as_dict()})
             runs = plan(config.scenarios, config.runs, config.seed)
             done = store.stored_run_ids()
             pending = [r for r in runs if r.run_id not in done]
@@ -307,9 +319,20 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
     for record in records:
         by_scenario.setdefault(record.scenario, []).append(record)
     declared = _declared_risks(identity)
+    searched = identity.get("kind", "campaign") != "campaign"
+    claims = CampaignClaims.from_dict(identity.get("claims"))
+    declared_claims = _declared_claims(identity)
     scenarios = {
-        key: _scenario_summary(rows, declared.get(key, ())) for key, rows in by_scenario.items()
+        key: _scenario_summary(
+            rows,
+            declared.get(key, ()),
+            # A search's runs are chosen, not drawn: they estimate no probability.
+            None if searched else (claims, *declared_claims.get(key, ({}, None))),
+        )
+        for key, rows in by_scenario.items()
     }
+    outcomes = {s["outcome"] for s in scenarios.values()}
+    outcome = FAIL if FAIL in outcomes else INCONCLUSIVE if INCONCLUSIVE in outcomes else PASS
     expected = identity.get("runs_per_scenario", 0) * len(identity.get("scenarios", []))
     return {
         "seed": identity.get("seed"),
@@ -331,7 +354,9 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "runs": len(records),
         "runs_planned": expected,
         "complete": len(records) == expected,
-        "passed": all(s["passed"] for s in scenarios.values()),
+        "passed": outcome == PASS,
+        "outcome": outcome,
+        "claims": None if searched else claims.as_dict(),
         "simulated_s": float(sum(r.simulated_s for r in records)),
         "wall_s": float(identity.get("wall_s", 0.0)),
         "scenarios": scenarios,
@@ -365,6 +390,17 @@ def _declared_risks(identity: dict[str, Any]) -> dict[str, tuple[ResidualRisk, .
     return declared
 
 
+def _declared_claims(
+    identity: dict[str, Any],
+) -> dict[str, tuple[Mapping[str, float], float | None]]:
+    """Each stored scenario's declared targets and confidence, by its label."""
+    declared = {}
+    for data in identity.get("scenarios", []):
+        ref = ScenarioRef.from_dict(data)
+        declared[ref.label] = declared_claims(ref.build())
+    return declared
+
+
 def _figures(entry: dict[str, Any]) -> dict[str, Any]:
     """A requirement's measured figures, as a residual risk lists them."""
     keys = ("runs_failed", "runs_applicable", "worst", "worst_margin", "witness_run")
@@ -372,8 +408,12 @@ def _figures(entry: dict[str, Any]) -> dict[str, Any]:
 
 
 def _scenario_summary(
-    rows: Sequence[RunRecord], risks: Sequence[ResidualRisk] = ()
+    rows: Sequence[RunRecord],
+    risks: Sequence[ResidualRisk] = (),
+    claims: tuple[CampaignClaims, Mapping[str, float], float | None] | None = None,
 ) -> dict[str, Any]:
+    """A scenario's figures and, per requirement, its verdict; with ``claims`` (the campaign's,
+    the file's targets and confidence) also its evidence (:mod:`reports.evidence`)."""
     # None: a run without a deviation (the loop-time test), stored as NULL.
     worst_mm = np.array(
         [
@@ -419,6 +459,20 @@ def _scenario_summary(
         entry = requirements.get(risk.requirement)
         if entry is not None:
             entry["residual_risk"] = {"reason": risk.reason, "mitigation": risk.mitigation}
+    for name, entry in requirements.items():
+        entry["outcome"] = _requirement_outcome(entry)
+        if claims is not None:
+            campaign_claims, targets, confidence = claims
+            evidence = evidence_of(
+                entry["runs_failed"],
+                entry["runs_applicable"],
+                campaign_claims.confidence_for(confidence),
+                campaign_claims.target_for(name, targets),
+            )
+            entry["evidence"] = evidence.as_dict()
+            if evidence.target_verdict is not None:
+                entry["outcome"] = TARGET_OUTCOMES[evidence.target_verdict]
+    outcomes = {entry["outcome"] for entry in requirements.values()}
     valid = worst_mm[np.isfinite(worst_mm)]
     return {
         "runs": len(rows),
@@ -435,12 +489,17 @@ def _scenario_summary(
         "unseen_faults": _unseen_by_type(rows),
         # A requirement that fails only where its hazard is a declared residual risk does not
         # fail the scenario; its figures stay in the summary and every report.
-        "passed": all(
-            entry["passed"] or entry.get("residual_risk") is not None
-            for entry in requirements.values()
-        ),
+        "passed": outcomes <= {PASS, ACCEPTED},
+        "outcome": FAIL if FAIL in outcomes else INCONCLUSIVE if INCONCLUSIVE in outcomes else PASS,
         "requirements": requirements,
     }
+
+
+def _requirement_outcome(entry: Mapping[str, Any]) -> str:
+    """pass (no failure), accepted (failed where a declared residual risk) or fail."""
+    if entry["passed"]:
+        return PASS
+    return ACCEPTED if entry.get("residual_risk") is not None else FAIL
 
 
 def _unseen_types(faults: Sequence[dict[str, Any]]) -> set[str]:

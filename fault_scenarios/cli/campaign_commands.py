@@ -1,10 +1,11 @@
 """The campaign commands of ``rcm-bench``: ``scenarios``, ``run`` and ``replay``.
 
 Argument parsing and rendering only: the work is in :mod:`fault_scenarios.campaigns` (the
-plan, the runner, the store). Exit codes: 0 every requirement holds (replay: the run
-reproduced: bit-identical on the platform that recorded it, within the stated tolerance on
-another), 1 some requirement fails (replay: it did not), 2 bad input, 128 + the signal when
-interrupted (Ctrl-C, SIGTERM, SIGHUP).
+plan, the runner, the store). Exit codes: 0 every requirement holds and every target set is
+shown (replay: the run reproduced: bit-identical on the platform that recorded it, within the
+stated tolerance on another), 1 some requirement fails or a target is exceeded (replay: it did
+not reproduce), 2 bad input, 4 a target is neither shown nor exceeded (more runs would tell),
+128 + the signal when interrupted (Ctrl-C, SIGTERM, SIGHUP).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from fault_scenarios.campaigns.campaign import (
     resolve_scenario,
     resolve_scenarios,
 )
+from fault_scenarios.campaigns.claims import parse_claims
 from fault_scenarios.campaigns.interruption import interrupts_as_keyboard
 from fault_scenarios.campaigns.reproducibility import describe_platform, replay_check
 from fault_scenarios.campaigns.runner import (
@@ -46,10 +48,12 @@ from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.suites import DEFAULT_SUITE, SUITES
 from fault_scenarios.simulation.closed_loop import SimulationResult
 from reports.campaign_results import scenario_epsilon_mm
+from reports.evidence import percent
 from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INCONCLUSIVE = 0, 1, 2, 4
+OUTCOME_EXITS = {"pass": EXIT_OK, "fail": EXIT_FAILED, "inconclusive": EXIT_INCONCLUSIVE}
 
 
 # -- scenarios --------------------------------------------------------------------------------
@@ -180,7 +184,13 @@ def _run(args: argparse.Namespace) -> int:
     names = args.scenarios or [DEFAULT_SUITE]
     refs = resolve_scenarios(names, overrides)
     config = CampaignConfig(
-        refs, args.runs, args.seed, args.workers, args.scheduler, requested=tuple(names)
+        refs,
+        args.runs,
+        args.seed,
+        args.workers,
+        args.scheduler,
+        requested=tuple(names),
+        claims=parse_claims(args.targets, args.confidence),
     )
     store = CampaignStore(args.out)
     already = 0
@@ -210,7 +220,14 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps(outcome.summary, indent=2, sort_keys=True))
     else:
         print(render_summary(outcome.summary, args.out))
-    return EXIT_OK if outcome.passed else EXIT_FAILED
+    return campaign_exit(outcome.summary)
+
+
+def campaign_exit(summary: dict[str, Any]) -> int:
+    """0 pass, 1 a requirement fails or a target is exceeded, 4 a target not yet shown (a
+    summary written before outcomes were kept: by ``passed``)."""
+    outcome = summary.get("outcome") or ("pass" if summary["passed"] else "fail")
+    return OUTCOME_EXITS[outcome]
 
 
 def unseen_fault_notes(summary: dict[str, Any]) -> list[str]:
@@ -237,6 +254,8 @@ def unseen_fault_notes(summary: dict[str, Any]) -> list[str]:
 
 def render_summary(summary: dict[str, Any], directory: str) -> str:
     width = max([28, *(len(key) for key in summary["scenarios"])])
+    confidence = _campaign_confidence(summary)
+    bound = f"P ≤ ({percent(confidence)})" if confidence is not None else "P ≤"
     lines = [
         f"campaign {directory}: seed {summary['seed']}, config {summary['config_hash']}, "
         f"rcm-bench {summary['package_version']} ({summary['git_revision'] or 'no git'})",
@@ -244,13 +263,16 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
         f"{summary['wall_s']:.1f} s wall",
         overrides_line(summary),
         f"{'scenario':<{width}} {'runs':>4} {'worst mm':>9} {'p50 mm':>7} {'p99 mm':>7} "
-        f"{'e-stops':>7} {'untested':>8}  verdict",
+        f"{'e-stops':>7} {'untested':>8} {bound:>13}  verdict",
     ]
     for key, s in summary["scenarios"].items():
         requirements = s["requirements"].items()
-        failed = [r for r, v in requirements if not v["passed"] and not v.get("residual_risk")]
-        accepted = [r for r, v in requirements if not v["passed"] and v.get("residual_risk")]
+        failed = [r for r, v in requirements if _outcome(v) == "fail"]
+        accepted = [r for r, v in requirements if _outcome(v) == "accepted"]
+        unshown = [r for r, v in requirements if _outcome(v) == "inconclusive"]
         verdict = "pass" if not failed else "FAIL " + ", ".join(failed)
+        if unshown:
+            verdict += ("; " if failed else " but ") + "target not shown: " + ", ".join(unshown)
         if accepted:
             verdict += " (accepted residual risk: " + ", ".join(accepted) + ")"
         worst = s["worst_true_deviation_mm"]
@@ -259,9 +281,10 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
             f"{key:<{width}} {s['runs']:>4} {format_mm(worst, epsilon):>9} "
             f"{format_mm(s['p50_true_deviation_mm'], epsilon):>7} "
             f"{format_mm(s['p99_true_deviation_mm'], epsilon):>7} {s['estop_count']:>7} "
-            f"{s.get('runs_with_unseen_faults', 0):>8}  {verdict}"
+            f"{s.get('runs_with_unseen_faults', 0):>8} {_weakest_bound(s):>13}  {verdict}"
         )
     lines.extend(unseen_fault_notes(summary))
+    lines.extend(target_lines(summary))
     risks = summary.get("residual_risks", [])
     if risks:
         lines.append(
@@ -269,14 +292,81 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
             "files):"
         )
         lines.extend(f"  {line}" for line in (residual_risk_line(r) for r in risks))
-    if not summary["passed"]:
+    lines.append(evidence_line(summary))
+    outcome = summary.get("outcome") or ("pass" if summary["passed"] else "fail")
+    if outcome == "fail":
         lines.append("some requirement FAILS (exit 1)")
+    elif outcome == "inconclusive":
+        lines.append("no requirement fails, but a target is not shown yet (exit 4)")
     elif any(r["runs_failed"] for r in risks):
-        lines.append("every requirement holds but the accepted residual risks above")
+        lines.append("no requirement fails but the accepted residual risks above")
     else:
-        lines.append("every requirement holds")
+        lines.append("no requirement failed in any run")
     lines.append(f"summary: {Path(directory) / 'summary.json'}")
     return "\n".join(lines)
+
+
+def _outcome(entry: dict[str, Any]) -> str:
+    """A requirement's outcome (a summary written before outcomes were kept: from passed)."""
+    if "outcome" in entry:
+        return str(entry["outcome"])
+    if entry["passed"]:
+        return "pass"
+    return "accepted" if entry.get("residual_risk") else "fail"
+
+
+def _campaign_confidence(summary: dict[str, Any]) -> float | None:
+    """The confidence of the summary's claims when they share one (None: none, or mixed)."""
+    levels = {
+        entry["evidence"]["confidence"]
+        for s in summary["scenarios"].values()
+        for entry in s["requirements"].values()
+        if entry.get("evidence")
+    }
+    return levels.pop() if len(levels) == 1 else None
+
+
+def _weakest_bound(scenario: dict[str, Any]) -> str:
+    """The largest one-sided upper bound of the scenario's requirements: the weakest claim."""
+    bounds = [
+        entry["evidence"]["upper"]
+        for entry in scenario["requirements"].values()
+        if entry.get("evidence") and entry["evidence"]["runs"]
+    ]
+    return percent(max(bounds)) if bounds else "-"
+
+
+def target_lines(summary: dict[str, Any]) -> list[str]:
+    """Each scenario x requirement with a target: the evidence and the target's verdict."""
+    lines = []
+    for key, s in summary["scenarios"].items():
+        for name, entry in s["requirements"].items():
+            evidence = entry.get("evidence") or {}
+            if evidence.get("target") is not None:
+                lines.append(f"  {key} {name}: {evidence['statement']}")
+    return ["targets (one-sided exact Clopper-Pearson bounds):", *lines] if lines else []
+
+
+def evidence_line(summary: dict[str, Any]) -> str:
+    """What the campaign's runs show, in one line: the campaign's weakest claim."""
+    judged = [
+        (key, name, entry["evidence"])
+        for key, s in summary["scenarios"].items()
+        for name, entry in s["requirements"].items()
+        if entry.get("evidence") and entry["evidence"]["runs"]
+    ]
+    if not judged:
+        return "evidence: none (a search's runs are chosen, not drawn: no probability is shown)"
+    key, name, weakest = max(judged, key=lambda item: item[2]["upper"])
+    targets = [e for _, _, e in judged if e.get("target") is not None]
+    claim = (
+        f"evidence: the weakest claim is {key} {name}: {weakest['statement']} "
+        "(one-sided exact bound; runs of one scenario independent, each with its own seed)"
+    )
+    if not targets:
+        return claim + "; no target set (--target P, or a target in the scenario file)"
+    shown = sum(1 for e in targets if e["target_verdict"] == "shown")
+    return claim + f"; {shown} of {len(targets)} target(s) shown"
 
 
 def overrides_line(summary: dict[str, Any]) -> str:

@@ -111,9 +111,12 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         help="run a fault-injection campaign",
         description="Run scenarios (registered ids, suites or .toml files) --runs times each "
         "into --out, storing every run as it finishes. With no scenario, the built-in "
-        f"{DEFAULT_SUITE}. Exit 0 when every requirement holds, 1 if any fails, 2 on bad "
-        "input, 128 + the signal when interrupted (130 Ctrl-C, 143 SIGTERM): the finished runs "
-        "are kept and --resume runs the rest.",
+        f"{DEFAULT_SUITE}. Each scenario x requirement states its evidence: failures k of "
+        "n runs, the exact interval, and the one-sided bound the runs show. Exit 0 when every "
+        "requirement holds and every --target is shown, 1 if a requirement fails or a target "
+        "is exceeded, 4 if a target is not shown yet (the summary says how many more "
+        "failure-free runs would show it), 2 on bad input, 128 + the signal when interrupted "
+        "(130 Ctrl-C, 143 SIGTERM): the finished runs are kept and --resume runs the rest.",
     )
     run.add_argument("scenarios", nargs="*", metavar="SCENARIO_OR_FILE")
     run.add_argument("--runs", type=int, default=8, help="runs per scenario (default 8)")
@@ -127,6 +130,21 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         action="store_true",
         help="finish an interrupted campaign, or extend one with a larger --runs (its runs "
         "keep their seeds)",
+    )
+    run.add_argument(
+        "--target",
+        dest="targets",
+        action="append",
+        default=[],
+        metavar="[REQUIREMENT=]P",
+        help="a failure probability to show, for every requirement (--target 1e-3) or one "
+        "(--target RCM-TRUE=1e-3); repeatable; replaces a scenario file's target",
+    )
+    run.add_argument(
+        "--confidence",
+        metavar="C",
+        help="the confidence of the claims, in [0.5, 0.999999] (default: the scenario "
+        "file's, else 0.95)",
     )
     run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
 

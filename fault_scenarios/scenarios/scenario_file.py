@@ -41,6 +41,8 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     check = ["RCM-TRUE", "VMAX-RESET", "FAULT-ESTOP", "ESTOP-STOPS", "INSERTION-Q5"]
                                       # DEPTH-LIMIT, INSERTION-LATERAL, OCT-STALE-ESTOP
                                       # (and not VMAX-RESET)
+    target = { RCM-TRUE = 1.0e-3 }    # optional: the failure probability a campaign must
+    confidence = 0.95                 # show (one-sided exact bound at this confidence)
 
     [[residual_risks]]                # a hazard the robot cannot sense (fault_scenarios/
     requirement = "RCM-TRUE"          # residual_risk.py): judged and reported, accepted
@@ -70,6 +72,7 @@ from fault_scenarios.scenarios.requirements import (
 )
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, parse_residual_risks
 from fault_scenarios.scenarios.suites import PIVOT_AXES
+from reports.evidence import check_confidence, check_target
 from safety_core.supervisor import METHODS
 from safety_core.validation import ConfigError
 
@@ -169,6 +172,11 @@ class ScenarioFile:
     """The file's content as read (for the campaign record)."""
     residual_risks: tuple[ResidualRisk, ...] = ()
     """Requirements whose hazard the robot cannot sense, accepted with a reason."""
+    targets: Mapping[str, float] = field(default_factory=dict)
+    """Per requirement, the failure probability a campaign of this scenario must show
+    (:mod:`reports.evidence`)."""
+    confidence: float | None = None
+    """The confidence of those claims (None: the default, 95 %)."""
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> ScenarioFile:
         """The scenario with ``--set`` overrides applied, each checked."""
@@ -233,6 +241,7 @@ def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> Scenar
         data.get("requirements", {}), source, settings["profile"] == "insertion"
     )
     risks = parse_residual_risks(data.get("residual_risks", []), requirements, source)
+    targets, confidence = _claims(data.get("requirements", {}), requirements, source)
     return ScenarioFile(
         scenario_id,
         description,
@@ -243,15 +252,62 @@ def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> Scenar
         source,
         dict(data),
         risks,
+        targets,
+        confidence,
     )
+
+
+REQUIREMENT_KEYS = ("check", "target", "confidence")
+
+
+def _claims(
+    table: Mapping[str, Any], requirements: tuple[str, ...], source: str | None
+) -> tuple[dict[str, float], float | None]:
+    """The ``target`` table and ``confidence`` of ``[requirements]``: each target a
+    probability in (0, 1) for a requirement the scenario checks."""
+    targets = table.get("target", {})
+    if not isinstance(targets, Mapping):
+        raise ConfigError(
+            "requirements.target",
+            f"must be a table of requirement = probability, e.g. {{ RCM-TRUE = 1.0e-3 }}, got "
+            f"{targets!r}",
+            source,
+        )
+    checked: dict[str, float] = {}
+    for requirement, value in targets.items():
+        field_name = f"requirements.target.{requirement}"
+        if requirement not in requirements:
+            raise ConfigError(
+                field_name,
+                f"{requirement!r} is not a requirement this scenario checks "
+                f"({', '.join(requirements)})",
+                source,
+            )
+        try:
+            checked[requirement] = check_target(value, field_name)
+        except ValueError as error:
+            raise ConfigError(field_name, str(error).split(": ", 1)[1], source) from None
+    confidence = table.get("confidence")
+    if confidence is not None:
+        try:
+            confidence = check_confidence(confidence, "requirements.confidence")
+        except ValueError as error:
+            raise ConfigError(
+                "requirements.confidence", str(error).split(": ", 1)[1], source
+            ) from None
+    return checked, confidence
 
 
 def _requirements(table: object, source: str | None, insertion: bool) -> tuple[str, ...]:
     if not isinstance(table, Mapping):
         raise ConfigError("requirements", "must be a table", source)
     for key in table:
-        if key != "check":
-            raise ConfigError(f"requirements.{key}", "unknown key (allowed: check)", source)
+        if key not in REQUIREMENT_KEYS:
+            raise ConfigError(
+                f"requirements.{key}",
+                f"unknown key (allowed: {', '.join(REQUIREMENT_KEYS)})",
+                source,
+            )
     check = table.get("check", list(INSERTION_REQUIREMENTS if insertion else DEFAULT_REQUIREMENTS))
     if not isinstance(check, list) or not check:
         raise ConfigError("requirements.check", "must be a non-empty list of ids", source)
@@ -264,3 +320,10 @@ def _requirements(table: object, source: str | None, insertion: bool) -> tuple[s
                 source,
             )
     return tuple(check)
+
+
+def declared_claims(scenario: object) -> tuple[Mapping[str, float], float | None]:
+    """The targets and confidence a built scenario's file declares (none for the paper's
+    scenarios)."""
+    file = getattr(scenario, "file", None)
+    return dict(getattr(file, "targets", {}) or {}), getattr(file, "confidence", None)
