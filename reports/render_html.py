@@ -11,11 +11,15 @@ import numpy as np
 from reports import plots
 from reports.campaign_results import CampaignResults
 from reports.render_text import (
+    EVIDENCE_NOTE,
     NO_FAULTS,
     _mm,
     _probability,
     _um,
     _value,
+    applicable_rows,
+    evidence_cell,
+    not_applicable_lines,
     safety_table,
     search_intro,
     search_rows,
@@ -40,6 +44,7 @@ th { background: #f0f0f0; }
 .na { color: #888; } .risk { color: #a0522d; font-weight: bold; }
 .banner { padding: 0.8em; font-size: 1.2em; border-radius: 4px; }
 .banner.pass { background: #e6f4ea; } .banner.fail { background: #fdecea; }
+.banner.open { background: #fff4e0; } .banner p { font-size: 0.8em; margin: 0.4em 0 0; }
 figure { margin: 1.5em 0; } figcaption { font-size: 0.85em; color: #555; }
 code { font-size: 0.9em; } svg { max-width: 100%; height: auto; }
 """
@@ -250,9 +255,13 @@ def render_html(report: Report, results: CampaignResults) -> str:
 
 
 def _banner(report: Report) -> str:
-    if report.passed:
-        return f'<div class="banner pass">{_escape(verdict_text(report).capitalize())}.</div>'
-    return '<div class="banner fail">A requirement FAILS.</div>'
+    """The verdict, then what the runs show at which confidence (the report's headline)."""
+    css = {"pass": "pass", "inconclusive": "open"}.get(report.outcome, "fail")
+    if not report.passed and report.outcome == "pass":  # a summary without outcomes
+        css = "fail"
+    verdict = _escape(verdict_text(report)[:1].upper() + verdict_text(report)[1:])
+    headline = f"<p>{_escape(report.headline)}</p>" if report.headline else ""
+    return f'<div class="banner {css}"><strong>{verdict}.</strong>{headline}</div>'
 
 
 IDENTITY_HEADER = (
@@ -343,7 +352,8 @@ def _deviation_section(
 
 
 def _traceability_section(report: Report) -> list[str]:
-    """Every requirement of every scenario: verdict, worst, margin, witness."""
+    """Every requirement of every scenario it applied in: verdict, evidence, worst, margin,
+    witness; one line per requirement that never applied."""
     rows = [
         [
             _escape(r.hazard) if first else "",
@@ -351,15 +361,20 @@ def _traceability_section(report: Report) -> list[str]:
             _escape(r.scenario),
             _verdict(r.verdict),
             f"{r.runs_failed} / {r.runs_applicable}",
+            _escape("-" if r.evidence is None else r.evidence.interval),
+            _escape(evidence_cell(r)),
             *(_escape(cell) for cell in worst_and_margin(r.worst, r.margin, r.unit)),
             "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
         ]
-        for r, first in with_first_of_requirement(report.traceability)
+        for r, first in with_first_of_requirement(applicable_rows(report))
     ]
     header = ["hazard", "requirement", "scenario", "verdict", "failed / applicable runs"]
+    never = "".join(f"<li>{_escape(line)}</li>" for line in not_applicable_lines(report))
     return [
         "<h2>Requirements traceability</h2>",
-        _table([*header, "worst", "margin", "witness run (replay)"], rows),
+        f"<p>{_escape(EVIDENCE_NOTE)}</p>" if any(r.evidence for r in report.traceability) else "",
+        _table([*header, "interval", "evidence", "worst", "margin", "witness run (replay)"], rows),
+        f"<ul>{never}</ul>" if never else "",
     ]
 
 

@@ -202,15 +202,25 @@ def search_markdown(search: SearchTrajectory, directory: str) -> list[str]:
 
 
 def verdict_text(report: Report) -> str:
-    """The campaign's verdict in one line, residual risks named."""
-    if not report.passed:
+    """The campaign's verdict in one line, residual risks named; what the runs show is the
+    headline's (:attr:`Report.headline`)."""
+    if report.outcome == "fail" or (not report.passed and report.outcome == "pass"):
         return "a requirement FAILS"
+    if report.outcome == "inconclusive":
+        return "no requirement fails, but a target is not shown yet"
     if report.risks_violated:
         return (
-            f"every requirement holds but {report.risks_violated} accepted residual risk(s), "
+            f"no requirement fails but {report.risks_violated} accepted residual risk(s), "
             "listed below with their figures"
         )
-    return "every requirement holds"
+    return "no requirement failed in any run"
+
+
+def evidence_cell(row: TraceRow) -> str:
+    """A traceability row's evidence: the claim and, with a target, its verdict."""
+    if row.evidence is None:
+        return "-"
+    return row.evidence.statement
 
 
 def render_markdown(report: Report) -> str:
@@ -236,6 +246,7 @@ def _identity_markdown(report: Report) -> list[str]:
         "",
         f"**Verdict: {verdict_text(report)}**",
         "",
+        *([report.headline, ""] if report.headline else []),
         "| seed | config hash | rcm-bench | git revision | date | machine | runs | simulated |",
         "|---|---|---|---|---|---|---|---|",
         f"| {identity['seed']} | `{identity['config_hash']}` | {identity['package_version']} "
@@ -278,20 +289,44 @@ def _traceability_markdown(report: Report) -> list[str]:
     lines = [
         "## Requirements traceability",
         "",
-        "| hazard | requirement | scenario | verdict | failed / applicable runs | worst "
-        "| margin | witness (replay) |",
-        "|---|---|---|---|---|---|---|---|",
+        *([EVIDENCE_NOTE, ""] if any(r.evidence for r in report.traceability) else []),
+        "| hazard | requirement | scenario | verdict | failed / applicable runs | interval "
+        "| evidence | worst | margin | witness (replay) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for row, first in with_first_of_requirement(report.traceability):
+    for row, first in with_first_of_requirement(applicable_rows(report)):
         hazard, requirement = (row.hazard, f"`{row.requirement}` {row.text}") if first else ("", "")
         lines.append(
             f"| {hazard} | {requirement} | {row.scenario} | **{row.verdict}** "
-            f"| {row.runs_failed} / {row.runs_applicable} | "
+            f"| {row.runs_failed} / {row.runs_applicable} "
+            f"| {'-' if row.evidence is None else row.evidence.interval} | {evidence_cell(row)} | "
             f"{' | '.join(worst_and_margin(row.worst, row.margin, row.unit))} | "
             + ("-" if row.replay is None else f"run {row.witness_run}: `{row.replay}`")
             + " |"
         )
+    lines += ["", *(f"- {line}" for line in not_applicable_lines(report))]
     return lines
+
+
+EVIDENCE_NOTE = (
+    "Evidence: the failures k of the n runs in which the requirement applied, the exact "
+    "(Clopper-Pearson) two-sided interval and the one-sided bound the runs show; each "
+    "scenario's runs are independent (each its own seed)."
+)
+
+
+def applicable_rows(report: Report) -> list[TraceRow]:
+    """The traceability rows of requirements that applied in at least one run."""
+    return [row for row in report.traceability if row.runs_applicable]
+
+
+def not_applicable_lines(report: Report) -> list[str]:
+    """One line per requirement that applied in no run of some scenarios."""
+    return [
+        f"`{row.requirement}` ({row.hazard}) was never applicable in "
+        f"{', '.join(row.scenarios)}: those runs show nothing about it"
+        for row in report.not_applicable
+    ]
 
 
 def _deviation_markdown(report: Report) -> list[str]:
@@ -427,7 +462,7 @@ def render_junit(report: Report) -> str:
             tests=str(len(rows)),
             failures=str(failures),
             errors="0",
-            skipped=str(sum(1 for r in rows if r.verdict == "n/a")),
+            skipped=str(sum(1 for r in rows if r.verdict in ("n/a", "target not shown"))),
             time=_seconds(wall),
             timestamp=str(identity.get("created_utc") or ""),
             hostname=_hostname(identity.get("machine")),
@@ -463,9 +498,15 @@ def render_junit(report: Report) -> str:
                 failure.text = f"hazard: {row.hazard}\n{_failure_message(row)}"
             elif row.verdict == "n/a":
                 ElementTree.SubElement(case, "skipped", message="not applicable in any run")
+            elif row.verdict == "target not shown":
+                # Not a pass and not a failure: the runs neither show the target nor refute it.
+                ElementTree.SubElement(case, "skipped", message=evidence_cell(row))
             elif row.verdict == ACCEPTED:
                 out = ElementTree.SubElement(case, "system-out")
-                out.text = f"accepted residual risk: {_failure_message(row)}"
+                out.text = f"accepted residual risk: {_failure_message(row)}; {evidence_cell(row)}"
+            elif row.evidence is not None:
+                out = ElementTree.SubElement(case, "system-out")
+                out.text = f"evidence: {evidence_cell(row)}"
     suites.set("tests", str(total_tests))
     suites.set("failures", str(total_failures))
     suites.set("errors", "0")

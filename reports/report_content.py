@@ -31,6 +31,7 @@ from reports.campaign_results import (
     scenario_configuration,
     scenario_epsilon_mm,
 )
+from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, Evidence, evidence_of, percent
 from reports.statistics import clopper_pearson_upper
 
 CONFIDENCE = 0.95
@@ -67,6 +68,20 @@ class TraceRow:
     unit: str
     witness_run: int | None
     replay: str | None
+    evidence: Evidence | None = None
+    """What the runs show about the failure probability (None: a search, or a summary
+    written before evidence was kept)."""
+
+
+@dataclass(frozen=True, slots=True)
+class NotApplicableRow:
+    """A requirement that applied in no run of the listed scenarios: one line, not a row per
+    scenario, since those runs show nothing about it."""
+
+    hazard: str
+    requirement: str
+    text: str
+    scenarios: tuple[str, ...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,6 +239,11 @@ class Report:
     residual_risks: tuple[ResidualRiskRow, ...] = ()
     configuration: Configuration | None = None
     search: SearchTrajectory | None = None
+    outcome: str = "pass"
+    """pass | fail | inconclusive (a target neither shown nor exceeded)."""
+    headline: str = ""
+    """What the runs show, at which confidence: the report's first sentence."""
+    not_applicable: tuple[NotApplicableRow, ...] = ()
 
     @property
     def risks_violated(self) -> int:
@@ -234,9 +254,12 @@ class Report:
         return {
             "directory": self.directory,
             "passed": self.passed,
+            "outcome": self.outcome,
+            "headline": self.headline,
             "identity": dict(self.identity),
             "residual_risks": [asdict(r) for r in self.residual_risks],
-            "traceability": [asdict(r) for r in self.traceability],
+            "traceability": [_trace_dict(r) for r in self.traceability],
+            "not_applicable": [asdict(r) for r in self.not_applicable],
             "scenarios": [asdict(s) for s in self.scenarios],
             "fault_coverage": [asdict(c) for c in self.coverage],
             "insertion": [asdict(i) for i in self.insertion],
@@ -244,6 +267,12 @@ class Report:
             "search": None if self.search is None else asdict(self.search),
             "notes": list(self.notes),
         }
+
+
+def _trace_dict(row: TraceRow) -> dict[str, Any]:
+    data = {name: getattr(row, name) for name in row.__dataclass_fields__ if name != "evidence"}
+    data["evidence"] = None if row.evidence is None else row.evidence.as_dict()
+    return data
 
 
 def build_report(results: CampaignResults) -> Report:
@@ -257,9 +286,14 @@ def build_report(results: CampaignResults) -> Report:
     identity = {key: summary.get(key) for key in IDENTITY_KEYS}
     identity["document_id"] = document_id(summary)
     search = _search(results, catalogue)
+    rows = _traceability(results, catalogue)
+    outcome = str(summary.get("outcome") or ("pass" if summary.get("passed") else "fail"))
     return Report(
         identity=identity,
-        traceability=_traceability(results, catalogue),
+        traceability=rows,
+        not_applicable=_not_applicable(rows),
+        outcome=outcome,
+        headline=evidence_headline(rows, outcome, search is not None),
         # A search's runs are chosen, not sampled: no population statistics of them.
         scenarios=() if search else tuple(_scenario(results, name) for name in results.scenarios),
         coverage=() if search else _coverage(results),
@@ -538,8 +572,17 @@ def _traceability(
             if outcome == "FAIL" and verdict.get("residual_risk"):
                 outcome = ACCEPTED
             witness = verdict["witness_run"]
+            evidence = None
+            if verdict.get("evidence"):
+                stored = verdict["evidence"]
+                evidence = evidence_of(
+                    stored["failures"], stored["runs"], stored["confidence"], stored["target"]
+                )
+            if evidence is not None and evidence.target_verdict is not None:
+                outcome = TARGET_VERDICTS[evidence.target_verdict]
             rows.append(
                 TraceRow(
+                    evidence=evidence,
                     hazard=about["hazard"],
                     requirement=requirement,
                     text=about["text"],
@@ -555,6 +598,57 @@ def _traceability(
                 )
             )
     return tuple(rows)
+
+
+TARGET_VERDICTS = {SHOWN: "target shown", NOT_SHOWN: "target not shown", EXCEEDED: "FAIL"}
+"""A traceability row's verdict where a target is set: the target's, not the runs' count."""
+
+
+def _not_applicable(rows: tuple[TraceRow, ...]) -> tuple[NotApplicableRow, ...]:
+    """Per requirement, the scenarios in which it applied in no run."""
+    by_requirement: dict[str, list[TraceRow]] = {}
+    for row in rows:
+        if not row.runs_applicable:
+            by_requirement.setdefault(row.requirement, []).append(row)
+    return tuple(
+        NotApplicableRow(
+            hazard=group[0].hazard,
+            requirement=requirement,
+            text=group[0].text,
+            scenarios=tuple(r.scenario for r in group),
+        )
+        for requirement, group in by_requirement.items()
+    )
+
+
+def evidence_headline(rows: tuple[TraceRow, ...], outcome: str, searched: bool) -> str:
+    """The report's first sentence: the verdict and what the runs show, at which confidence."""
+    if searched:
+        return (
+            "A worst-case search: its runs are chosen, not drawn, so they show the worst case "
+            "found, not how often a requirement fails."
+        )
+    judged = [(r, r.evidence) for r in rows if r.evidence is not None and r.runs_applicable]
+    failing = sorted({r.requirement for r in rows if r.verdict == "FAIL"})
+    lead = {
+        "fail": f"A requirement FAILS ({', '.join(failing) or 'a target is exceeded'}).",
+        "inconclusive": "No requirement fails, but a target is not shown yet.",
+    }.get(outcome, "No requirement fails.")
+    if not judged:
+        return lead
+    weakest, weak = max(judged, key=lambda pair: pair[1].upper)
+    strongest, strong = min(judged, key=lambda pair: pair[1].upper)
+    targets = [e for _, e in judged if e.target is not None]
+    text = (
+        f"{lead} Shown at {percent(weak.confidence)} (one-sided exact bounds; each scenario's "
+        f"runs independent): the weakest claim is {weakest.requirement} in {weakest.scenario}, "
+        f"{weak.statement}; the strongest {strongest.requirement} in {strongest.scenario}, "
+        f"{strong.claim}."
+    )
+    if targets:
+        shown = sum(1 for e in targets if e.target_verdict == SHOWN)
+        return text + f" {shown} of {len(targets)} target(s) shown."
+    return text + " No target was set: these bounds are all the runs claim."
 
 
 def _percentile(values: np.ndarray, q: float) -> float | None:

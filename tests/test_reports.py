@@ -204,7 +204,38 @@ def test_the_traceability_matrix_names_each_hazard_once(
     markdown = (tmp_path / "report.md").read_text()
     matrix = markdown.split("## Requirements traceability")[1].split("\n## ")[0]
     assert matrix.count("H1 tissue tear at the incision") == 1
-    assert matrix.count("| paper-pivot-v1 |") >= 4  # ... though every scenario has its rows
+    assert matrix.count("| paper-pivot-v1 |") >= 1  # ... though every scenario has its rows
+
+
+def test_requirements_never_applicable_collapse_into_one_line_each(
+    campaigns: dict[str, Path], tmp_path: Path
+) -> None:
+    """A requirement that applied in no run of a scenario gets no row there (its runs show
+    nothing about it), but one line per requirement naming those scenarios."""
+    assert (
+        main(["report", str(campaigns["proposed"]), "--format", "md,json", "--out", str(tmp_path)])
+        == 0
+    )
+    markdown = (tmp_path / "report.md").read_text()
+    matrix = markdown.split("## Requirements traceability")[1].split("\n## ")[0]
+    report = json.loads((tmp_path / "report.json").read_text())
+    never = {
+        (row["requirement"], row["scenario"])
+        for row in report["traceability"]
+        if row["runs_applicable"] == 0
+    }
+    assert never, "the paper's pivot never e-stops, so FAULT-ESTOP cannot apply in it"
+    for requirement in {r for r, _ in never}:
+        lines = [line for line in matrix.splitlines() if line.startswith(f"- `{requirement}`")]
+        assert len(lines) == 1
+        for r, scenario in never:
+            if r == requirement:
+                assert scenario in lines[0]
+    table_rows = [line for line in matrix.splitlines() if line.startswith("| ")]
+    for requirement, scenario in never:
+        assert not any(
+            f"| {scenario} |" in line and f"`{requirement}`" in line for line in table_rows
+        )
 
 
 def test_a_search_report_shows_its_trajectory_and_no_population_statistics(

@@ -34,6 +34,8 @@ SIMULATING_COMMANDS = ("run", "search", "replay")
 """Commands that run the compiled kernels (announced before they first compile)."""
 REPORT_COMMANDS = ("report", "baseline", "compare")
 """Handled by :mod:`fault_scenarios.cli.report_commands`, likewise."""
+PLAN_COMMANDS = ("plan",)
+"""Handled by :mod:`fault_scenarios.cli.plan_command`: arithmetic, no store, no simulation."""
 
 
 def _render_pivot_table(results: Sequence[PivotResult], robot_name: str) -> str:
@@ -145,6 +147,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from fault_scenarios.cli import report_commands
 
             return report_commands.COMMANDS[args.command](args)
+        if args.command in PLAN_COMMANDS:
+            from fault_scenarios.cli import plan_command
+
+            return plan_command.COMMANDS[args.command](args)
     except (ConfigError, ReportError) as error:
         print(f"rcm-bench {args.command}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

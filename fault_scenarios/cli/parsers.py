@@ -80,7 +80,31 @@ def build_parser() -> argparse.ArgumentParser:
     pivot.add_argument("--json", action="store_true", help="print one JSON object instead")
     _add_campaign_commands(commands)
     _add_report_commands(commands)
+    _add_plan_command(commands)
     return parser
+
+
+def _add_plan_command(commands: argparse._SubParsersAction) -> None:
+    plan = subcommand(
+        commands,
+        "plan",
+        "rcm-bench plan --target 1e-3 --confidence 0.95",
+        help="how many runs show a failure probability at a confidence",
+        description="Size a campaign before running it: --target P gives the runs of one "
+        "scenario that show P(failure) <= P at --confidence with --failures K allowed among "
+        "them (the one-sided exact Clopper-Pearson bound every verdict states: 2,995 for 1e-3 "
+        "at 95 %% with no failure); --runs N says what N runs show. Runs of a scenario are "
+        "independent draws (each its own seed). Exit 0, 2 on bad input.",
+    )
+    plan.add_argument("--target", metavar="P", help="failure probability to show (1e-3, 0.1%%)")
+    plan.add_argument(
+        "--confidence", metavar="C", help="confidence in [0.5, 0.999999] (default 0.95)"
+    )
+    plan.add_argument(
+        "--failures", type=int, default=0, metavar="K", help="failures allowed (default 0)"
+    )
+    plan.add_argument("--runs", type=int, metavar="N", help="what N runs show")
+    plan.add_argument("--json", action="store_true", help="print one JSON object (key: runs)")
 
 
 def _add_overrides(parser: argparse.ArgumentParser, example: str) -> None:
