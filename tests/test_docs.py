@@ -32,7 +32,9 @@ def test_generated_doc_sections_are_current(page: str) -> None:
 
 def test_the_documented_example_scenario_file_holds_its_requirements(tmp_path: Path) -> None:
     """docs/scenarios.md's example file, copied as a reader would, is a valid scenario whose
-    requirements hold in a small campaign (6 runs at a seed nobody tuned the example to)."""
+    requirements hold in a small campaign (6 runs at a seed nobody tuned the example to); its
+    target of 1e-3 for RCM-TRUE is read and, 6 runs being far from the 2,995 that show it, not
+    shown: exit 4, not 0."""
     text = (TOOL.parent.parent / "docs" / "scenarios.md").read_text(encoding="utf-8")
     example = re.search(r"```toml\n(.*?)```", text, re.S)
     assert example is not None, "docs/scenarios.md has no example scenario file"
@@ -45,7 +47,11 @@ def test_the_documented_example_scenario_file_holds_its_requirements(tmp_path: P
         text=True,
         timeout=600,
     )
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 4, done.stderr
     summary = json.loads(done.stdout)
     requirements = summary["scenarios"]["my-encoder-fault-v1"]["requirements"]
     assert set(requirements) == {"RCM-TRUE", "FAULT-ESTOP", "ESTOP-STOPS"}
+    assert all(r["runs_failed"] == 0 for r in requirements.values())
+    evidence = requirements["RCM-TRUE"]["evidence"]
+    assert evidence["target"] == 1e-3 and evidence["target_verdict"] == "not shown"
+    assert evidence["more_runs"] == 2995 - 6
