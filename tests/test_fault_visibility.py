@@ -402,7 +402,8 @@ def test_the_reported_campaign_passes_and_says_which_runs_tested_nothing(tmp_pat
         for line, nxt in zip(table.splitlines(), table.splitlines()[1:], strict=False)
         if line.startswith("scenario")
     )
-    assert "untested" in header and row.split()[-2] == str(unseen)
+    end = header.index("untested") + len("untested")  # the column is right-aligned under it
+    assert row[:end].split()[-1] == str(unseen)
     assert f"in {unseen} of 20 run(s) of {ref.key} a fault never became visible" in table
     notes = build_report(load_campaign(tmp_path / "c")).notes
     assert any(f"in {unseen} of 20 run(s)" in n and "motor.stall in" in n for n in notes), notes
