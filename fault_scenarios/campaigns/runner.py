@@ -318,10 +318,9 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
     by_scenario: dict[str, list[RunRecord]] = {}
     for record in records:
         by_scenario.setdefault(record.scenario, []).append(record)
-    declared = _declared_risks(identity)
+    declared, declared_claims = _declarations(identity)
     searched = identity.get("kind", "campaign") != "campaign"
     claims = CampaignClaims.from_dict(identity.get("claims"))
-    declared_claims = _declared_claims(identity)
     scenarios = {
         key: _scenario_summary(
             rows,
@@ -379,26 +378,21 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
     }
 
 
-def _declared_risks(identity: dict[str, Any]) -> dict[str, tuple[ResidualRisk, ...]]:
-    """Each stored scenario's declared residual risks, by the label its runs are stored under."""
-    declared = {}
-    for data in identity.get("scenarios", []):
-        ref = ScenarioRef.from_dict(data)
-        risks = residual_risks_of(ref.build())
-        if risks:
-            declared[ref.label] = risks
-    return declared
-
-
-def _declared_claims(
+def _declarations(
     identity: dict[str, Any],
-) -> dict[str, tuple[Mapping[str, float], float | None]]:
-    """Each stored scenario's declared targets and confidence, by its label."""
-    declared = {}
+) -> tuple[
+    dict[str, tuple[ResidualRisk, ...]], dict[str, tuple[Mapping[str, float], float | None]]
+]:
+    """Each stored scenario's declared residual risks, and its declared targets and
+    confidence, by the label its runs are stored under."""
+    risks, claims = {}, {}
     for data in identity.get("scenarios", []):
         ref = ScenarioRef.from_dict(data)
-        declared[ref.label] = declared_claims(ref.build())
-    return declared
+        scenario = ref.build()
+        if declared := residual_risks_of(scenario):
+            risks[ref.label] = declared
+        claims[ref.label] = declared_claims(scenario)
+    return risks, claims
 
 
 def _figures(entry: dict[str, Any]) -> dict[str, Any]:
