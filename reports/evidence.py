@@ -13,8 +13,16 @@ For each scenario x requirement, :func:`evidence_of` gives
   56 runs: P <= 5.2 % at 95 %");
 * against a **target** probability, when one is set: *shown* when the upper bound is at or
   below it, *exceeded* when the one-sided lower bound is above it (the runs show P is larger),
-  *not shown* otherwise, with the failure-free runs that would show it (:func:`runs_to_show`,
-  assuming the further runs fail no more than these did).
+  *not shown* otherwise, with the further runs that would show it (:func:`runs_to_show`,
+  assuming the further runs have no failure): runs in which the requirement applies, and, when
+  it applied in only some of the scenario's runs, about how many more runs of the scenario
+  that takes at the rate it applied so far.
+
+P is the probability that a run in which the requirement applies fails it: runs in which it
+did not apply (no fault became visible, no insertion) show nothing about it and are not
+counted as successes. Each claim holds at its confidence on its own; m of them hold together
+with probability at least 1 - m (1 - confidence) (Bonferroni), which :func:`joint_confidence`
+gives.
 
 Renderers take the words from :attr:`Evidence.statement`, so the table, the summary and every
 report say the same thing.
@@ -60,14 +68,37 @@ def check_target(target: float, field: str) -> float:
     return float(target)
 
 
-def percent(probability: float) -> str:
-    """A probability as a percentage with three significant digits (5.21 %, 0.0999 %)."""
-    value = probability * 100.0
-    if value == 0.0:
+def percent(probability: float, rounding: str = "nearest") -> str:
+    """A probability as a percentage with three significant digits (5.21 %, 0.0999 %), or below
+    0.001 % as a plain probability (2.5e-06). ``rounding`` "up" for an upper bound and "down"
+    for a lower one, so that a printed bound never claims more than the bound."""
+    if probability == 0.0:
         return "0 %"
-    if value >= 99.95:
-        return "100 %" if probability >= 1.0 else f"{value:.2f} %"
-    return f"{value:.3g} %"
+    if probability >= 1.0:
+        return "100 %"
+    value = probability * 100.0
+    exponent = math.floor(math.log10(value)) - 2  # the third significant digit's place
+    scale = 10.0**exponent
+    # A relative nudge keeps an exact decimal (2.5e-6) from rounding up by its binary error.
+    digits = value / scale
+    if rounding == "up":
+        digits = math.ceil(digits * (1.0 - 1e-12))
+    elif rounding == "down":
+        digits = math.floor(digits * (1.0 + 1e-12))
+    else:
+        digits = round(digits)
+    rounded = digits * scale
+    if rounded >= 100.0:  # just below 1: 100 % bounds it from above, 99.99 % from below
+        return "100 %" if rounding == "up" else f"{math.floor(value * 100) / 100:.2f} %"
+    if rounded < 1e-3:
+        return f"{rounded / 100.0:.3g}"
+    return f"{rounded:.3g} %"
+
+
+def joint_confidence(confidences: list[float]) -> float:
+    """The confidence at which several claims hold together (Bonferroni: at least 1 minus the
+    sum of their error probabilities, whatever their dependence)."""
+    return max(0.0, 1.0 - sum(1.0 - c for c in confidences))
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -89,8 +120,22 @@ class Evidence:
     target_verdict: str | None = None
     """shown | not shown | exceeded; None without a target."""
     more_runs: int | None = None
-    """Failure-free runs beyond these that would show the target (None when shown or
-    exceeded, or without a target)."""
+    """Failure-free runs in which the requirement applies, beyond these, that would show the
+    target (None when shown or exceeded, or without a target)."""
+    drawn: int | None = None
+    """The scenario's runs, of which ``runs`` applied (None: the same)."""
+    explicit: bool = True
+    """Whether the target was set for this requirement by name (``--target RCM-TRUE=P``, a
+    file's ``target``), not by a bare ``--target P`` for every requirement."""
+
+    @property
+    def more_scenario_runs(self) -> int | None:
+        """About how many more runs of the scenario give ``more_runs`` applicable ones, at the
+        rate the requirement applied so far (None when it never applied, or always)."""
+        if self.more_runs is None or not self.runs or self.drawn in (None, self.runs):
+            return None
+        assert self.drawn is not None
+        return math.ceil((self.runs + self.more_runs) * self.drawn / self.runs) - self.drawn
 
     def __post_init__(self) -> None:
         if self.runs < 0 or not 0 <= self.failures <= max(self.runs, 0):
@@ -102,7 +147,7 @@ class Evidence:
         """The one-sided claim the runs support, e.g. ``P <= 5.21 % at 95 %``."""
         if self.runs == 0:
             return "no run applied: nothing shown"
-        return f"P ≤ {percent(self.upper)} at {percent(self.confidence)}"
+        return f"P ≤ {percent(self.upper, 'up')} at {percent(self.confidence)}"
 
     @property
     def observed(self) -> str:
@@ -115,30 +160,44 @@ class Evidence:
 
     @property
     def interval(self) -> str:
-        """The two-sided exact interval, e.g. ``0.62-8.52 %``."""
+        """The two-sided exact interval, e.g. ``[0.622 %, 8.52 %]``."""
         if self.runs == 0:
             return "-"
-        return f"[{percent(self.ci_low)}, {percent(self.ci_high)}]"
+        return f"[{percent(self.ci_low, 'down')}, {percent(self.ci_high, 'up')}]"
 
     @property
     def target_text(self) -> str | None:
         """The target's verdict in words, or None without a target."""
         if self.target is None:
             return None
-        goal = f"target {self.target:g}"
+        goal = f"target {percent(self.target)}"
         if self.target_verdict == SHOWN:
             return f"{goal} shown"
         if self.target_verdict == EXCEEDED:
-            return f"{goal} exceeded: P ≥ {percent(self.lower)} at {percent(self.confidence)}"
-        if self.more_runs is None:
-            return f"{goal} not shown"
-        return f"{goal} not shown: {self.more_runs:,} more failure-free runs would show it"
+            return (
+                f"{goal} exceeded: P ≥ {percent(self.lower, 'down')} at "
+                f"{percent(self.confidence)} (one-sided)"
+            )
+        if self.runs == 0 or self.more_runs is None:
+            return f"{goal} not shown: the requirement applied in no run"
+        applying = "" if self.drawn in (None, self.runs) else " in which it applies"
+        text = (
+            f"{goal} not shown: {self.more_runs:,} more failure-free run"
+            f"{'s' if self.more_runs != 1 else ''}{applying} would show it"
+        )
+        if self.more_scenario_runs is not None:
+            text += (
+                f" (about {self.more_scenario_runs:,} more runs of the scenario, at the rate it "
+                f"applied so far: {self.runs} of {self.drawn})"
+            )
+        return text
 
     @property
     def statement(self) -> str:
         """The verdict in words: what was seen, the claim it supports, and the target's fate."""
         if self.runs == 0:
-            return "never applicable: nothing shown"
+            target = self.target_text
+            return "never applicable: nothing shown" + ("" if target is None else f"; {target}")
         words = f"{self.observed}: {self.claim}"
         target = self.target_text
         return words if target is None else f"{words}; {target}"
@@ -155,6 +214,9 @@ class Evidence:
             "target": self.target,
             "target_verdict": self.target_verdict,
             "more_runs": self.more_runs,
+            "more_scenario_runs": self.more_scenario_runs,
+            "drawn": self.drawn,
+            "explicit": self.explicit,
             "statement": self.statement,
         }
 
@@ -164,14 +226,20 @@ def evidence_of(
     runs: int,
     confidence: float = DEFAULT_CONFIDENCE,
     target: float | None = None,
+    drawn: int | None = None,
+    explicit: bool = True,
 ) -> Evidence:
-    """What ``failures`` failures in ``runs`` independent runs show at ``confidence``, and
-    whether they show ``target``."""
+    """What ``failures`` failures in ``runs`` independent runs (of ``drawn`` runs of the
+    scenario) show at ``confidence``, and whether they show ``target``. A target given for
+    every requirement (``explicit=False``) is not judged where the requirement never applied:
+    those runs say nothing of it, and the report lists it as never applicable."""
     confidence = check_confidence(confidence, "confidence")
     low, high = clopper_pearson_interval(failures, runs, confidence)
     upper = clopper_pearson_upper(failures, runs, confidence)
     lower = clopper_pearson_lower(failures, runs, confidence)
     verdict = more = None
+    if target is not None and runs == 0 and not explicit:
+        target = None
     if target is not None:
         target = check_target(target, "target")
         if runs > 0 and upper <= target:
@@ -180,7 +248,7 @@ def evidence_of(
             verdict = EXCEEDED
         else:
             verdict = NOT_SHOWN
-            more = runs_to_show(target, confidence, failures) - runs
+            more = None if runs == 0 else runs_to_show(target, confidence, failures) - runs
     return Evidence(
         failures=failures,
         runs=runs,
@@ -192,4 +260,6 @@ def evidence_of(
         target=target,
         target_verdict=verdict,
         more_runs=more,
+        drawn=drawn,
+        explicit=explicit,
     )

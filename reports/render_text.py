@@ -316,8 +316,9 @@ EVIDENCE_NOTE = (
 
 
 def applicable_rows(report: Report) -> list[TraceRow]:
-    """The traceability rows of requirements that applied in at least one run."""
-    return [row for row in report.traceability if row.runs_applicable]
+    """The traceability rows of requirements that applied in at least one run, or that have a
+    target the runs cannot show (never applicable, but named)."""
+    return [row for row in report.traceability if row.verdict != "n/a"]
 
 
 def not_applicable_lines(report: Report) -> list[str]:

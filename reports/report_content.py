@@ -31,7 +31,15 @@ from reports.campaign_results import (
     scenario_configuration,
     scenario_epsilon_mm,
 )
-from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, Evidence, evidence_of, percent
+from reports.evidence import (
+    EXCEEDED,
+    NOT_SHOWN,
+    SHOWN,
+    Evidence,
+    evidence_of,
+    joint_confidence,
+    percent,
+)
 from reports.statistics import clopper_pearson_upper
 
 CONFIDENCE = 0.95
@@ -562,6 +570,7 @@ def _traceability(
     results: CampaignResults, catalogue: Mapping[str, Mapping[str, str]]
 ) -> tuple[TraceRow, ...]:
     rows = []
+    searched = results.summary.get("kind", "campaign") != "campaign"
     for requirement, about in sorted(catalogue.items(), key=lambda item: item[1]["hazard"]):
         for scenario, entry in results.scenarios.items():
             verdict = entry["requirements"].get(requirement)
@@ -572,14 +581,11 @@ def _traceability(
             if outcome == "FAIL" and verdict.get("residual_risk"):
                 outcome = ACCEPTED
             witness = verdict["witness_run"]
-            evidence = None
-            if verdict.get("evidence"):
-                stored = verdict["evidence"]
-                evidence = evidence_of(
-                    stored["failures"], stored["runs"], stored["confidence"], stored["target"]
-                )
-            if evidence is not None and evidence.target_verdict is not None:
-                outcome = TARGET_VERDICTS[evidence.target_verdict]
+            evidence = _evidence(verdict, searched, entry["runs"])
+            if evidence is not None and evidence.target_verdict is not None and applicable:
+                outcome = _target_verdict(outcome, evidence.target_verdict)
+            elif evidence is not None and evidence.target_verdict == NOT_SHOWN:
+                outcome = TARGET_VERDICTS[NOT_SHOWN]  # named for a requirement that never applied
             rows.append(
                 TraceRow(
                     evidence=evidence,
@@ -601,14 +607,42 @@ def _traceability(
 
 
 TARGET_VERDICTS = {SHOWN: "target shown", NOT_SHOWN: "target not shown", EXCEEDED: "FAIL"}
-"""A traceability row's verdict where a target is set: the target's, not the runs' count."""
+"""A traceability row's verdict where a target is set and no failure decides it."""
+
+
+def _target_verdict(outcome: str, target_verdict: str) -> str:
+    """A row's verdict with its target: a failure stays FAIL whatever the target (a safety
+    requirement broken in a run is a finding); an accepted residual risk stays accepted while
+    its target is shown; otherwise the target's verdict (as the summary's outcome rules)."""
+    if outcome == "FAIL" or (outcome == ACCEPTED and target_verdict == SHOWN):
+        return outcome
+    return TARGET_VERDICTS[target_verdict]
+
+
+def _evidence(verdict: Mapping[str, Any], searched: bool, drawn: int) -> Evidence | None:
+    """A row's evidence as the summary stored it; for a summary written before evidence was
+    kept, what its counts show at 95 % (no target); none for a search, whose runs are chosen."""
+    if searched:
+        return None
+    stored = verdict.get("evidence")
+    if not stored:
+        return evidence_of(verdict["runs_failed"], verdict["runs_applicable"], drawn=drawn)
+    return evidence_of(
+        stored["failures"],
+        stored["runs"],
+        stored["confidence"],
+        stored["target"],
+        drawn=stored.get("drawn"),
+        explicit=stored.get("explicit", True),
+    )
 
 
 def _not_applicable(rows: tuple[TraceRow, ...]) -> tuple[NotApplicableRow, ...]:
-    """Per requirement, the scenarios in which it applied in no run."""
+    """Per requirement, the scenarios in which it applied in no run (and no target named for
+    it waits there: such a row stays in the table, since it keeps the campaign open)."""
     by_requirement: dict[str, list[TraceRow]] = {}
     for row in rows:
-        if not row.runs_applicable:
+        if row.verdict == "n/a":
             by_requirement.setdefault(row.requirement, []).append(row)
     return tuple(
         NotApplicableRow(
@@ -630,6 +664,13 @@ def evidence_headline(rows: tuple[TraceRow, ...], outcome: str, searched: bool) 
         )
     judged = [(r, r.evidence) for r in rows if r.evidence is not None and r.runs_applicable]
     failing = sorted({r.requirement for r in rows if r.verdict == "FAIL"})
+    never = sorted(
+        {
+            r.requirement
+            for r in rows
+            if r.verdict == TARGET_VERDICTS[NOT_SHOWN] and not r.runs_applicable
+        }
+    )
     lead = {
         "fail": f"A requirement FAILS ({', '.join(failing) or 'a target is exceeded'}).",
         "inconclusive": "No requirement fails, but a target is not shown yet.",
@@ -638,16 +679,25 @@ def evidence_headline(rows: tuple[TraceRow, ...], outcome: str, searched: bool) 
         return lead
     weakest, weak = max(judged, key=lambda pair: pair[1].upper)
     strongest, strong = min(judged, key=lambda pair: pair[1].upper)
-    targets = [e for _, e in judged if e.target is not None]
+    levels = sorted({e.confidence for _, e in judged})
+    targets = [r.evidence for r in rows if r.evidence is not None and r.evidence.target]
     text = (
-        f"{lead} Shown at {percent(weak.confidence)} (one-sided exact bounds; each scenario's "
-        f"runs independent): the weakest claim is {weakest.requirement} in {weakest.scenario}, "
-        f"{weak.statement}; the strongest {strongest.requirement} in {strongest.scenario}, "
-        f"{strong.claim}."
+        f"{lead} Shown at {' and '.join(percent(c) for c in levels)} (one-sided exact bounds, "
+        "each at its own confidence; each scenario's runs independent): the weakest claim is "
+        f"{weakest.requirement} in {weakest.scenario}, {weak.statement}; the strongest "
+        f"{strongest.requirement} in {strongest.scenario}, {strong.claim}."
     )
+    if never:
+        text += f" A target set for {', '.join(never)} cannot be shown: it applied in no run."
     if targets:
         shown = sum(1 for e in targets if e.target_verdict == SHOWN)
-        return text + f" {shown} of {len(targets)} target(s) shown."
+        together = joint_confidence([e.confidence for e in targets])
+        jointly = (
+            f", all together at {percent(together)} or more (Bonferroni)"
+            if len(targets) > 1 and together > 0
+            else ""
+        )
+        return text + f" {shown} of {len(targets)} target(s) shown{jointly}."
     return text + " No target was set: these bounds are all the runs claim."
 
 

@@ -59,6 +59,8 @@ class RunsPlan:
 def what_runs_show(runs: int, confidence: float = DEFAULT_CONFIDENCE, failures: int = 0) -> float:
     """The one-sided upper bound ``runs`` runs with ``failures`` failures show at
     ``confidence``."""
-    if runs < 1 or not 0 <= failures <= runs:
-        raise ValueError(f"--runs: {failures} failures of {runs} runs is not a campaign")
+    if runs < 1:
+        raise ValueError(f"--runs: must be at least 1, got {runs}")
+    if not 0 <= failures <= runs:
+        raise ValueError(f"--failures: must be in [0, --runs = {runs}], got {failures}")
     return clopper_pearson_upper(failures, runs, check_confidence(confidence, "--confidence"))

@@ -2,7 +2,7 @@
 shown, not shown or exceeded, and ``rcm-bench plan``'s campaign sizes.
 
 Expected values come from the binomial model and the issue's figures (2,995 failure-free runs
-show 1e-3 at 95 %; no failure in 56 runs: P <= 5.2 %; 0 of 8: 31.2 %), never from the code.
+show 1e-3 at 95 %; no failure in 56 runs: P <= 5.2 %; 0 of 8: 0.312), never from the code.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from scipy import stats
 
 from fault_scenarios.cli import main
 from fault_scenarios.scenarios.scenario_file import parse_scenario
-from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, evidence_of
+from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, evidence_of, percent
 from reports.statistics import clopper_pearson_interval, clopper_pearson_upper, runs_to_show
 from safety_core.validation import ConfigError
 
@@ -65,7 +65,7 @@ def test_a_target_is_shown_not_shown_or_exceeded_as_the_bounds_say() -> None:
     assert evidence_of(0, 2995, 0.95, 1e-3).target_verdict == SHOWN
     short = evidence_of(0, 2994, 0.95, 1e-3)
     assert short.target_verdict == NOT_SHOWN and short.more_runs == 1
-    assert "1 more failure-free runs would show it" in short.statement
+    assert "1 more failure-free run would show it" in short.statement
     # 10 failures in 100 runs: P >= 5.4 % at 95 %, far above 1e-3.
     exceeded = evidence_of(10, 100, 0.95, 1e-3)
     assert exceeded.target_verdict == EXCEEDED
@@ -111,13 +111,13 @@ def _summary(directory: Path) -> dict:
 def test_a_campaign_exits_4_until_its_target_is_shown_then_0(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """0 of 2 runs show P <= 77.6 % only: a 50 % target needs 5 failure-free runs, so the
+    """0 of 2 runs show P <= 77.7 % only: a 50 % target needs 5 failure-free runs, so the
     campaign is inconclusive (exit 4) and says 3 more; resumed to 5 runs it is shown."""
     out = tmp_path / "pivot"
     argv = ["run", "paper-pivot-v1", "--runs", "2", "--out", str(out), "-q"]
     assert main([*argv, "--target", "RCM-TRUE=0.5"]) == 4
     printed = capsys.readouterr().out
-    assert "target 0.5 not shown: 3 more failure-free runs would show it" in printed
+    assert "target 50 % not shown: 3 more failure-free runs would show it" in printed
     evidence = _summary(out)["scenarios"]["paper-pivot-v1"]["requirements"]["RCM-TRUE"]["evidence"]
     assert evidence["target_verdict"] == NOT_SHOWN and evidence["more_runs"] == 3
     assert _summary(out)["outcome"] == "inconclusive"
@@ -181,3 +181,88 @@ def test_plan_gives_the_runs_a_target_needs(capsys: pytest.CaptureFixture[str]) 
 def test_plan_refuses_what_is_no_claim(argv: list[str], capsys: pytest.CaptureFixture) -> None:
     assert main(["plan", *argv]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def _printed(text: str) -> float:
+    return float(text[:-2]) / 100.0 if text.endswith(" %") else float(text)
+
+
+@given(st.floats(1e-12, 1.0, exclude_max=True))
+def test_a_printed_bound_never_says_more_than_the_bound(probability: float) -> None:
+    assert _printed(percent(probability, "up")) >= probability
+    assert _printed(percent(probability, "down")) <= probability
+
+
+def test_a_failure_fails_the_campaign_whatever_its_target(tmp_path: Path) -> None:
+    """RCM-TRUE fails in 2 of 2 runs of the reference method: a 50 % target is neither shown
+    nor exceeded by 2 runs, but a broken safety requirement is a finding, so exit 1, not 4."""
+    out = tmp_path / "reference"
+    argv = ["run", "paper-pivot-v1", "--runs", "2", "--out", str(out), "-q", "--set"]
+    assert main([*argv, "method=reference", "--set", "speed_deg_s=12", "--target", "0.5"]) == 1
+    entry = _summary(out)["scenarios"]["paper-pivot-v1"]["requirements"]["RCM-TRUE"]
+    assert entry["evidence"]["target_verdict"] == NOT_SHOWN and entry["outcome"] == "fail"
+
+
+def test_targets_never_applicable_are_judged_only_when_named(tmp_path: Path) -> None:
+    """FAULT-ESTOP cannot apply in the paper's fault-free pivot: a bare --target leaves it
+    unjudged (the report lists it as never applicable), a target named for it cannot be shown
+    by these runs (exit 4), and the report keeps its row and says why."""
+    out = tmp_path / "pivot"
+    argv = ["run", "paper-pivot-v1", "--runs", "2", "--out", str(out), "-q"]
+    assert main([*argv, "--target", "0.9"]) == 0  # RCM-TRUE: P <= 77.7 % shows 90 %
+    entry = _summary(out)["scenarios"]["paper-pivot-v1"]["requirements"]["FAULT-ESTOP"]
+    assert entry["runs_applicable"] == 0 and entry["evidence"]["target"] is None
+    assert main([*argv, "--resume", "--target", "FAULT-ESTOP=0.9"]) == 4
+    assert main(["report", str(out), "--format", "json,md", "--out", str(tmp_path / "r")]) == 0
+    report = json.loads((tmp_path / "r" / "report.json").read_text(encoding="utf-8"))
+    assert "FAULT-ESTOP cannot be shown: it applied in no run" in report["headline"]
+    markdown = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
+    assert "**target not shown** | 0 / 0" in markdown
+
+
+def test_a_resume_keeps_what_it_does_not_name(tmp_path: Path) -> None:
+    """A resume naming only a confidence keeps the stored targets, and one naming only a
+    target keeps the stored confidence."""
+    out = tmp_path / "pivot"
+    argv = ["run", "paper-pivot-v1", "--runs", "2", "--out", str(out), "-q"]
+    assert main([*argv, "--target", "RCM-TRUE=0.5", "--confidence", "0.9"]) == 4
+    assert main([*argv, "--resume", "--confidence", "0.6"]) == 0  # 0 of 2: P <= 36.8 % at 60 %
+    assert _summary(out)["claims"] == {"targets": {"RCM-TRUE": 0.5}, "confidence": 0.6}
+    assert main([*argv, "--resume", "--target", "RCM-TRUE=0.2"]) == 4
+    assert _summary(out)["claims"] == {"targets": {"RCM-TRUE": 0.2}, "confidence": 0.6}
+
+
+def test_a_target_no_scenario_checks_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "never"
+    argv = ["run", "paper-pivot-v1", "--runs", "1", "--out", str(out), "--target"]
+    assert main([*argv, "DEPTH-LIMIT=1e-3"]) == 2
+    assert "DEPTH-LIMIT is checked by no scenario" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_claims_at_different_confidences_each_say_their_own(tmp_path: Path) -> None:
+    """A scenario file claiming 99 % beside a scenario at the default 95 %: each bound states
+    its confidence, and the headline names both levels."""
+    path = tmp_path / "confident.toml"
+    path.write_text(
+        'id = "confident-pivot-v1"\n[requirements]\ncheck = ["RCM-TRUE"]\nconfidence = 0.99\n',
+        encoding="utf-8",
+    )
+    out = tmp_path / "mixed"
+    argv = ["run", str(path), "paper-pivot-v1", "--runs", "2", "--out", str(out), "-q"]
+    assert main(argv) == 0
+    scenarios = _summary(out)["scenarios"]
+    levels = {
+        key: entry["requirements"]["RCM-TRUE"]["evidence"]["confidence"]
+        for key, entry in scenarios.items()
+    }
+    assert levels == {"confident-pivot-v1": 0.99, "paper-pivot-v1": 0.95}
+    assert (
+        "P ≤ 90 % at 99 %"
+        in scenarios["confident-pivot-v1"]["requirements"]["RCM-TRUE"]["evidence"]["statement"]
+    )  # 1 - 0.01 ** (1 / 2)
+    assert main(["report", str(out), "--format", "json", "--out", str(tmp_path / "r")]) == 0
+    report = json.loads((tmp_path / "r" / "report.json").read_text(encoding="utf-8"))
+    assert "Shown at 95 % and 99 %" in report["headline"]

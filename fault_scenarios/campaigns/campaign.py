@@ -232,6 +232,12 @@ def encode_trace(result: Any) -> bytes | None:
     return buffer.getvalue()
 
 
+def requirements_of(scenario: Any) -> tuple[str, ...]:
+    """The requirements a built scenario's runs are judged by (a paper scenario that names
+    none: the paper's)."""
+    return tuple(getattr(scenario, "requirements", PAPER_REQUIREMENTS))
+
+
 def execute_run(run: RunSpec, keep_result: bool = False) -> RunRecord | tuple[RunRecord, Any]:
     """Run one campaign run and judge it (``keep_result``: also return the raw result)."""
     start = time.perf_counter()
@@ -287,7 +293,7 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
             *common, [], [], worst, None, None, None, None, simulated, wall, encode_trace(result)
         )
     summary = result.summary
-    requirements = getattr(scenario, "requirements", PAPER_REQUIREMENTS)
+    requirements = requirements_of(scenario)
     verdicts = [v.as_dict() for v in evaluate(requirements, result, result.spec.supervisor)]
     return RunRecord(
         *common,

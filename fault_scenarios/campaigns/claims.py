@@ -6,7 +6,14 @@ from the command line (``--target 1e-3`` for every requirement, ``--target RCM-T
 one), the command line winning; the confidence likewise (``--confidence``, else the file's, else
 95 %). Claims do not change what runs: they are kept in the store's identity, not in the
 configuration hash, so a campaign can be resumed with more runs, or judged against another
-target, without running again what it holds. :mod:`reports.evidence` judges them.
+target, without running again what it holds. (A scenario file's own target is part of the
+file, and the file is part of the configuration: editing it makes another campaign.) On a
+resume, targets given replace the stored targets and a confidence given the stored
+confidence; what is not given stays. A target named for a requirement must be one the
+campaign's scenarios check; a bare ``--target P`` applies to every requirement a scenario
+checks, residual risks included (a declared residual risk is accepted only while its runs
+show it as rare as its target), and is not judged where a requirement never applied (those
+runs show nothing about it; the report lists it). :mod:`reports.evidence` judges them.
 """
 
 from __future__ import annotations
@@ -51,14 +58,26 @@ class CampaignClaims:
     def empty(self) -> bool:
         return not self.targets and self.confidence is None
 
-    def target_for(self, requirement: str, declared: Mapping[str, float]) -> float | None:
-        """The target ``requirement`` must show: the command line's, else the file's."""
+    def target_for(
+        self, requirement: str, declared: Mapping[str, float]
+    ) -> tuple[float | None, bool]:
+        """The target ``requirement`` must show (the command line's by name, else the file's,
+        else the command line's for every requirement), and whether it was named."""
         if requirement in self.targets:
-            return float(self.targets[requirement])
+            return float(self.targets[requirement]), True
+        if requirement in declared:
+            return float(declared[requirement]), True
         if EVERY_REQUIREMENT in self.targets:
-            return float(self.targets[EVERY_REQUIREMENT])
-        value = declared.get(requirement)
-        return None if value is None else float(value)
+            return float(self.targets[EVERY_REQUIREMENT]), False
+        return None, False
+
+    def over(self, stored: CampaignClaims) -> CampaignClaims:
+        """These claims given on a resume over the ``stored`` ones: targets given replace the
+        stored targets, a confidence given the stored confidence; what is not given stays."""
+        return CampaignClaims(
+            targets=dict(self.targets) if self.targets else dict(stored.targets),
+            confidence=stored.confidence if self.confidence is None else self.confidence,
+        )
 
     def confidence_for(self, declared: float | None) -> float:
         if self.confidence is not None:
@@ -73,6 +92,19 @@ class CampaignClaims:
         if not data:
             return cls()
         return cls(targets=dict(data.get("targets") or {}), confidence=data.get("confidence"))
+
+
+def check_targets_checked(claims: CampaignClaims, requirements: Sequence[tuple[str, ...]]) -> None:
+    """A target named for a requirement must name one some scenario of the campaign checks
+    (else it would never be judged): bad input otherwise."""
+    checked = {r for scenario in requirements for r in scenario}
+    for requirement in claims.targets:
+        if requirement != EVERY_REQUIREMENT and requirement not in checked:
+            raise ConfigError(
+                "--target",
+                f"{requirement} is checked by no scenario of this campaign (checked: "
+                f"{', '.join(sorted(checked))})",
+            )
 
 
 def parse_probability(text: str, option: str) -> float:

@@ -123,8 +123,10 @@ def run_campaign(
             store.check_same_campaign(config.config_hash, package_version(), _git_revision())
             if not store.identity():
                 store.write_identity(_identity(config))
-            if not config.claims.empty:
-                store.write_identity({"claims": config.claims.as_dict()})
+            stored_claims = CampaignClaims.from_dict(store.identity().get("claims"))
+            claims = config.claims.over(stored_claims)
+            if claims != stored_claims:
+                store.write_identity({"claims": claims.as_dict()})
             runs = plan(config.scenarios, config.runs, config.seed)
             done = store.stored_run_ids()
             pending = [r for r in runs if r.run_id not in done]
@@ -457,15 +459,17 @@ def _scenario_summary(
         entry["outcome"] = _requirement_outcome(entry)
         if claims is not None:
             campaign_claims, targets, confidence = claims
+            target, explicit = campaign_claims.target_for(name, targets)
             evidence = evidence_of(
                 entry["runs_failed"],
                 entry["runs_applicable"],
                 campaign_claims.confidence_for(confidence),
-                campaign_claims.target_for(name, targets),
+                target,
+                drawn=len(rows),
+                explicit=explicit,
             )
             entry["evidence"] = evidence.as_dict()
-            if evidence.target_verdict is not None:
-                entry["outcome"] = TARGET_OUTCOMES[evidence.target_verdict]
+            entry["outcome"] = _with_target(entry["outcome"], evidence.target_verdict)
     outcomes = {entry["outcome"] for entry in requirements.values()}
     valid = worst_mm[np.isfinite(worst_mm)]
     return {
@@ -487,6 +491,18 @@ def _scenario_summary(
         "outcome": FAIL if FAIL in outcomes else INCONCLUSIVE if INCONCLUSIVE in outcomes else PASS,
         "requirements": requirements,
     }
+
+
+def _with_target(outcome: str, target_verdict: str | None) -> str:
+    """A requirement's outcome with its target judged. A failure stays a failure whatever the
+    target (a safety requirement broken in a run is a finding, not a rate); a declared residual
+    risk, whose failures are accepted, and a requirement that never failed take the target's
+    verdict: exceeded fails, not shown is inconclusive, shown keeps the outcome."""
+    if target_verdict is None or outcome == FAIL:
+        return outcome
+    if target_verdict == SHOWN:
+        return outcome
+    return TARGET_OUTCOMES[target_verdict]
 
 
 def _requirement_outcome(entry: Mapping[str, Any]) -> str:

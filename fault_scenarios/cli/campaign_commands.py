@@ -28,10 +28,11 @@ from fault_scenarios.campaigns.campaign import (
     ScenarioRef,
     execute_run,
     plan,
+    requirements_of,
     resolve_scenario,
     resolve_scenarios,
 )
-from fault_scenarios.campaigns.claims import parse_claims
+from fault_scenarios.campaigns.claims import check_targets_checked, parse_claims
 from fault_scenarios.campaigns.interruption import interrupts_as_keyboard
 from fault_scenarios.campaigns.reproducibility import describe_platform, replay_check
 from fault_scenarios.campaigns.runner import (
@@ -48,7 +49,7 @@ from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.suites import DEFAULT_SUITE, SUITES
 from fault_scenarios.simulation.closed_loop import SimulationResult
 from reports.campaign_results import scenario_epsilon_mm
-from reports.evidence import percent
+from reports.evidence import joint_confidence, percent
 from reports.units import format_mm, format_value
 from safety_core.validation import ConfigError
 
@@ -183,6 +184,9 @@ def _run(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.overrides)
     names = args.scenarios or [DEFAULT_SUITE]
     refs = resolve_scenarios(names, overrides)
+    claims = parse_claims(args.targets, args.confidence)
+    if claims.targets:
+        check_targets_checked(claims, [requirements_of(ref.build()) for ref in refs])
     config = CampaignConfig(
         refs,
         args.runs,
@@ -190,7 +194,7 @@ def _run(args: argparse.Namespace) -> int:
         args.workers,
         args.scheduler,
         requested=tuple(names),
-        claims=parse_claims(args.targets, args.confidence),
+        claims=claims,
     )
     store = CampaignStore(args.out)
     already = 0
@@ -255,6 +259,11 @@ def unseen_fault_notes(summary: dict[str, Any]) -> list[str]:
 def render_summary(summary: dict[str, Any], directory: str) -> str:
     width = max([28, *(len(key) for key in summary["scenarios"])])
     confidence = _campaign_confidence(summary)
+    mixed = confidence is None and any(
+        entry.get("evidence")
+        for s in summary["scenarios"].values()
+        for entry in s["requirements"].values()
+    )
     bound = f"P ≤ ({percent(confidence)})" if confidence is not None else "P ≤"
     lines = [
         f"campaign {directory}: seed {summary['seed']}, config {summary['config_hash']}, "
@@ -281,7 +290,7 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
             f"{key:<{width}} {s['runs']:>4} {format_mm(worst, epsilon):>9} "
             f"{format_mm(s['p50_true_deviation_mm'], epsilon):>7} "
             f"{format_mm(s['p99_true_deviation_mm'], epsilon):>7} {s['estop_count']:>7} "
-            f"{s.get('runs_with_unseen_faults', 0):>8} {_weakest_bound(s):>13}  {verdict}"
+            f"{s.get('runs_with_unseen_faults', 0):>8} {_weakest_bound(s, mixed):>13}  {verdict}"
         )
     lines.extend(unseen_fault_notes(summary))
     lines.extend(target_lines(summary))
@@ -297,7 +306,16 @@ def render_summary(summary: dict[str, Any], directory: str) -> str:
     if outcome == "fail":
         lines.append("some requirement FAILS (exit 1)")
     elif outcome == "inconclusive":
-        lines.append("no requirement fails, but a target is not shown yet (exit 4)")
+        needed = runs_to_show_targets(summary)
+        lines.append(
+            "no requirement fails, but a target is not shown yet (exit 4)"
+            + (
+                ""
+                if needed is None
+                else f": --resume with --runs {needed:,} would show the targets if the "
+                "further runs have no failure and the requirements apply as often as so far"
+            )
+        )
     elif any(r["runs_failed"] for r in risks):
         lines.append("no requirement fails but the accepted residual risks above")
     else:
@@ -326,14 +344,19 @@ def _campaign_confidence(summary: dict[str, Any]) -> float | None:
     return levels.pop() if len(levels) == 1 else None
 
 
-def _weakest_bound(scenario: dict[str, Any]) -> str:
-    """The largest one-sided upper bound of the scenario's requirements: the weakest claim."""
-    bounds = [
-        entry["evidence"]["upper"]
+def _weakest_bound(scenario: dict[str, Any], mixed: bool = False) -> str:
+    """The largest one-sided upper bound of the scenario's requirements (the weakest claim),
+    with its confidence when the campaign's claims have several."""
+    judged = [
+        entry["evidence"]
         for entry in scenario["requirements"].values()
         if entry.get("evidence") and entry["evidence"]["runs"]
     ]
-    return percent(max(bounds)) if bounds else "-"
+    if not judged:
+        return "-"
+    weakest = max(judged, key=lambda e: e["upper"])
+    bound = percent(weakest["upper"], "up")
+    return f"{bound} @{percent(weakest['confidence'])}" if mixed else bound
 
 
 def target_lines(summary: dict[str, Any]) -> list[str]:
@@ -348,7 +371,8 @@ def target_lines(summary: dict[str, Any]) -> list[str]:
 
 
 def evidence_line(summary: dict[str, Any]) -> str:
-    """What the campaign's runs show, in one line: the campaign's weakest claim."""
+    """What the campaign's runs show, in one line: the campaign's weakest claim, and its
+    targets with the confidence at which they hold together."""
     judged = [
         (key, name, entry["evidence"])
         for key, s in summary["scenarios"].items()
@@ -358,7 +382,12 @@ def evidence_line(summary: dict[str, Any]) -> str:
     if not judged:
         return "evidence: none (a search's runs are chosen, not drawn: no probability is shown)"
     key, name, weakest = max(judged, key=lambda item: item[2]["upper"])
-    targets = [e for _, _, e in judged if e.get("target") is not None]
+    targets = [
+        entry["evidence"]
+        for s in summary["scenarios"].values()
+        for entry in s["requirements"].values()
+        if (entry.get("evidence") or {}).get("target") is not None
+    ]
     claim = (
         f"evidence: the weakest claim is {key} {name}: {weakest['statement']} "
         "(one-sided exact bound; runs of one scenario independent, each with its own seed)"
@@ -366,7 +395,27 @@ def evidence_line(summary: dict[str, Any]) -> str:
     if not targets:
         return claim + "; no target set (--target P, or a target in the scenario file)"
     shown = sum(1 for e in targets if e["target_verdict"] == "shown")
-    return claim + f"; {shown} of {len(targets)} target(s) shown"
+    together = joint_confidence([e["confidence"] for e in targets])
+    jointly = (
+        f", all of them together at {percent(together)} or more (Bonferroni)"
+        if len(targets) > 1 and together > 0
+        else ""
+    )
+    return claim + f"; {shown} of {len(targets)} target(s) shown, each at its confidence{jointly}"
+
+
+def runs_to_show_targets(summary: dict[str, Any]) -> int | None:
+    """The runs per scenario that would show every target not shown yet, if the further runs
+    have no failure and the requirements apply as often as so far (None: none can be
+    estimated)."""
+    needed = [
+        s["runs"] + (e["more_scenario_runs"] if e.get("more_scenario_runs") else e["more_runs"])
+        for s in summary["scenarios"].values()
+        for entry in s["requirements"].values()
+        if (e := entry.get("evidence") or {}).get("target_verdict") == "not shown"
+        and e.get("more_runs") is not None
+    ]
+    return max(needed) if needed else None
 
 
 def overrides_line(summary: dict[str, Any]) -> str:

@@ -45,8 +45,9 @@ def _plan(args: argparse.Namespace) -> int:
             payload["shown_by_runs"] = {"runs": args.runs, "upper": upper}
             seen = "no failure" if args.failures == 0 else f"{args.failures} failure(s)"
             lines.append(
-                f"{args.runs:,} runs with {seen} show P ≤ {percent(upper)} at "
-                f"{percent(confidence)} (one-sided exact Clopper-Pearson bound)"
+                f"{args.runs:,} runs with {seen} show P ≤ {percent(upper, 'up')} at "
+                f"{percent(confidence)} (one-sided exact Clopper-Pearson bound; independent "
+                "runs of one scenario)"
             )
     except ValueError as error:
         option, _, message = str(error).partition(": ")
