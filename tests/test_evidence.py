@@ -189,8 +189,10 @@ def _printed(text: str) -> float:
 
 @given(st.floats(1e-12, 1.0, exclude_max=True))
 def test_a_printed_bound_never_says_more_than_the_bound(probability: float) -> None:
-    assert _printed(percent(probability, "up")) >= probability
-    assert _printed(percent(probability, "down")) <= probability
+    """Rounded outwards, up to the 1e-12 relative nudge that keeps a decimal such as 2.5e-6,
+    stored a few ulps off, from printing as 2.51e-6."""
+    assert _printed(percent(probability, "up")) >= probability * (1 - 1e-12)
+    assert _printed(percent(probability, "down")) <= probability * (1 + 1e-12)
 
 
 def test_a_failure_fails_the_campaign_whatever_its_target(tmp_path: Path) -> None:
