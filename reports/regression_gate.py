@@ -37,9 +37,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from reports import gate_sizing
 from reports.campaign_results import CampaignResults
 from reports.errors import ReportError
-from reports.statistics import TestResult, failures_increased, holm, values_increased
+from reports.statistics import (
+    TestResult,
+    failure_rate_difference_upper,
+    failures_increased,
+    holm,
+    no_new_failures_p,
+    values_increased,
+    values_within,
+)
 from reports.units import format_value
 
 SCHEMA = "rcm-bench-baseline/2"
@@ -53,8 +64,18 @@ class GateSettings:
     min_effect: float = 0.01
     """The smallest value shift that counts, as a fraction of the requirement's limit (1 %: 10
     um of the 1 mm RCM tolerance)."""
-    min_failure_increase: float = 0.0
-    """The smallest increase of the failure rate that counts (a fraction of runs)."""
+    min_failure_increase: float = 0.1
+    """The smallest increase of the failure rate the comparison must be able to detect (a
+    fraction of runs; 10 %: 16 runs detect it with 80 % power by the finding rule, and the
+    margin of ``non_inferiority`` for failures). A residual risk compared unpaired, the one
+    failure measure decided by a test, tolerates a significant increase below it."""
+    power: float = 0.8
+    """The probability with which each check must be able to detect its minimum effect for the
+    gate to pass; a check that cannot makes the verdict inconclusive."""
+    non_inferiority: float | None = None
+    """When set, the margin of a non-inferiority claim as a fraction of the requirement's
+    limit: the gate passes only where the candidate is shown not worse than the baseline by
+    that much (failures: by ``min_failure_increase`` of runs) at ``alpha``."""
     allow_different: bool = False
     """Compare campaigns of different scenarios, overrides or robots all the same."""
 
@@ -66,6 +87,12 @@ class GateSettings:
         if not 0.0 <= self.min_failure_increase <= 1.0:
             raise ReportError(
                 "--min-failure-increase", f"must be in [0, 1], got {self.min_failure_increase!r}"
+            )
+        if not 0.0 < self.power < 1.0:
+            raise ReportError("--power", f"must be in (0, 1), got {self.power!r}")
+        if self.non_inferiority is not None and not 0.0 < self.non_inferiority <= 10.0:
+            raise ReportError(
+                "--non-inferiority", f"must be in (0, 10], got {self.non_inferiority!r}"
             )
 
 
@@ -187,39 +214,86 @@ def load_baseline(path: str | Path) -> dict[str, Any]:
 
 # -- the comparison ---------------------------------------------------------------------------
 
+PASS, REGRESSION, INCONCLUSIVE = "pass", "regression", "inconclusive"
 
-@dataclass(frozen=True, slots=True)
+
+@dataclass(frozen=True, kw_only=True, slots=True)
 class Check:
-    """One test of one scenario x requirement."""
+    """One measure of one scenario x requirement: its test, its finding, what it can detect."""
 
     scenario: str
     requirement: str
     measure: str
     """failures | values"""
     result: TestResult
+    """The one-sided test that the candidate is worse (shown even where the finding rule, not
+    the test, decides)."""
     baseline: str
     """What the baseline showed (failures of runs, or the median value), as printed."""
     candidate: str
     threshold: float
     """The minimum effect that counts, in the measure's unit."""
     unit: str
+    in_family: bool
+    """Whether the test's p-value decides (and so is one of Holm's family)."""
+    finding: str = ""
+    """Why the finding rule fails the gate here, or empty."""
+    power: float = 0.0
+    """The probability of detecting the minimum effect at this size, by the gate's rules."""
+    attainable: bool = True
+    """Whether the test can reach Holm's strictest threshold alpha / m at all."""
+    runs_needed: int = 0
+    """Pairs (paired) or runs a side (unpaired) for the gate's power at the minimum effect."""
+    spread: float | None = None
+    """The standard deviation the power of a values test assumes (see the module docstring)."""
+    non_inferiority: TestResult | None = None
+    """The non-inferiority test (``--non-inferiority``), when asked for."""
+    shown_within: bool = False
+    """Whether non-inferiority within the margin was shown at alpha."""
+    runs_needed_within: int = 0
+    """The runs with which an unchanged candidate shows non-inferiority with the gate's power."""
     significant: bool = False
     regression: bool = False
 
+    def __post_init__(self) -> None:
+        if self.measure not in ("failures", "values"):
+            raise ValueError(f"measure must be failures or values, got {self.measure!r}")
+        if not 0.0 <= self.power <= 1.0:
+            raise ValueError(f"power must be in [0, 1], got {self.power!r}")
+
+    def underpowered(self, settings: GateSettings) -> bool:
+        return not self.attainable or self.power < settings.power
+
     def as_dict(self) -> dict[str, Any]:
+        within = self.non_inferiority
         return {
             "scenario": self.scenario,
             "requirement": self.requirement,
             "measure": self.measure,
             "test": self.result.test,
             "statistic": _finite(self.result.statistic),
-            "p_value": self.result.p_value,
+            "p_value": _finite(self.result.p_value),
             "effect": _finite(self.result.effect),
             "samples": self.result.samples,
             "baseline": self.baseline,
             "candidate": self.candidate,
             "min_effect": self.threshold,
             "unit": self.unit,
+            "decided_by": "test" if self.in_family else "finding rule",
+            "finding": self.finding or None,
+            "power": round(self.power, 4),
+            "attainable": self.attainable,
+            "runs_needed": self.runs_needed,
+            "spread": self.spread,
+            "non_inferiority": None
+            if within is None
+            else {
+                "test": within.test,
+                "statistic": _finite(within.statistic),
+                "p_value": _finite(within.p_value),
+                "shown": self.shown_within,
+                "runs_needed": self.runs_needed_within,
+            },
             "significant": self.significant,
             "regression": self.regression,
         }
@@ -229,7 +303,7 @@ def _finite(value: float) -> float | str:
     return value if math.isfinite(value) else repr(value)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, kw_only=True, slots=True)
 class Comparison:
     paired: bool
     why: str
@@ -247,21 +321,62 @@ class Comparison:
         return tuple(c for c in self.checks if c.regression)
 
     @property
+    def family_size(self) -> int:
+        return sum(c.in_family for c in self.checks)
+
+    @property
+    def undecided(self) -> tuple[Check, ...]:
+        """The checks that keep the gate from passing: without non-inferiority, those that
+        cannot detect their minimum effect with the gate's power; with it, those whose
+        non-inferiority was not shown."""
+        if self.settings.non_inferiority is not None:
+            return tuple(c for c in self.checks if not c.shown_within)
+        return tuple(c for c in self.checks if c.underpowered(self.settings))
+
+    @property
+    def verdict(self) -> str:
+        if self.regressions:
+            return REGRESSION
+        if self.undecided or not self.checks:
+            return INCONCLUSIVE
+        return PASS
+
+    @property
+    def runs_needed(self) -> int:
+        """Pairs (paired) or runs a side (unpaired) per scenario that the undecided checks need;
+        0 when none is undecided."""
+        within = self.settings.non_inferiority is not None
+        return max(
+            (c.runs_needed_within if within else c.runs_needed for c in self.undecided),
+            default=0,
+        )
+
+    @property
     def method(self) -> str:
         if self.paired:
-            return "paired: exact McNemar (failures), Wilcoxon signed-rank (values)"
-        return "unpaired: Fisher exact (failures), Mann-Whitney U (values)"
+            return (
+                "paired: failures by the finding rule (exact McNemar shown), values by Wilcoxon "
+                "signed-rank"
+            )
+        return (
+            "unpaired: failures by the finding rule (Fisher exact for declared residual risks), "
+            "values by Mann-Whitney U"
+        )
 
     def as_dict(self) -> dict[str, Any]:
         return {
-            "passed": not self.regressions,
+            "verdict": self.verdict,
+            "passed": self.verdict == PASS,
+            "runs_needed": self.runs_needed or None,
             "paired": self.paired,
             "why": self.why,
             "method": self.method,
             "alpha": self.settings.alpha,
-            "family_size": len(self.checks),
+            "power": self.settings.power,
+            "family_size": self.family_size,
             "min_effect": self.settings.min_effect,
             "min_failure_increase": self.settings.min_failure_increase,
+            "non_inferiority": self.settings.non_inferiority,
             "differences": list(self.differences),
             "notes": list(self.notes),
             "baseline": dict(self.baseline_campaign),
@@ -324,13 +439,29 @@ def _value(run: Mapping[str, Any], requirement: str) -> float | None:
     return float(verdict["worst"])
 
 
+@dataclass(frozen=True, kw_only=True, slots=True)
+class _Side:
+    """One scenario x requirement as both campaigns ran it."""
+
+    scenario: str
+    requirement: str
+    before_runs: Sequence[Mapping[str, Any]]
+    after_runs: Sequence[Mapping[str, Any]]
+    all_after_runs: Sequence[Mapping[str, Any]]
+    """Every candidate run of the scenario, twinned or not (the finding rule reads them all)."""
+    residual_risk: bool
+    limit: float | None
+    unit: str
+
+
 def compare(
     baseline: Mapping[str, Any],
     candidate: Mapping[str, Any],
     settings: GateSettings | None = None,
     units: Mapping[str, str] | None = None,
 ) -> Comparison:
-    """Judge ``candidate`` against ``baseline`` (both :func:`campaign_sample` dictionaries)."""
+    """Judge ``candidate`` against ``baseline`` (both :func:`campaign_sample` dictionaries):
+    the finding rule first, then what each test can detect at this size, then the tests."""
     settings = settings or GateSettings()
     units = units or {}
     differences = configuration_differences(baseline, candidate)
@@ -355,13 +486,16 @@ def compare(
             "so each run's difference is the change's, not the noise's"
         )
         if unmatched:
-            notes.append(f"{unmatched} run(s) without a twin of the same seed are left out")
+            notes.append(
+                f"{unmatched} run(s) without a twin of the same seed are left out of the tests "
+                "(the finding rule reads every candidate run)"
+            )
     else:
         why = (
             f"the campaigns share no run seed (seeds {baseline['campaign'].get('seed')} and "
             f"{candidate['campaign'].get('seed')}): independent samples, compared unpaired"
         )
-    checks: list[Check] = []
+    sides: list[_Side] = []
     for name in common:
         before_entry, after_entry = baseline["scenarios"][name], candidate["scenarios"][name]
         if paired:
@@ -374,32 +508,51 @@ def compare(
         )
         if not requirements:
             notes.append(f"{name}: no requirement judged on both sides, not gated")
-        for requirement in requirements:
-            limit = (before_entry.get("limits") or {}).get(requirement)
-            checks.extend(
-                _checks(
-                    name,
-                    requirement,
-                    before_runs,
-                    after_runs,
-                    paired,
-                    settings,
-                    limit,
-                    units.get(requirement, ""),
-                )
+        risks_before = set(before_entry.get("residual_risks") or [])
+        risks_after = set(after_entry.get("residual_risks") or [])
+        if risks_before != risks_after:
+            notes.append(
+                f"{name}: the declared residual risks differ (baseline "
+                f"{', '.join(sorted(risks_before)) or 'none'}, candidate "
+                f"{', '.join(sorted(risks_after)) or 'none'}): only those both declare are "
+                "treated as residual risks"
             )
+        for requirement in requirements:
+            applied = any(
+                (run["verdicts"].get(requirement) or {}).get("applicable")
+                for run in (*before_runs, *after_runs)
+            )
+            if applied:
+                sides.append(
+                    _Side(
+                        scenario=name,
+                        requirement=requirement,
+                        before_runs=before_runs,
+                        after_runs=after_runs,
+                        all_after_runs=after_entry["runs"],
+                        residual_risk=requirement in risks_before & risks_after,
+                        limit=(before_entry.get("limits") or {}).get(requirement),
+                        unit=units.get(requirement, ""),
+                    )
+                )
     for name in baseline["scenarios"]:
         if name not in candidate["scenarios"]:
             notes.append(f"{name}: in the baseline only, not compared")
-    rejected = holm([c.result.p_value for c in checks], settings.alpha)
-    judged = [
-        dataclasses.replace(
-            check,
-            significant=significant,
-            regression=significant and check.result.effect > check.threshold,
+    drafts = [(check, side) for side in sides for check in _checks(side, paired, settings)]
+    family = sum(c.in_family for c, _ in drafts)
+    sized = [_sized(c, side, paired, settings, family) for c, side in drafts]
+    rejected = iter(holm([c.result.p_value for c in sized if c.in_family], settings.alpha))
+    judged = []
+    for check in sized:
+        significant = next(rejected) if check.in_family else False
+        judged.append(
+            dataclasses.replace(
+                check,
+                significant=significant,
+                regression=bool(check.finding)
+                or (significant and check.result.effect > check.threshold),
+            )
         )
-        for check, significant in zip(checks, rejected, strict=True)
-    ]
     return Comparison(
         paired=paired,
         why=why,
@@ -412,67 +565,228 @@ def compare(
     )
 
 
-def _checks(
-    scenario: str,
-    requirement: str,
-    before_runs: Sequence[Mapping[str, Any]],
-    after_runs: Sequence[Mapping[str, Any]],
-    paired: bool,
-    settings: GateSettings,
-    limit: float | None,
-    unit: str,
-) -> list[Check]:
-    checks = []
-    applied = [
-        run
-        for run in (*before_runs, *after_runs)
-        if (run["verdicts"].get(requirement) or {}).get("applicable")
-    ]
-    if not applied:
-        return checks
-    failed_before = [_failed(r, requirement) for r in before_runs]
-    failed_after = [_failed(r, requirement) for r in after_runs]
-    checks.append(
+def _failures_finding(side: _Side, paired: bool) -> str:
+    """The finding rule: a requirement that is no declared residual risk failed in any
+    candidate run; in a paired comparison, any requirement failed on a seed its baseline twin
+    passed."""
+    requirement = side.requirement
+    if not side.residual_risk:
+        failed = [r for r in side.all_after_runs if _failed(r, requirement)]
+        if failed:
+            return (
+                f"fails in {len(failed)} of {len(side.all_after_runs)} runs ({_runs(failed)}) "
+                "and is no declared residual risk"
+            )
+    if paired:
+        anew = [
+            after
+            for before, after in zip(side.before_runs, side.after_runs, strict=True)
+            if _failed(after, requirement) and not _failed(before, requirement)
+        ]
+        if anew:
+            return (
+                f"fails in {len(anew)} of {len(side.after_runs)} runs whose twin of the same "
+                f"seed passed it ({_runs(anew)})"
+            )
+    return ""
+
+
+def _runs(runs: Sequence[Mapping[str, Any]]) -> str:
+    shown = ", ".join(str(r["index"]) for r in runs[:5])
+    return f"run{'s' if len(runs) > 1 else ''} {shown}" + (", ..." if len(runs) > 5 else "")
+
+
+def _checks(side: _Side, paired: bool, settings: GateSettings) -> list[Check]:
+    """The draft checks of one scenario x requirement: tests run, not yet sized or judged."""
+    requirement = side.requirement
+    failed_before = [_failed(r, requirement) for r in side.before_runs]
+    failed_after = [_failed(r, requirement) for r in side.after_runs]
+    checks = [
         Check(
-            scenario,
-            requirement,
-            "failures",
-            failures_increased(failed_before, failed_after, paired),
-            f"{sum(failed_before)}/{len(failed_before)}",
-            f"{sum(failed_after)}/{len(failed_after)}",
-            settings.min_failure_increase,
-            "fraction of runs",
+            scenario=side.scenario,
+            requirement=requirement,
+            measure="failures",
+            result=failures_increased(failed_before, failed_after, paired),
+            baseline=f"{sum(failed_before)}/{len(failed_before)}",
+            candidate=f"{sum(failed_after)}/{len(failed_after)}",
+            threshold=settings.min_failure_increase,
+            unit="fraction of runs",
+            in_family=side.residual_risk and not paired,
+            finding=_failures_finding(side, paired),
         )
-    )
+    ]
+    before_values, after_values = _values(side, paired)
+    if before_values and after_values:
+        threshold = settings.min_effect * abs(side.limit) if side.limit else 0.0
+        checks.append(
+            Check(
+                scenario=side.scenario,
+                requirement=requirement,
+                measure="values",
+                result=values_increased(before_values, after_values, paired),
+                baseline=format_value(_median(before_values), side.unit),
+                candidate=format_value(_median(after_values), side.unit),
+                threshold=threshold,
+                unit=side.unit,
+                in_family=True,
+            )
+        )
+    return checks
+
+
+def _values(side: _Side, paired: bool) -> tuple[list[float], list[float]]:
+    requirement = side.requirement
     if paired:
         values = [
             (a, b)
             for a, b in (
                 (_value(x, requirement), _value(y, requirement))
-                for x, y in zip(before_runs, after_runs, strict=True)
+                for x, y in zip(side.before_runs, side.after_runs, strict=True)
             )
             if a is not None and b is not None
         ]
-        before_values = [a for a, _ in values]
-        after_values = [b for _, b in values]
+        return [a for a, _ in values], [b for _, b in values]
+    return (
+        [v for r in side.before_runs if (v := _value(r, requirement)) is not None],
+        [v for r in side.after_runs if (v := _value(r, requirement)) is not None],
+    )
+
+
+def _spread(before: Sequence[float], after: Sequence[float], paired: bool) -> float:
+    """The scatter a values test sees: paired, the standard deviation of the finite per-pair
+    differences (both unbounded counts as no difference); unpaired, that of the baseline's
+    finite values. Unbounded values are failures, which the failures measure judges."""
+    if paired:
+        samples = [
+            0.0 if (math.isinf(a) and math.isinf(b) and a == b) else b - a
+            for a, b in zip(before, after, strict=True)
+        ]
     else:
-        before_values = [v for r in before_runs if (v := _value(r, requirement)) is not None]
-        after_values = [v for r in after_runs if (v := _value(r, requirement)) is not None]
-    if before_values and after_values:
-        threshold = settings.min_effect * abs(limit) if limit else 0.0
-        checks.append(
-            Check(
-                scenario,
-                requirement,
-                "values",
-                values_increased(before_values, after_values, paired),
-                format_value(_median(before_values), unit),
-                format_value(_median(after_values), unit),
-                threshold,
-                unit,
+        samples = list(before)
+    finite = np.asarray([s for s in samples if math.isfinite(s)], dtype=float)
+    return float(finite.std(ddof=1)) if len(finite) > 1 else 0.0
+
+
+def _sized(check: Check, side: _Side, paired: bool, settings: GateSettings, family: int) -> Check:
+    """The check with what it can detect at this size (:mod:`reports.gate_sizing`) and, when
+    asked for, its non-inferiority test."""
+    level = settings.alpha / max(family, 1)
+    n_before, n_after = len(side.before_runs), len(side.after_runs)
+    if check.measure == "failures":
+        failures_before = sum(_failed(r, side.requirement) for r in side.before_runs)
+        if check.in_family:  # a residual risk, unpaired: Fisher's exact test
+            rate = failures_before / n_before if n_before else 0.0
+            power = gate_sizing.fisher_power(
+                rate, settings.min_failure_increase, n_before, n_after, level
             )
+            attainable = gate_sizing.smallest_rank_sum_p(n_before, n_after) <= level
+            needed = gate_sizing.runs_per_side_to_detect(
+                settings.min_failure_increase,
+                alpha=settings.alpha,
+                power=settings.power,
+                family_size=max(family, 1),
+                residual_risk=True,
+                baseline_rate=rate,
+            )
+        else:
+            power = gate_sizing.finding_power(settings.min_failure_increase, n_after)
+            attainable = True
+            needed = gate_sizing.runs_for_finding(settings.min_failure_increase, settings.power)
+        check = dataclasses.replace(check, power=power, attainable=attainable, runs_needed=needed)
+        return _failures_within(check, side, paired, settings) if _within(settings) else check
+    before, after = _values(side, paired)
+    spread = _spread(before, after, paired)
+    if paired:
+        attainable = gate_sizing.smallest_signed_rank_p(len(after)) <= level
+        power = gate_sizing.signed_rank_power(check.threshold, spread, len(after), level)
+        needed = gate_sizing.pairs_to_detect(
+            check.threshold,
+            measure="values",
+            alpha=settings.alpha,
+            power=settings.power,
+            family_size=max(family, 1),
+            spread=spread,
         )
-    return checks
+    else:
+        attainable = gate_sizing.smallest_rank_sum_p(len(before), len(after)) <= level
+        power = gate_sizing.rank_sum_power(check.threshold, spread, len(before), len(after), level)
+        needed = gate_sizing.runs_per_side_to_detect(
+            check.threshold,
+            measure="values",
+            alpha=settings.alpha,
+            power=settings.power,
+            family_size=max(family, 1),
+            spread=spread,
+        )
+    check = dataclasses.replace(
+        check, power=power, attainable=attainable, runs_needed=needed, spread=spread
+    )
+    if not _within(settings):
+        return check
+    margin = (settings.non_inferiority or 0.0) * abs(side.limit) if side.limit else 0.0
+    within = values_within(before, after, paired, margin)
+    return dataclasses.replace(
+        check,
+        non_inferiority=within,
+        shown_within=within.p_value <= settings.alpha and not check.finding,
+        runs_needed_within=gate_sizing.runs_to_show_non_inferiority(
+            margin,
+            measure="values",
+            paired=paired,
+            alpha=settings.alpha,
+            power=settings.power,
+            spread=spread,
+        ),
+    )
+
+
+def _within(settings: GateSettings) -> bool:
+    return settings.non_inferiority is not None
+
+
+def _failures_within(check: Check, side: _Side, paired: bool, settings: GateSettings) -> Check:
+    """Non-inferiority of failures within ``min_failure_increase``: by the finding rule no
+    failure may be new, and no new failure in n runs shows the new-failure rate below the
+    margin at alpha when ``(1 - margin) ** n <= alpha``; a residual risk compared unpaired by
+    a Bonferroni pair of Clopper-Pearson bounds on the rate difference."""
+    margin = settings.min_failure_increase
+    requirement = side.requirement
+    if check.in_family:
+        failed_before = sum(_failed(r, requirement) for r in side.before_runs)
+        failed_after = sum(_failed(r, requirement) for r in side.after_runs)
+        upper = failure_rate_difference_upper(
+            failed_before,
+            len(side.before_runs),
+            failed_after,
+            len(side.after_runs),
+            settings.alpha,
+        )
+        within = TestResult(
+            "Clopper-Pearson difference bound",
+            upper,
+            math.nan,
+            check.result.effect,
+            check.result.samples,
+        )
+        shown = upper < margin
+    else:
+        runs = side.after_runs if paired else side.all_after_runs
+        within = TestResult(
+            "no new failure in n runs",
+            float(len(runs)),
+            no_new_failures_p(len(runs), margin),
+            check.result.effect,
+            check.result.samples,
+        )
+        shown = not check.finding and within.p_value <= settings.alpha
+    return dataclasses.replace(
+        check,
+        non_inferiority=within,
+        shown_within=shown,
+        runs_needed_within=gate_sizing.runs_to_show_non_inferiority(
+            margin, measure="failures", alpha=settings.alpha, power=settings.power
+        ),
+    )
 
 
 def _median(values: Sequence[float]) -> float:
@@ -492,38 +806,108 @@ def _effect(check: Check) -> str:
     return ("+" if effect >= 0 else "-") + text
 
 
+def _threshold(check: Check) -> str:
+    if check.measure == "failures":
+        return f"{check.threshold:.0%} of runs"
+    return format_value(check.threshold, check.unit)
+
+
+def _status(check: Check, settings: GateSettings) -> str:
+    if check.finding:
+        return f"REGRESSION (finding: {check.finding})"
+    if check.regression:
+        return "REGRESSION"
+    if settings.non_inferiority is not None:
+        if check.shown_within:
+            return "shown within the margin"
+        return f"NOT SHOWN within the margin: needs {_count(check.runs_needed_within)}"
+    if check.underpowered(settings):
+        why = "alpha / m unattainable" if not check.attainable else f"power {check.power:.0%}"
+        return (
+            f"INCONCLUSIVE ({why} at the minimum effect {_threshold(check)}): "
+            f"needs {_count(check.runs_needed)}"
+        )
+    if check.significant:
+        return "(below the minimum effect)"
+    return ""
+
+
+def _count(runs: int) -> str:
+    return "no finite campaign" if runs >= gate_sizing.NEVER else f"{runs} runs"
+
+
 def render_comparison(comparison: Comparison) -> str:
     settings = comparison.settings
     lines = [
         f"comparison: {comparison.method}",
         f"why: {comparison.why}",
-        f"family-wise false-alarm rate {settings.alpha:g} (Holm) over {len(comparison.checks)} "
-        f"tests; minimum effect {settings.min_effect:.0%} of a requirement's limit, "
-        f"{settings.min_failure_increase:.0%} of runs for failures",
+        f"family-wise false-alarm rate {settings.alpha:g} (Holm) over "
+        f"{comparison.family_size} tests; minimum effect {settings.min_effect:.0%} of a "
+        f"requirement's limit, {settings.min_failure_increase:.0%} of runs for failures, each "
+        f"to be detectable with {settings.power:.0%} power",
     ]
+    if settings.non_inferiority is not None:
+        lines.append(
+            f"non-inferiority: pass only where shown not worse by {settings.non_inferiority:.0%} "
+            f"of a requirement's limit ({settings.min_failure_increase:.0%} of runs for "
+            f"failures) at alpha {settings.alpha:g}, one-sided, each test at alpha (every one "
+            "must pass: an intersection-union test)"
+        )
     lines += [f"configuration differs (compared as asked): {d}" for d in comparison.differences]
     lines += [f"note: {note}" for note in comparison.notes]
-    shown = [c for c in comparison.checks if c.significant]
+    shown = [(c, _status(c, settings)) for c in comparison.checks]
+    shown = [(c, status) for c, status in shown if status]
     if shown:
-        width = max(len(c.scenario) for c in shown)
+        width = max(len(c.scenario) for c, _ in shown)
         lines.append(
             f"{'scenario':<{width}}  {'requirement':<17} {'measure':<8} {'baseline':>12} "
-            f"{'now':>12} {'effect':>16} {'test':<20} {'p':>9}"
+            f"{'now':>12} {'effect':>16} {'test':<20} {'p':>9}  verdict"
         )
-        for c in shown:
+        for c, status in shown:
             lines.append(
                 f"{c.scenario:<{width}}  {c.requirement:<17} {c.measure:<8} {c.baseline:>12} "
                 f"{c.candidate:>12} {_effect(c):>16} {c.result.test:<20} "
-                f"{c.result.p_value:>9.2e}"
-                + ("  REGRESSION" if c.regression else "  (below the minimum effect)")
+                f"{c.result.p_value:>9.2e}  {status}"
             )
-    count = len(comparison.regressions)
-    if count:
-        lines.append(f"{count} regression(s): the gate fails")
-    else:
-        lines.append(
-            "no significant change that reaches the minimum effect: the gate passes"
-            if not shown
-            else "no regression beyond the minimum effect: the gate passes"
-        )
+    lines.append(verdict_line(comparison))
     return "\n".join(lines)
+
+
+def verdict_line(comparison: Comparison) -> str:
+    """The gate's verdict in a sentence, with why."""
+    verdict = comparison.verdict
+    if verdict == REGRESSION:
+        findings = sum(bool(c.finding) for c in comparison.regressions)
+        return (
+            f"{len(comparison.regressions)} regression(s), {findings} of them finding(s) of a "
+            "requirement broken in the candidate (whatever the p-values): the gate fails"
+        )
+    if verdict == INCONCLUSIVE:
+        if not comparison.checks:
+            return "inconclusive: nothing was compared, so nothing is shown"
+        side = "pairs (the same --seed)" if comparison.paired else "runs per campaign"
+        needed = comparison.runs_needed
+        runs = (
+            "no finite campaign can show it (a minimum effect of zero)"
+            if needed >= gate_sizing.NEVER
+            else f"run at least {needed} {side} per scenario"
+        )
+        what = (
+            "non-inferiority is not shown"
+            if comparison.settings.non_inferiority is not None
+            else "the comparison cannot detect the minimum effect with "
+            f"{comparison.settings.power:.0%} power at this size"
+        )
+        return (
+            f"inconclusive: {what} in {len(comparison.undecided)} check(s); {runs}: the gate "
+            "neither passes nor fails"
+        )
+    if comparison.settings.non_inferiority is not None:
+        return (
+            "shown not worse than the baseline by more than the margin in every check: the gate "
+            "passes"
+        )
+    return (
+        "no regression, and every check could detect its minimum effect with "
+        f"{comparison.settings.power:.0%} power: the gate passes"
+    )

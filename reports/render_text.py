@@ -476,22 +476,31 @@ def render_junit(report: Report) -> str:
 
 def render_comparison_junit(comparison: Comparison) -> str:
     """The gate's verdict as JUnit: one test case per scenario x requirement, failed when one of
-    its tests found a regression; each test's statistic, p-value and effect in ``system-out``."""
+    its checks found a regression, in error (type ``Inconclusive``, never a pass) when one
+    cannot decide at this size (or, with non-inferiority, did not show it), naming the runs
+    needed; each test's statistic, p-value, effect and power in the case's output."""
     suites = ElementTree.Element("testsuites", name="rcm-bench compare")
     candidate = comparison.candidate_campaign
+    undecided = {id(c) for c in comparison.undecided}
+    within = comparison.settings.non_inferiority is not None
     by_scenario: dict[str, dict[str, list[Check]]] = {}
     for check in comparison.checks:
         by_scenario.setdefault(check.scenario, {}).setdefault(check.requirement, []).append(check)
-    total_tests = total_failures = 0
+    total_tests = total_failures = total_errors = 0
     for scenario, requirements in by_scenario.items():
         failures = sum(1 for checks in requirements.values() if any(c.regression for c in checks))
+        errors = sum(
+            1
+            for checks in requirements.values()
+            if not any(c.regression for c in checks) and any(id(c) in undecided for c in checks)
+        )
         suite = ElementTree.SubElement(
             suites,
             "testsuite",
             name=f"regression gate: {scenario}",
             tests=str(len(requirements)),
             failures=str(failures),
-            errors="0",
+            errors=str(errors),
             skipped="0",
             time="0.000",
             timestamp=str(candidate.get("created_utc") or ""),
@@ -499,14 +508,20 @@ def render_comparison_junit(comparison: Comparison) -> str:
         )
         total_tests += len(requirements)
         total_failures += failures
+        total_errors += errors
         _properties(
             suite,
             {
+                "verdict": comparison.verdict,
+                "runs_needed": comparison.runs_needed or None,
                 "comparison": comparison.method,
                 "why": comparison.why,
                 "alpha": comparison.settings.alpha,
-                "family_size": len(comparison.checks),
+                "power": comparison.settings.power,
+                "family_size": comparison.family_size,
                 "min_effect": comparison.settings.min_effect,
+                "min_failure_increase": comparison.settings.min_failure_increase,
+                "non_inferiority": comparison.settings.non_inferiority,
                 "baseline_seed": comparison.baseline_campaign.get("seed"),
                 "baseline_config_hash": comparison.baseline_campaign.get("config_hash"),
                 "baseline_git_revision": comparison.baseline_campaign.get("git_revision"),
@@ -519,30 +534,64 @@ def render_comparison_junit(comparison: Comparison) -> str:
             case = ElementTree.SubElement(
                 suite, "testcase", classname=scenario, name=requirement, time="0.000"
             )
-            lines = [
-                f"{c.measure}: baseline {c.baseline}, now {c.candidate}, {c.result.test} "
-                f"({c.result.samples}) statistic {c.result.statistic:.4g}, "
-                f"p = {c.result.p_value:.3g}, effect {c.result.effect:.4g}"
-                + (" REGRESSION" if c.regression else "")
-                for c in checks
-            ]
+            lines = [_check_line(c, within) for c in checks]
             regressions = [c for c in checks if c.regression]
+            open_checks = [c for c in checks if id(c) in undecided]
             if regressions:
                 failure = ElementTree.SubElement(
                     case,
                     "failure",
                     type="Regression",
                     message="; ".join(
-                        f"{c.measure} worse: {c.baseline} -> {c.candidate} "
+                        f"{c.measure}: {c.finding}"
+                        if c.finding
+                        else f"{c.measure} worse: {c.baseline} -> {c.candidate} "
                         f"(p = {c.result.p_value:.3g})"
                         for c in regressions
                     ),
                 )
                 failure.text = "\n".join(lines)
+            elif open_checks:
+                error = ElementTree.SubElement(
+                    case,
+                    "error",
+                    type="Inconclusive",
+                    message="; ".join(
+                        f"{c.measure}: "
+                        + (
+                            "non-inferiority not shown"
+                            if within
+                            else "cannot detect the minimum effect"
+                            + ("" if c.attainable else " (alpha / m unattainable)")
+                            + f" (power {c.power:.0%})"
+                        )
+                        + f", needs {c.runs_needed_within if within else c.runs_needed} runs"
+                        for c in open_checks
+                    ),
+                )
+                error.text = "\n".join(lines)
             else:
                 ElementTree.SubElement(case, "system-out").text = "\n".join(lines)
     suites.set("tests", str(total_tests))
     suites.set("failures", str(total_failures))
-    suites.set("errors", "0")
+    suites.set("errors", str(total_errors))
     ElementTree.indent(suites)
     return ElementTree.tostring(suites, encoding="unicode", xml_declaration=True) + "\n"
+
+
+def _check_line(check: Check, within: bool) -> str:
+    line = (
+        f"{check.measure}: baseline {check.baseline}, now {check.candidate}, "
+        f"{check.result.test} ({check.result.samples}) statistic {check.result.statistic:.4g}, "
+        f"p = {check.result.p_value:.3g}, effect {check.result.effect:.4g}, power at the minimum "
+        f"effect {check.power:.0%}"
+    )
+    if check.finding:
+        line += f", finding: {check.finding}"
+    if within and check.non_inferiority is not None:
+        line += (
+            f", non-inferiority {check.non_inferiority.test} p = "
+            f"{check.non_inferiority.p_value:.3g} "
+            + ("shown" if check.shown_within else "NOT shown")
+        )
+    return line + (" REGRESSION" if check.regression else "")

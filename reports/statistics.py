@@ -17,6 +17,12 @@ campaigns shares its seed) or not.
   (assumes the runs of each campaign are independent and identically distributed). The effect
   is the median difference (paired) or the Hodges-Lehmann shift, the median of all
   candidate-minus-baseline differences (unpaired).
+* :func:`values_within` (non-inferiority): are the candidate's values shown *less* than the
+  baseline's plus a margin? The same rank tests on the candidate's values minus the margin,
+  one-sided the other way (H0: the shift is at least the margin).
+* :func:`no_new_failures_p` and :func:`failure_rate_difference_upper` (non-inferiority of
+  failures): the exact probability of seeing no new failure in n runs if a fraction ``margin``
+  failed anew, and a Bonferroni pair of Clopper-Pearson bounds on a rate difference.
 * :func:`holm`: the Holm-Bonferroni step-down procedure, which keeps the family-wise error
   rate at alpha across any number of tests, whatever their dependence.
 """
@@ -38,6 +44,32 @@ def clopper_pearson_upper(failures: int, runs: int, confidence: float = 0.95) ->
     if runs <= 0 or failures >= runs:
         return 1.0
     return float(stats.beta.ppf(confidence, failures + 1, runs - failures))
+
+
+def clopper_pearson_lower(failures: int, runs: int, confidence: float = 0.95) -> float:
+    """The one-sided Clopper-Pearson lower confidence bound: the beta distribution's
+    ``1 - confidence`` quantile with parameters (failures, runs - failures + 1)."""
+    if runs <= 0 or failures <= 0:
+        return 0.0
+    return float(stats.beta.ppf(1.0 - confidence, failures, runs - failures + 1))
+
+
+def no_new_failures_p(runs: int, margin: float) -> float:
+    """The p-value of "a fraction ``margin`` or more of runs fails anew" when none of ``runs``
+    independent runs did: ``(1 - margin) ** runs``, exact."""
+    return (1.0 - min(max(margin, 0.0), 1.0)) ** runs if runs > 0 else 1.0
+
+
+def failure_rate_difference_upper(
+    failed_before: int, runs_before: int, failed_after: int, runs_after: int, alpha: float
+) -> float:
+    """An upper confidence bound, at level 1 - alpha, on the candidate's failure rate minus the
+    baseline's from independent samples: the candidate's Clopper-Pearson upper bound at
+    1 - alpha/2 minus the baseline's lower bound at 1 - alpha/2 (Bonferroni: each misses with
+    probability at most alpha/2). Exact and conservative."""
+    return clopper_pearson_upper(failed_after, runs_after, 1.0 - alpha / 2) - (
+        clopper_pearson_lower(failed_before, runs_before, 1.0 - alpha / 2)
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,6 +162,55 @@ def values_increased(
     before_ranked = np.where(np.isfinite(before), before, np.sign(before) * top)
     after_ranked = np.where(np.isfinite(after), after, np.sign(after) * top)
     result = stats.mannwhitneyu(after_ranked, before_ranked, alternative="greater")
+    return TestResult(
+        "Mann-Whitney U", float(result.statistic), float(result.pvalue), effect, samples
+    )
+
+
+def _ranked(values: np.ndarray) -> np.ndarray:
+    """Infinite entries replaced by a finite number beyond every finite one, sign kept."""
+    finite = values[np.isfinite(values)]
+    top = (np.abs(finite).max() if len(finite) else 1.0) * 2.0 + 1.0
+    return np.where(np.isfinite(values), values, np.sign(values) * top)
+
+
+def values_within(
+    baseline: Sequence[float], candidate: Sequence[float], paired: bool, margin: float
+) -> TestResult:
+    """One-sided rank test of non-inferiority: H0 the candidate's values exceed the baseline's
+    by ``margin`` or more, rejected (small p) when they are shown to exceed them by less.
+    Paired: Wilcoxon signed-rank on the differences minus ``margin`` (assumes them symmetric
+    about their median); unpaired: Mann-Whitney U of the candidate's values minus ``margin``
+    against the baseline's (independent runs, a shift model). The effect is the estimated
+    shift, as in :func:`values_increased`."""
+    before, after = np.asarray(baseline, dtype=float), np.asarray(candidate, dtype=float)
+    if paired:
+        if len(before) != len(after):
+            raise ValueError("a paired comparison needs as many runs on both sides")
+        both_infinite = np.isinf(before) & np.isinf(after) & (np.sign(before) == np.sign(after))
+        with np.errstate(invalid="ignore"):
+            differences = np.where(both_infinite, 0.0, after - before)
+        effect = float(np.median(differences)) if len(differences) else 0.0
+        excess = differences - margin
+        nonzero = excess[excess != 0.0]
+        samples = f"{len(after)} pairs"
+        if len(nonzero) == 0:
+            return TestResult("Wilcoxon signed-rank", 0.0, 1.0, effect, samples)
+        result = stats.wilcoxon(_ranked(nonzero), alternative="less")
+        return TestResult(
+            "Wilcoxon signed-rank", float(result.statistic), float(result.pvalue), effect, samples
+        )
+    samples = f"{len(after)} vs {len(before)} runs"
+    if len(before) == 0 or len(after) == 0:
+        return TestResult("Mann-Whitney U", float("nan"), 1.0, 0.0, samples)
+    with np.errstate(invalid="ignore"):
+        shifts = np.subtract.outer(after, before)
+    effect = float(np.median(np.where(np.isnan(shifts), 0.0, shifts)))
+    lowered = after - margin
+    pooled = _ranked(np.concatenate([before, lowered]))
+    if np.all(pooled == pooled[0]):
+        return TestResult("Mann-Whitney U", float("nan"), 1.0, effect, samples)
+    result = stats.mannwhitneyu(pooled[len(before) :], pooled[: len(before)], alternative="less")
     return TestResult(
         "Mann-Whitney U", float(result.statistic), float(result.pvalue), effect, samples
     )

@@ -305,7 +305,10 @@ def test_every_result_command_prints_json_when_asked(campaign: Path, tmp_path: P
     baseline = tmp_path / "b.json"
     assert _cli("baseline", str(campaign), "--write", str(baseline)).returncode == 0
     compared = _cli("compare", str(out), "--baseline", str(baseline), "--json")
-    assert compared.returncode == 0 and json.loads(compared.stdout)["paired"] is True
+    # Two pairs detect nothing with 80 % power: inconclusive, exit 4, never a pass.
+    verdict = json.loads(compared.stdout)
+    assert compared.returncode == 4 and verdict["paired"] is True
+    assert verdict["verdict"] == "inconclusive" and verdict["runs_needed"] == 16
     written = _cli("baseline", str(campaign), "--write", str(tmp_path / "c.json"), "--json")
     assert json.loads(written.stdout)["baseline"] == str(tmp_path / "c.json")
     reported = _cli("report", str(out), "--format", "md,json", "--json")

@@ -14,7 +14,7 @@ from scipy import stats
 
 from fault_scenarios.cli import main
 from reports.errors import ReportError
-from reports.regression_gate import SCHEMA, GateSettings, compare
+from reports.regression_gate import SCHEMA, GateSettings, compare, render_comparison
 from reports.statistics import (
     clopper_pearson_upper,
     failures_increased,
@@ -94,10 +94,12 @@ def _sample(
     shift_m: float = 0.0,
     failure_rate: float = 0.05,
     extra_failure_rate: float = 0.0,
-    risk: bool = False,
+    risks: tuple[str, ...] = ("RCM-TRUE", "FAULT-ESTOP"),
 ) -> dict:
     """A campaign sample as :func:`campaign_sample` writes it: per run a deviation (RCM-TRUE,
-    limit 1 mm) drawn lognormally, and a detection latency (FAULT-ESTOP) in whole loops."""
+    limit 1 mm) drawn lognormally, and a detection latency (FAULT-ESTOP) in whole loops. Both
+    are declared residual risks unless ``risks`` says otherwise, so that their failures are
+    tested statistically (unpaired) rather than decided by the finding rule."""
     names = [f"scenario-{i}" for i in range(scenarios)]
     entries = {}
     for name in names:
@@ -128,7 +130,7 @@ def _sample(
         entries[name] = {
             "runs": rows,
             "limits": {"RCM-TRUE": 1e-3, "FAULT-ESTOP": 0.06},
-            "residual_risks": ["FAULT-ESTOP"] if risk else [],
+            "residual_risks": sorted(risks),
         }
     return {
         "schema": SCHEMA,
@@ -180,8 +182,8 @@ def test_a_real_degradation_is_found_and_a_negligible_one_tolerated() -> None:
 
 def test_a_residual_risk_that_grows_is_a_regression() -> None:
     rng = np.random.default_rng(np.random.SeedSequence(11))
-    before = _sample(rng, 0, 60, scenarios=1, risk=True, failure_rate=0.05)
-    after = _sample(rng, 1, 60, scenarios=1, risk=True, failure_rate=0.05, extra_failure_rate=0.5)
+    before = _sample(rng, 0, 60, scenarios=1, failure_rate=0.05)
+    after = _sample(rng, 1, 60, scenarios=1, failure_rate=0.05, extra_failure_rate=0.5)
     regressions = compare(before, after).regressions
     # More undetected faults: more failures, and more runs whose latency is unbounded.
     assert {(c.requirement, c.measure) for c in regressions} == {
@@ -190,12 +192,126 @@ def test_a_residual_risk_that_grows_is_a_regression() -> None:
     }
 
 
-def test_same_seeds_are_compared_paired_and_identical_runs_pass() -> None:
-    rng = np.random.default_rng(np.random.SeedSequence(3))
-    sample = _sample(rng, 0, 10)
-    comparison = compare(sample, json.loads(json.dumps(sample)))
-    assert comparison.paired and not comparison.regressions
-    assert all(c.result.p_value == 1.0 for c in comparison.checks)
+def test_identical_campaigns_of_twenty_runs_pass_and_of_ten_are_inconclusive() -> None:
+    """Paired and unchanged: no test can fire. Twenty pairs detect a new failure in 10 % of
+    runs with power 1 - 0.9 ** 20 = 0.88 and reach Holm's alpha / 8 (2 ** -20); ten pairs
+    detect it with 1 - 0.9 ** 10 = 0.65 only, so the gate says inconclusive and names the 16
+    pairs that reach 80 % (0.9 ** 15 = 0.206, 0.9 ** 16 = 0.185)."""
+    for runs, verdict in ((20, "pass"), (10, "inconclusive")):
+        sample = _sample(np.random.default_rng(np.random.SeedSequence(3)), 0, runs)
+        comparison = compare(sample, json.loads(json.dumps(sample)))
+        assert comparison.paired and not comparison.regressions
+        assert all(c.result.p_value == 1.0 for c in comparison.checks)
+        assert comparison.verdict == verdict
+        assert comparison.runs_needed == (0 if runs == 20 else 16)
+    assert "run at least 16 pairs (the same --seed) per scenario" in render_comparison(comparison)
+
+
+def _pairs(runs: int, candidate_deviation_m: float, risks: tuple[str, ...] = ()) -> tuple:
+    """Two one-scenario campaigns of the same seeds: the baseline's deviations 2.5 um, the
+    candidate's ``candidate_deviation_m`` in every run (RCM-TRUE fails past 1 mm)."""
+
+    def sample(deviation: float) -> dict:
+        runs_ = [
+            {
+                "index": i,
+                "seed": 100 + i,
+                "worst_true_deviation_m": deviation,
+                "verdicts": {
+                    "RCM-TRUE": {"applicable": True, "passed": deviation < 1e-3, "worst": deviation}
+                },
+            }
+            for i in range(runs)
+        ]
+        return {
+            "schema": SCHEMA,
+            "campaign": {"seed": 8},
+            "configuration": {"scenarios": ["pivot"], "overrides": {}, "robot": {}},
+            "scenarios": {
+                "pivot": {
+                    "runs": runs_,
+                    "limits": {"RCM-TRUE": 1e-3},
+                    "residual_risks": list(risks),
+                }
+            },
+        }
+
+    return sample(2.5e-6), sample(candidate_deviation_m)
+
+
+def test_a_requirement_broken_in_four_of_four_pairs_fails_the_gate_whatever_the_p_values() -> None:
+    """The issue's case: 6.8 mm against 2.5 um in 4 pairs. No test can reach alpha = 0.05
+    (exact McNemar's and Wilcoxon's smallest p are 1/16), but RCM-TRUE broken in the
+    candidate is a finding."""
+    baseline, candidate = _pairs(4, 6.8e-3)
+    comparison = compare(baseline, candidate)
+    assert comparison.verdict == "regression"
+    failures = next(c for c in comparison.checks if c.measure == "failures")
+    values = next(c for c in comparison.checks if c.measure == "values")
+    assert failures.result.p_value == pytest.approx(1 / 16) and failures.regression
+    assert "fails in 4 of 4 runs" in failures.finding and "no declared residual risk" in (
+        failures.finding
+    )
+    assert values.result.p_value == pytest.approx(1 / 16) and not values.attainable
+    assert not values.significant
+    # Declared a residual risk on both sides, it still fails on seeds its baseline twin held.
+    baseline, candidate = _pairs(4, 6.8e-3, risks=("RCM-TRUE",))
+    risky = compare(baseline, candidate)
+    assert risky.verdict == "regression"
+    assert "whose twin of the same seed passed it" in risky.regressions[0].finding
+
+
+def test_four_unchanged_pairs_are_inconclusive_never_a_pass() -> None:
+    baseline, candidate = _pairs(4, 2.5e-6)
+    comparison = compare(baseline, candidate)
+    assert comparison.verdict == "inconclusive" and not comparison.regressions
+    values = next(c for c in comparison.checks if c.measure == "values")
+    # 2 ** -4 > 0.05: unattainable; 2 ** -5 = 0.031 is the first that reaches alpha / 1.
+    assert not values.attainable and values.runs_needed == 5
+    assert comparison.runs_needed == 16
+    assert "inconclusive" in render_comparison(comparison).splitlines()[-1]
+
+
+def test_a_zero_minimum_failure_increase_is_inconclusive_at_any_size() -> None:
+    baseline, candidate = _pairs(200, 2.5e-6)
+    comparison = compare(baseline, candidate, GateSettings(min_failure_increase=0.0))
+    assert comparison.verdict == "inconclusive"
+    assert "no finite campaign" in render_comparison(comparison)
+
+
+@pytest.mark.parametrize(
+    ("shift_m", "margin", "min_effect", "verdict"),
+    [
+        (0.0, 0.01, 0.01, "pass"),  # unchanged: every difference 10 um under the margin
+        (5e-6, 0.01, 0.01, "pass"),  # worse by 5 um, shown within 10 um
+        (25e-6, 0.02, 0.05, "inconclusive"),  # worse by 25 um: not within 20 um, not > 50 um
+        (25e-6, 0.02, 0.01, "regression"),  # ... and beyond a 10 um minimum effect
+    ],
+)
+def test_non_inferiority_passes_only_what_is_shown_within_the_margin(
+    shift_m: float, margin: float, min_effect: float, verdict: str
+) -> None:
+    """30 pairs: a new failure in 10 % of runs would show with probability 1 - 0.9 ** 30, so
+    none is evidence at p = 0.9 ** 30 = 0.042 <= 0.05; each values difference is the shift."""
+    baseline, candidate = _pairs(30, 2.5e-6 + shift_m)
+    settings = GateSettings(non_inferiority=margin, min_effect=min_effect)
+    comparison = compare(baseline, candidate, settings)
+    assert comparison.verdict == verdict
+    failures = next(c for c in comparison.checks if c.measure == "failures")
+    assert failures.non_inferiority is not None
+    assert failures.non_inferiority.p_value == pytest.approx(0.9**30)
+    values = next(c for c in comparison.checks if c.measure == "values")
+    assert values.shown_within == (shift_m < margin * 1e-3)
+
+
+def test_non_inferiority_of_failures_needs_twenty_nine_clean_pairs() -> None:
+    """0.9 ** 28 = 0.052 > 0.05 >= 0.9 ** 29 = 0.047."""
+    for runs, verdict in ((28, "inconclusive"), (29, "pass")):
+        baseline, candidate = _pairs(runs, 2.5e-6)
+        comparison = compare(baseline, candidate, GateSettings(non_inferiority=0.01))
+        assert comparison.verdict == verdict, runs
+    baseline, candidate = _pairs(28, 2.5e-6)
+    assert compare(baseline, candidate, GateSettings(non_inferiority=0.01)).runs_needed == 29
 
 
 def test_paired_runs_find_a_small_change_that_unpaired_noise_hides() -> None:
@@ -229,7 +345,14 @@ def test_campaigns_of_other_overrides_are_refused_unless_asked() -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("alpha", 0.0), ("alpha", 1.0), ("min_effect", -0.1), ("min_failure_increase", 2.0)],
+    [
+        ("alpha", 0.0),
+        ("alpha", 1.0),
+        ("min_effect", -0.1),
+        ("min_failure_increase", 2.0),
+        ("power", 1.0),
+        ("non_inferiority", 0.0),
+    ],
 )
 def test_gate_settings_name_the_field_out_of_range(field: str, value: float) -> None:
     with pytest.raises(ReportError, match=field.replace("_", "-")):
@@ -279,9 +402,11 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     stored = json.loads(baseline.read_text())
     assert stored["schema"] == SCHEMA and len(stored["scenarios"]["paper-pivot-v1"]["runs"]) == 10
     capsys.readouterr()
-    # Unchanged code, another seed: unpaired, no regression.
-    assert main(["compare", str(pivots["proposed-seed1"]), "--baseline", str(baseline)]) == 0
-    assert "unpaired" in capsys.readouterr().out
+    # Unchanged code, another seed: unpaired, no regression, but 10 runs detect a new failure
+    # in 10 % of runs with power 1 - 0.9 ** 10 = 0.65 only: inconclusive, exit 4, naming 16.
+    assert main(["compare", str(pivots["proposed-seed1"]), "--baseline", str(baseline)]) == 4
+    table = capsys.readouterr().out
+    assert "unpaired" in table and "run at least 16 runs per campaign per scenario" in table
     # Another method is another configuration: refused, one line, exit 2 ...
     assert main(["compare", str(pivots["reference"]), "--baseline", str(baseline)]) == 2
     error = capsys.readouterr().err
@@ -299,12 +424,16 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     ]
     assert main(argv) == 1
     table = capsys.readouterr().out
-    assert "paired: exact McNemar" in table and "REGRESSION" in table
+    assert "paired: failures by the finding rule" in table and "REGRESSION" in table
     assert main([*argv, "--json"]) == 1
     result = json.loads(capsys.readouterr().out)
+    assert result["verdict"] == "regression"
     flagged = {(c["requirement"], c["measure"]) for c in result["checks"] if c["regression"]}
-    assert ("RCM-TRUE", "failures") in flagged and ("RCM-TRUE", "values") in flagged
-    assert all(c["p_value"] < 0.05 for c in result["checks"] if c["regression"])
+    assert ("RCM-TRUE", "failures") in flagged
+    rcm = next(
+        c for c in result["checks"] if (c["requirement"], c["measure"]) == ("RCM-TRUE", "failures")
+    )
+    assert rcm["decided_by"] == "finding rule" and "no declared residual risk" in rcm["finding"]
     _validate_junit(junit)
 
 

@@ -26,6 +26,9 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 3
+EXIT_INCONCLUSIVE = 4
+"""The regression gate could neither pass nor fail the candidate: too few runs to detect the
+minimum effect (or to show non-inferiority); the verdict names the runs needed."""
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 LOGGER = logging.getLogger("rcm-bench")
 CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "replay")

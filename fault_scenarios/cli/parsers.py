@@ -215,8 +215,13 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         description="Test per scenario x requirement whether the campaign in DIR fails more "
         "often or has larger worst values than the baseline: paired tests when both share run "
         "seeds (common random numbers), unpaired ones otherwise, the family-wise false-alarm "
-        "rate held at --alpha by Holm's procedure. Exit 1 on a regression, 0 otherwise, 2 on "
-        "bad input or campaigns of different configurations.",
+        "rate held at --alpha by Holm's procedure. A requirement the campaign breaks (in any "
+        "run, unless it is a declared residual risk; paired, on a seed where the baseline held "
+        "it) fails the gate whatever the p-values. Before testing, the gate computes what each "
+        "test can detect at this size: one that cannot reach --alpha or detect its minimum "
+        "effect with 80%% power makes the verdict inconclusive, naming the runs needed. Exit 0 "
+        "pass, 1 regression, 2 bad input or campaigns of different configurations, 4 "
+        "inconclusive.",
     )
     gate.add_argument("directory", metavar="DIR")
     gate.add_argument("--baseline", required=True, metavar="FILE")
@@ -231,8 +236,16 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     )
     gate.add_argument(
         "--min-failure-increase",
-        default="0",
-        help="smallest failure-rate increase that counts, a fraction of runs (default: 0)",
+        default="10%",
+        help="smallest failure-rate increase the comparison must detect with 80%% power, a "
+        "fraction of runs (default: 10%%; 16 runs detect it)",
+    )
+    gate.add_argument(
+        "--non-inferiority",
+        metavar="DELTA",
+        help="pass only when shown not worse than the baseline by more than DELTA of each "
+        "requirement's limit (and --min-failure-increase of runs for failures) at --alpha, "
+        "one-sided, paired where seeds are shared; not shown: exit 4",
     )
     gate.add_argument(
         "--allow-different",

@@ -1,8 +1,9 @@
 """The report commands of ``rcm-bench``: ``report``, ``baseline`` and ``compare``.
 
 Parsing and file output only; the content is :mod:`reports`, which reads a stored campaign
-and never simulates. Exit codes: ``report`` and ``baseline`` 0, bad input 2; ``compare`` 0 no
-regression, 1 a regression, 2 bad input.
+and never simulates. Exit codes: ``report`` and ``baseline`` 0, bad input 2; ``compare`` 0 pass
+(no regression, and every check could detect its minimum effect), 1 a regression, 2 bad input,
+4 inconclusive (too few runs: the verdict names how many are needed).
 """
 
 from __future__ import annotations
@@ -12,10 +13,14 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
+from fault_scenarios.cli.command_line import EXIT_FAILED, EXIT_INCONCLUSIVE, EXIT_OK
 from fault_scenarios.cli.parsers import REPORT_FORMATS
 from reports.campaign_results import load_campaign
 from reports.errors import ReportError
 from reports.regression_gate import (
+    INCONCLUSIVE,
+    PASS,
+    REGRESSION,
     GateSettings,
     campaign_sample,
     compare,
@@ -34,7 +39,7 @@ FORMATS: dict[str, tuple[str, Callable]] = {
     "json": ("report.json", lambda report: json.dumps(report.as_dict(), indent=2) + "\n"),
     "junit": ("report.junit.xml", render_junit),
 }
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+VERDICT_EXITS = {PASS: EXIT_OK, REGRESSION: EXIT_FAILED, INCONCLUSIVE: EXIT_INCONCLUSIVE}
 assert tuple(FORMATS) == REPORT_FORMATS, "the parser offers the formats this module writes"
 
 
@@ -91,6 +96,9 @@ def _compare(args: argparse.Namespace) -> int:
         alpha=alpha,
         min_effect=parse_fraction(args.min_effect, "--min-effect"),
         min_failure_increase=parse_fraction(args.min_failure_increase, "--min-failure-increase"),
+        non_inferiority=None
+        if args.non_inferiority is None
+        else parse_fraction(args.non_inferiority, "--non-inferiority"),
         allow_different=args.allow_different,
     )
     baseline = load_baseline(args.baseline)
@@ -103,7 +111,7 @@ def _compare(args: argparse.Namespace) -> int:
         print(json.dumps(comparison.as_dict(), indent=2))
     else:
         print(render_comparison(comparison))
-    return EXIT_FAILED if comparison.regressions else EXIT_OK
+    return VERDICT_EXITS[comparison.verdict]
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
