@@ -1,7 +1,13 @@
 """The regression gate's false-alarm rate on unchanged code and its power against real changes.
 
 Measured, not assumed (``rcm-bench compare`` at its defaults: alpha = 0.05 family-wise, minimum
-effect 1 % of a requirement's limit):
+effect 1 % of a requirement's limit, 10 % of runs for failures, 80 % power required). Each
+comparison has one of three verdicts: regression (exit 1; a "flag"), inconclusive (exit 4: too
+few runs to detect the minimum effect, neither a pass nor a flag) and pass (exit 0); every
+family reports all three. The same comparisons are also judged with ``--non-inferiority 1%``
+(pass only where shown not worse by 1 % of the limit, 10 % of runs for failures), whose
+false rejections on unchanged code (any verdict but pass) and false acceptances of a worse
+candidate (a pass) are counted likewise.
 
 1. **False alarms, default suite**: the default suite as ``rcm-bench run`` runs it (8 runs per
    scenario) at ``--pairs`` pairs of seeds (2k, 2k + 1), unchanged code, compared unpaired.
@@ -21,9 +27,11 @@ Campaigns are kept under ``--out`` and reused when the script runs again with th
     python benchmarks/gate_power.py [--pairs 20] [--runs 40] [--workers 2] [--out gate-power]
         [--json]
 
-Bars (issue 12): at most alpha x pairs false alarms in each family (1 of 20); the reference
-method flagged in at least 95 % of the 40-run motor-stall comparisons, paired and unpaired.
-Exit 1 when a bar is missed.
+Bars (issue 12, issue 22): at most alpha x pairs false alarms (regressions) in each family of
+unchanged code (1 of 20); the reference method flagged in at least 95 % of the 40-run
+motor-stall comparisons, paired and unpaired; non-inferiority shown for the reference method,
+or for a degradation larger than its margin, in at most alpha x pairs comparisons (a false
+acceptance). Exit 1 when a bar is missed.
 """
 
 from __future__ import annotations
@@ -48,9 +56,11 @@ from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
 from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from fault_scenarios.scenarios.suites import DEFAULT_SUITE
 from reports.campaign_results import load_campaign
-from reports.regression_gate import GateSettings, campaign_sample, compare
+from reports.regression_gate import PASS, REGRESSION, GateSettings, campaign_sample, compare
 
 ALPHA = 0.05
+MARGIN = 0.01
+"""The non-inferiority margin measured: 1 % of each requirement's limit (10 um of eps)."""
 STALL = "motor-stall-v1"
 STALL_SPEED = {"speed_deg_s": 9}
 
@@ -86,21 +96,35 @@ def campaign(
     return campaign_sample(load_campaign(directory))
 
 
-def judged(baseline: dict, candidate: dict, allow_different: bool = False) -> bool:
-    """Whether the gate flags the candidate."""
-    settings = GateSettings(alpha=ALPHA, allow_different=allow_different)
-    return bool(compare(baseline, candidate, settings).regressions)
+def judged(
+    baseline: dict, candidate: dict, allow_different: bool = False, margin: float | None = None
+) -> str:
+    """The gate's verdict on the candidate: pass, regression or inconclusive."""
+    settings = GateSettings(alpha=ALPHA, allow_different=allow_different, non_inferiority=margin)
+    return compare(baseline, candidate, settings).verdict
 
 
-def rate(flags: list[bool]) -> dict[str, Any]:
-    hits = sum(flags)
-    interval = stats.binomtest(hits, len(flags)).proportion_ci(0.95, method="exact")
+def rate(verdicts: list[str], counted: str = REGRESSION) -> dict[str, Any]:
+    """How many of ``verdicts`` are ``counted``, with the exact 95 % interval, and all three
+    verdicts' counts."""
+    hits = sum(v == counted for v in verdicts)
+    interval = stats.binomtest(hits, len(verdicts)).proportion_ci(0.95, method="exact")
     return {
+        "counted": counted,
         "flagged": hits,
-        "of": len(flags),
-        "rate": hits / len(flags),
+        "of": len(verdicts),
+        "rate": hits / len(verdicts),
         "ci95": [round(interval.low, 3), round(interval.high, 3)],
+        "verdicts": {v: verdicts.count(v) for v in ("pass", "regression", "inconclusive")},
     }
+
+
+def both(baseline: dict, candidate: dict, allow_different: bool = False) -> tuple[str, str]:
+    """The verdicts of the gate and of the non-inferiority gate."""
+    return (
+        judged(baseline, candidate, allow_different),
+        judged(baseline, candidate, allow_different, MARGIN),
+    )
 
 
 def paired_effect(baselines: list[dict], candidates: list[dict], requirement: str) -> dict:
@@ -142,12 +166,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.perf_counter() - started:6.0f} s] {text}", file=sys.stderr, flush=True)
 
     seeds = [(1000 + 2 * k, 1000 + 2 * k + 1) for k in range(args.pairs)]
-    suite_alarms = []
+    suite_alarms, suite_within = [], []
     for a, b in seeds:
         base = run(f"suite-{a}", [DEFAULT_SUITE], {}, 8, a)
         other = run(f"suite-{b}", [DEFAULT_SUITE], {}, 8, b)
-        suite_alarms.append(judged(base, other))
-        log(f"default suite seeds {a}/{b}: {'ALARM' if suite_alarms[-1] else 'pass'}")
+        verdict, within = both(base, other)
+        suite_alarms.append(verdict)
+        suite_within.append(within)
+        log(f"default suite seeds {a}/{b}: {verdict}, non-inferiority {within}")
 
     stall_base, stall_other, reference_paired, reference_unpaired = [], [], [], []
     for a, b in seeds:
@@ -157,9 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         reference_paired.append(run(f"stall-ref-{a}", [STALL], reference, args.runs, a))
         reference_unpaired.append(run(f"stall-ref-{b}", [STALL], reference, args.runs, b))
         log(f"motor-stall seeds {a}/{b} stored")
-    stall_alarms = [judged(x, y) for x, y in zip(stall_base, stall_other, strict=True)]
-    ref_paired = [judged(x, y, True) for x, y in zip(stall_base, reference_paired, strict=True)]
-    ref_unpaired = [judged(x, y, True) for x, y in zip(stall_base, reference_unpaired, strict=True)]
+    stall = [both(x, y) for x, y in zip(stall_base, stall_other, strict=True)]
+    ref_paired = [both(x, y, True) for x, y in zip(stall_base, reference_paired, strict=True)]
+    ref_unpaired = [both(x, y, True) for x, y in zip(stall_base, reference_unpaired, strict=True)]
 
     degradations: dict[str, Any] = {}
     for fraction in (0.6, 0.4, 0.2):
@@ -171,32 +197,49 @@ def main(argv: list[str] | None = None) -> int:
                 paired_runs.append(run(f"{tag}-{a}", [STALL], STALL_SPEED, args.runs, a))
                 unpaired_runs.append(run(f"{tag}-{b}", [STALL], STALL_SPEED, args.runs, b))
         log(f"degradation {label} stored")
+        paired_verdicts = [both(x, y) for x, y in zip(stall_base, paired_runs, strict=True)]
+        unpaired_verdicts = [both(x, y) for x, y in zip(stall_base, unpaired_runs, strict=True)]
+        deviation = paired_effect(stall_base, paired_runs, "RCM-TRUE")
         degradations[label] = {
             "effect_fault_estop_s": paired_effect(stall_base, paired_runs, "FAULT-ESTOP"),
-            "effect_rcm_true_m": paired_effect(stall_base, paired_runs, "RCM-TRUE"),
-            "power_paired": rate(
-                [judged(x, y) for x, y in zip(stall_base, paired_runs, strict=True)]
-            ),
-            "power_unpaired": rate(
-                [judged(x, y) for x, y in zip(stall_base, unpaired_runs, strict=True)]
-            ),
+            "effect_rcm_true_m": deviation,
+            "beyond_margin": deviation["ci95"][0] > MARGIN * 1e-3,
+            "power_paired": rate([v for v, _ in paired_verdicts]),
+            "power_unpaired": rate([v for v, _ in unpaired_verdicts]),
+            "within_paired": rate([w for _, w in paired_verdicts], PASS),
+            "within_unpaired": rate([w for _, w in unpaired_verdicts], PASS),
         }
 
     allowed = math.floor(ALPHA * args.pairs + 1e-9)
     figures = {
         "alpha": ALPHA,
         "pairs": args.pairs,
+        "margin": MARGIN,
         "false_alarms_default_suite": rate(suite_alarms),
-        "false_alarms_motor_stall": rate(stall_alarms),
-        "power_reference_paired": rate(ref_paired),
-        "power_reference_unpaired": rate(ref_unpaired),
+        "false_alarms_motor_stall": rate([v for v, _ in stall]),
+        "power_reference_paired": rate([v for v, _ in ref_paired]),
+        "power_reference_unpaired": rate([v for v, _ in ref_unpaired]),
+        "within_default_suite": rate(suite_within, PASS),
+        "within_motor_stall": rate([w for _, w in stall], PASS),
+        "within_reference_paired": rate([w for _, w in ref_paired], PASS),
+        "within_reference_unpaired": rate([w for _, w in ref_unpaired], PASS),
         "degradations": degradations,
         "runs_per_stall_campaign": args.runs,
         "wall_s": round(time.perf_counter() - started, 1),
     }
+    false_acceptances = [
+        figures["within_reference_paired"]["flagged"],
+        figures["within_reference_unpaired"]["flagged"],
+    ] + [
+        entry[key]["flagged"]
+        for entry in degradations.values()
+        if entry["beyond_margin"]
+        for key in ("within_paired", "within_unpaired")
+    ]
     bars = {
-        "false alarms, default suite": sum(suite_alarms) <= allowed,
-        "false alarms, motor-stall": sum(stall_alarms) <= allowed,
+        "false alarms, default suite": figures["false_alarms_default_suite"]["flagged"] <= allowed,
+        "false alarms, motor-stall": figures["false_alarms_motor_stall"]["flagged"] <= allowed,
+        "non-inferiority never accepts a worse candidate": max(false_acceptances) <= allowed,
         "reference flagged, paired": figures["power_reference_paired"]["rate"] >= 0.95,
         "reference flagged, unpaired": figures["power_reference_unpaired"]["rate"] >= 0.95,
     }
@@ -211,9 +254,12 @@ def main(argv: list[str] | None = None) -> int:
 def _print(figures: dict[str, Any], allowed: int) -> None:
     def line(name: str, entry: dict) -> str:
         low, high = entry["ci95"]
+        counts = entry["verdicts"]
         return (
-            f"  {name:<44} {entry['flagged']:>3} of {entry['of']:<3} ({entry['rate']:.0%}, "
-            f"95 % CI {low:.0%}-{high:.0%})"
+            f"  {name:<44} {entry['flagged']:>3} of {entry['of']:<3} {entry['counted']} "
+            f"({entry['rate']:.0%}, 95 % CI {low:.0%}-{high:.0%}); verdicts: "
+            f"{counts['regression']} regression, {counts['inconclusive']} inconclusive, "
+            f"{counts['pass']} pass"
         )
 
     print(
@@ -226,6 +272,15 @@ def _print(figures: dict[str, Any], allowed: int) -> None:
     print("power against the reference method (bar: 95 %):")
     print(line("paired (same seeds)", figures["power_reference_paired"]))
     print(line("unpaired (other seeds)", figures["power_reference_unpaired"]))
+    print(
+        f"non-inferiority within {figures['margin']:.0%} of the limit (a pass is shown within; on "
+        "unchanged code anything else is a false rejection, on the reference a pass is a false "
+        f"acceptance, bar: at most {allowed}):"
+    )
+    print(line("unchanged, default suite", figures["within_default_suite"]))
+    print(line("unchanged, motor-stall-v1", figures["within_motor_stall"]))
+    print(line("reference, paired", figures["within_reference_paired"]))
+    print(line("reference, unpaired", figures["within_reference_unpaired"]))
     for label, entry in figures["degradations"].items():
         latency, deviation = entry["effect_fault_estop_s"], entry["effect_rcm_true_m"]
         print(f"power against a smaller degradation: {label}")
@@ -238,6 +293,10 @@ def _print(figures: dict[str, Any], allowed: int) -> None:
         )
         print(line("paired", entry["power_paired"]))
         print(line("unpaired", entry["power_unpaired"]))
+        beyond = "beyond" if entry["beyond_margin"] else "not shown beyond"
+        print(f"  non-inferiority ({beyond} the margin by its 95 % CI):")
+        print(line("paired", entry["within_paired"]))
+        print(line("unpaired", entry["within_unpaired"]))
     verdict = "every bar met" if all(figures["bars"].values()) else "a bar is MISSED"
     print(f"{verdict}; {figures['wall_s']:.0f} s")
 

@@ -6,22 +6,34 @@ applied, whether it held and its worst value; the requirements' limits; the decl
 risks; and the configuration (scenarios, ``--set`` overrides, the robot's fingerprint, seed,
 runs, git revision).
 
-:func:`compare` judges a candidate campaign against it, scenario by requirement, with two
-one-sided tests each (:mod:`reports.statistics`):
+:func:`compare` judges a candidate campaign against it, scenario by requirement, on two
+measures: does the requirement **fail** in more runs, and are its per-run worst **values**
+(deviation, detection latency, depth, ...) larger? Its verdict is pass, regression or
+inconclusive, in this order of rules:
 
-* **failures**: does the requirement fail in more runs?
-* **values**: are the per-run worst values (deviation, detection latency, depth, ...) larger?
+1. **Findings** (no alpha spent): a requirement that is no declared residual risk (of both
+   campaigns) failed in any candidate run, or, when the campaigns share seeds, any
+   requirement failed on a seed whose baseline twin held it, fails the gate whatever the
+   p-values. A safety requirement broken in the candidate is a finding, not noise.
+2. **What the comparison can detect** (:mod:`reports.gate_sizing`): before testing, each
+   check's power at its minimum effect (``min_failure_increase`` of runs, ``min_effect`` of
+   the requirement's limit) at this size, alpha and family; a check that cannot reach alpha
+   at all, or has less than ``power`` (80 %), makes the verdict inconclusive, naming the runs
+   needed, never a pass.
+3. **The tests**, one-sided (:mod:`reports.statistics`). When both campaigns ran the same run
+   seeds the comparison is **paired** (common random numbers: run i of both met the same
+   plant, faults and noise, so a difference is the change's, not luck's): failures by the
+   finding rule alone (exact McNemar shown), values by the Wilcoxon signed-rank test.
+   Otherwise **unpaired**: failures of a declared residual risk by Fisher's exact test (the
+   baseline fails it too, on other seeds), values by Mann-Whitney U; both assume independent
+   runs of one configuration on each side (runs of one campaign are: each has its own seed
+   from ``np.random.SeedSequence``). The family-wise false-alarm rate is held at ``alpha``
+   across the tests that decide by Holm's procedure. A significant change still passes when
+   its effect is below the minimum effect.
 
-When both campaigns ran the same run seeds the comparison is **paired** (common random numbers:
-run i of both met the same plant, faults and noise, so a difference is the change's, not
-luck's): exact McNemar and Wilcoxon signed-rank. Otherwise it is **unpaired**: Fisher's exact
-test and Mann-Whitney U, which assume independent runs of one configuration on each side (runs
-of one campaign are: each has its own seed from ``np.random.SeedSequence``). The family-wise
-false-alarm rate is held at ``alpha`` across all scenario x requirement x test by Holm's
-procedure. A significant change still passes when its effect is below the minimum effect
-configured: ``min_effect`` of the requirement's limit for values, ``min_failure_increase`` (a
-fraction of runs) for failures. A declared residual risk is compared like any requirement: one
-that grows is a regression.
+With ``non_inferiority`` set, a pass needs more: every check shown, one-sided at ``alpha``,
+not worse than the baseline by the margin (``non_inferiority`` of the limit for values,
+``min_failure_increase`` of runs for failures); a claim not shown is inconclusive.
 
 Campaigns of different scenarios, overrides or robots are not compared unless asked for
 (``allow_different``): the difference would be the configuration's, and the verdict says so.
@@ -809,6 +821,8 @@ def _effect(check: Check) -> str:
 def _threshold(check: Check) -> str:
     if check.measure == "failures":
         return f"{check.threshold:.0%} of runs"
+    if check.unit == "s" and 0.0 < check.threshold < 1.0:
+        return f"{check.threshold * 1e3:.3g} ms"  # format_value rounds to whole ms
     return format_value(check.threshold, check.unit)
 
 
@@ -819,8 +833,10 @@ def _status(check: Check, settings: GateSettings) -> str:
         return "REGRESSION"
     if settings.non_inferiority is not None:
         if check.shown_within:
-            return "shown within the margin"
-        return f"NOT SHOWN within the margin: needs {_count(check.runs_needed_within)}"
+            return ""  # the verdict line says every check was shown within
+        within = check.non_inferiority
+        p_value = "" if within is None else f" ({within.test}, p = {within.p_value:.3g})"
+        return f"NOT SHOWN within the margin{p_value}: needs {_count(check.runs_needed_within)}"
     if check.underpowered(settings):
         why = "alpha / m unattainable" if not check.attainable else f"power {check.power:.0%}"
         return (
@@ -885,7 +901,7 @@ def verdict_line(comparison: Comparison) -> str:
     if verdict == INCONCLUSIVE:
         if not comparison.checks:
             return "inconclusive: nothing was compared, so nothing is shown"
-        side = "pairs (the same --seed)" if comparison.paired else "runs per campaign"
+        side = "pairs (the same --seed)" if comparison.paired else "runs in each campaign"
         needed = comparison.runs_needed
         runs = (
             "no finite campaign can show it (a minimum effect of zero)"

@@ -406,7 +406,7 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     # in 10 % of runs with power 1 - 0.9 ** 10 = 0.65 only: inconclusive, exit 4, naming 16.
     assert main(["compare", str(pivots["proposed-seed1"]), "--baseline", str(baseline)]) == 4
     table = capsys.readouterr().out
-    assert "unpaired" in table and "run at least 16 runs per campaign per scenario" in table
+    assert "unpaired" in table and "run at least 16 runs in each campaign per scenario" in table
     # Another method is another configuration: refused, one line, exit 2 ...
     assert main(["compare", str(pivots["reference"]), "--baseline", str(baseline)]) == 2
     error = capsys.readouterr().err
