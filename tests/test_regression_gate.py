@@ -404,9 +404,22 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     capsys.readouterr()
     # Unchanged code, another seed: unpaired, no regression, but 10 runs detect a new failure
     # in 10 % of runs with power 1 - 0.9 ** 10 = 0.65 only: inconclusive, exit 4, naming 16.
-    assert main(["compare", str(pivots["proposed-seed1"]), "--baseline", str(baseline)]) == 4
+    undecided = tmp_path / "undecided.xml"
+    unpaired = ["compare", str(pivots["proposed-seed1"]), "--baseline", str(baseline)]
+    assert main([*unpaired, "--junit", str(undecided)]) == 4
     table = capsys.readouterr().out
     assert "unpaired" in table and "run at least 16 runs in each campaign per scenario" in table
+    # In JUnit an inconclusive check is an error, never a pass (nor a regression's failure).
+    _validate_junit(undecided)
+    junitparser = pytest.importorskip("junitparser")
+    results = [
+        result
+        for suite in junitparser.JUnitXml.fromfile(str(undecided))
+        for case in suite
+        for result in case.result
+    ]
+    assert results and all(isinstance(r, junitparser.Error) for r in results)
+    assert all(r.type == "Inconclusive" and "needs 16 runs" in r.message for r in results)
     # Another method is another configuration: refused, one line, exit 2 ...
     assert main(["compare", str(pivots["reference"]), "--baseline", str(baseline)]) == 2
     error = capsys.readouterr().err
@@ -435,6 +448,31 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     )
     assert rcm["decided_by"] == "finding rule" and "no declared residual risk" in rcm["finding"]
     _validate_junit(junit)
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "named"),
+    [
+        ("--non-inferiority", "abc", "--non-inferiority: must be like 5% or 0.05"),
+        ("--non-inferiority", "0", "--non-inferiority: must be in (0, 10]"),
+        ("--min-failure-increase", "150%", "--min-failure-increase: must be in [0, 1]"),
+    ],
+)
+def test_a_bad_gate_option_is_one_line_naming_it(
+    pivots: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    option: str,
+    value: str,
+    named: str,
+) -> None:
+    baseline = tmp_path / "baseline.json"
+    assert main(["baseline", str(pivots["proposed"]), "--write", str(baseline)]) == 0
+    capsys.readouterr()
+    argv = ["compare", str(pivots["proposed"]), "--baseline", str(baseline), option, value]
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and named in error and "Traceback" not in error
 
 
 def test_an_older_baseline_is_refused_with_how_to_write_it_again(
