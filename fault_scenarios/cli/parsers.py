@@ -219,7 +219,7 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         "run, unless it is a declared residual risk; paired, on a seed where the baseline held "
         "it) fails the gate whatever the p-values. Before testing, the gate computes what each "
         "test can detect at this size: one that cannot reach --alpha or detect its minimum "
-        "effect with 80%% power makes the verdict inconclusive, naming the runs needed. Exit 0 "
+        "effect with 80% power makes the verdict inconclusive, naming the runs needed. Exit 0 "
         "pass, 1 regression, 2 bad input or campaigns of different configurations, 4 "
         "inconclusive.",
     )
@@ -231,8 +231,9 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
     gate.add_argument(
         "--min-effect",
         default="1%",
-        help="smallest worst-value increase that counts, as a fraction of the requirement's "
-        "limit (default: 1%%, 10 µm of eps = 1 mm)",
+        help="smallest worst-value increase that counts, and that the comparison must detect "
+        "with 80%% power, as a fraction of the requirement's limit (default: 1%%, 10 µm of "
+        "eps = 1 mm)",
     )
     gate.add_argument(
         "--min-failure-increase",
