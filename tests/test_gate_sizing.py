@@ -22,6 +22,7 @@ from reports.gate_sizing import (
     smallest_rank_sum_p,
     smallest_signed_rank_p,
 )
+from reports.regression_gate import SCHEMA, compare
 
 
 def test_the_finding_rule_needs_sixteen_runs_for_a_tenth_and_thirty_two_for_a_twentieth() -> None:
@@ -121,8 +122,6 @@ def test_bad_arguments_name_the_argument(arguments: dict, field: str) -> None:
 def test_the_gate_names_the_runs_the_plan_computes() -> None:
     """The gate sizes its checks with these functions: four identical pairs of one scenario and
     one requirement need what pairs_to_detect says, for each measure."""
-    from reports.regression_gate import SCHEMA, compare
-
     runs = [
         {
             "index": i,
