@@ -550,6 +550,7 @@ def compare(
     for name in baseline["scenarios"]:
         if name not in candidate["scenarios"]:
             notes.append(f"{name}: in the baseline only, not compared")
+    uncompared = _uncompared_findings(baseline, candidate, sides)
     drafts = [(check, side) for side in sides for check in _checks(side, paired, settings)]
     family = sum(c.in_family for c, _ in drafts)
     sized = [_sized(c, side, paired, settings, family) for c, side in drafts]
@@ -569,12 +570,54 @@ def compare(
         paired=paired,
         why=why,
         settings=settings,
-        checks=tuple(judged),
+        checks=(*judged, *uncompared),
         notes=tuple(notes),
         differences=tuple(differences),
         baseline_campaign=baseline["campaign"],
         candidate_campaign=candidate["campaign"],
     )
+
+
+def _uncompared_findings(
+    baseline: Mapping[str, Any], candidate: Mapping[str, Any], sides: Sequence[_Side]
+) -> list[Check]:
+    """The finding rule where there is nothing to compare with: a requirement the candidate
+    judged and the baseline did not (a new requirement, or a scenario only the candidate ran,
+    compared with ``allow_different``), failed in a candidate run while no declared residual
+    risk (of both campaigns, or of the candidate's scenario the baseline never ran)."""
+    covered = {(s.scenario, s.requirement) for s in sides}
+    found = []
+    for name, entry in candidate["scenarios"].items():
+        risks = set(entry.get("residual_risks") or [])
+        if name in baseline["scenarios"]:
+            risks &= set(baseline["scenarios"][name].get("residual_risks") or [])
+        runs = entry["runs"]
+        for requirement in sorted({r for run in runs for r in run["verdicts"]}):
+            if (name, requirement) in covered or requirement in risks:
+                continue
+            failed = [run for run in runs if _failed(run, requirement)]
+            if not failed:
+                continue
+            found.append(
+                Check(
+                    scenario=name,
+                    requirement=requirement,
+                    measure="failures",
+                    result=TestResult(
+                        "finding rule", float(len(failed)), math.nan, 1.0, f"{len(runs)} runs"
+                    ),
+                    baseline="not judged",
+                    candidate=f"{len(failed)}/{len(runs)}",
+                    threshold=0.0,
+                    unit="fraction of runs",
+                    in_family=False,
+                    finding=f"fails in {len(failed)} of {len(runs)} runs ({_runs(failed)}), is "
+                    "no declared residual risk, and the baseline did not judge it",
+                    power=1.0,
+                    regression=True,
+                )
+            )
+    return found
 
 
 def _failures_finding(side: _Side, paired: bool) -> str:

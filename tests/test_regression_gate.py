@@ -261,6 +261,19 @@ def test_a_requirement_broken_in_four_of_four_pairs_fails_the_gate_whatever_the_
     assert "whose twin of the same seed passed it" in risky.regressions[0].finding
 
 
+def test_a_requirement_only_the_candidate_judges_is_a_finding_when_it_fails() -> None:
+    baseline, candidate = _pairs(20, 2.5e-6)
+    for run in candidate["scenarios"]["pivot"]["runs"][:2]:
+        run["verdicts"]["DEPTH-LIMIT"] = {"applicable": True, "passed": False, "worst": 2e-3}
+    comparison = compare(baseline, candidate)
+    assert comparison.verdict == "regression"
+    (finding,) = comparison.regressions
+    assert finding.requirement == "DEPTH-LIMIT" and "the baseline did not judge it" in (
+        finding.finding
+    )
+    assert "fails in 2 of 20 runs (runs 0, 1)" in finding.finding
+
+
 def test_four_unchanged_pairs_are_inconclusive_never_a_pass() -> None:
     baseline, candidate = _pairs(4, 2.5e-6)
     comparison = compare(baseline, candidate)
