@@ -31,7 +31,9 @@ deviation of the per-pair differences), ``n1 n2 / (n1 + n2)`` in place of ``n`` 
 (``spread`` the standard deviation of one campaign's values). A normal approximation: at a few
 runs the exact test's discreteness makes it rougher, which the attainability rule bounds. With
 ``spread = 0`` every difference is the shift itself and the power is 1 wherever the level is
-attainable. An effect of zero is detected by no finite campaign.
+attainable. An effect of zero is detected by no finite campaign. This is the power of the test
+alone: the gate flags a significant shift only when its estimate also exceeds the minimum
+effect, which a true shift of exactly the minimum effect does about half the time.
 """
 
 from __future__ import annotations
