@@ -268,3 +268,19 @@ def test_claims_at_different_confidences_each_say_their_own(tmp_path: Path) -> N
     assert main(["report", str(out), "--format", "json", "--out", str(tmp_path / "r")]) == 0
     report = json.loads((tmp_path / "r" / "report.json").read_text(encoding="utf-8"))
     assert "Shown at 95 % and 99 %" in report["headline"]
+
+
+def test_plan_gives_the_pairs_the_gate_needs(capsys: pytest.CaptureFixture[str]) -> None:
+    """By the gate's finding rule a 10 % new-failure rate is seen in n pairs with probability
+    1 - 0.9^n: 80 % first at n = 16 (0.9^15 = 0.206, 0.9^16 = 0.185); showing non-inferiority
+    within 10 % takes 0.9^n <= 0.05: 29 pairs."""
+    assert main(["plan", "--effect", "10%", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["pairs"] == 16
+    assert main(["plan", "--non-inferiority", "10%", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["non_inferiority_pairs"] == 29
+    # Values without scatter: the exact signed-rank test first reaches 0.05 / 18 at 2^-9.
+    argv = ["plan", "--effect", "1", "--measure", "values", "--spread", "0", "--json"]
+    assert main([*argv, "--family-size", "18"]) == 0
+    assert json.loads(capsys.readouterr().out)["pairs"] == 9
+    assert main(["plan", "--effect", "0"]) == 2
+    assert main(["plan", "--effect", "1", "--measure", "values"]) == 2  # needs --spread

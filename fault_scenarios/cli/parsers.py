@@ -93,8 +93,9 @@ def _add_plan_command(commands: argparse._SubParsersAction) -> None:
         description="Size a campaign before running it: --target P gives the runs of one "
         "scenario that show P(failure) <= P at --confidence with --failures K allowed among "
         "them (the one-sided exact Clopper-Pearson bound every verdict states: 2,995 for 1e-3 "
-        "at 95 %% with no failure); --runs N says what N runs show. Runs of a scenario are "
-        "independent draws (each its own seed). Exit 0, 2 on bad input.",
+        "at 95 %% with no failure); --runs N says what N runs show; --effect D the pairs the "
+        "regression gate needs to detect D with 80 %% power, by its own rules. Runs of a "
+        "scenario are independent draws (each its own seed). Exit 0, 2 on bad input.",
     )
     plan.add_argument("--target", metavar="P", help="failure probability to show (1e-3, 0.1%%)")
     plan.add_argument(
@@ -104,6 +105,34 @@ def _add_plan_command(commands: argparse._SubParsersAction) -> None:
         "--failures", type=int, default=0, metavar="K", help="failures allowed (default 0)"
     )
     plan.add_argument("--runs", type=int, metavar="N", help="what N runs show")
+    plan.add_argument(
+        "--effect",
+        metavar="D",
+        help="the pairs the regression gate needs to detect an effect D with 80 %% power: a "
+        "failure-rate increase (10%%) or, with --measure values, a shift in --spread's unit",
+    )
+    plan.add_argument(
+        "--non-inferiority",
+        metavar="D",
+        help="the pairs that show an unchanged candidate within D (as --effect)",
+    )
+    plan.add_argument(
+        "--measure", choices=("failures", "values"), default="failures", help="what --effect is"
+    )
+    plan.add_argument(
+        "--spread",
+        type=float,
+        metavar="S",
+        help="values: the standard deviation of the paired differences",
+    )
+    plan.add_argument("--alpha", default="0.05", help="the gate's false-alarm rate")
+    plan.add_argument(
+        "--family-size",
+        type=int,
+        default=1,
+        metavar="M",
+        help="the gate's tests that share alpha (Holm; the values measure)",
+    )
     plan.add_argument("--json", action="store_true", help="print one JSON object (key: runs)")
 
 
