@@ -328,6 +328,8 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "requested": identity.get("requested"),
         "kind": identity.get("kind", "campaign"),
         "search": identity.get("search"),
+        # Only an estimate's (a campaign's summary keeps its keys).
+        **({"estimate": identity["estimate"]} if identity.get("estimate") else {}),
         "runs": len(records),
         "runs_planned": expected,
         "complete": len(records) == expected,

@@ -185,16 +185,34 @@ class CrossEntropyMethod:
             points.append(point)
         return points
 
-    def tell(self, points: Sequence[dict[str, Any]], scores: Sequence[float]) -> None:
+    def tell(
+        self,
+        points: Sequence[dict[str, Any]],
+        scores: Sequence[float],
+        weights: Sequence[float] | None = None,
+        elite_count: int | None = None,
+    ) -> None:
+        """Move the sampling distribution towards the ``elite_count`` best-scoring points
+        (default: the elite fraction). ``weights`` (the rare-event estimator's likelihood
+        ratios) weight the elites' statistics; without them every elite counts once."""
         params = self.params
-        elite_count = max(1, math.ceil(params.elite_fraction * len(points)))
+        if elite_count is None:
+            elite_count = max(1, math.ceil(params.elite_fraction * len(points)))
         order = np.argsort(-np.asarray(scores, dtype=float), kind="stable")[:elite_count]
         elites = [points[k] for k in order]
+        elite_weights = None if weights is None else np.asarray(weights, dtype=float)[order]
         alpha = params.smoothing
         for i, dimension in enumerate(self.dimensions):
             if dimension.categorical:
                 counts = np.array(
-                    [sum(1 for e in elites if e[dimension.key] == c) for c in dimension.choices],
+                    [
+                        sum(
+                            1.0 if elite_weights is None else float(elite_weights[k])
+                            for k, e in enumerate(elites)
+                            if e[dimension.key] == c
+                        )
+                        for c in dimension.choices
+                    ],
                     dtype=float,
                 )
                 target = counts / counts.sum()
@@ -204,8 +222,14 @@ class CrossEntropyMethod:
             values = np.array([dimension.to_search(e[dimension.key]) for e in elites])
             low, high = dimension.search_bounds
             floor = params.min_spread * (high - low)
-            self.mean[i] = alpha * values.mean() + (1.0 - alpha) * self.mean[i]
-            spread = values.std() if len(values) > 1 else self.std[i] / 2.0
+            if elite_weights is None:
+                centre = values.mean()
+                spread = values.std() if len(values) > 1 else self.std[i] / 2.0
+            else:
+                centre = float(np.average(values, weights=elite_weights))
+                deviation = np.average((values - centre) ** 2, weights=elite_weights)
+                spread = math.sqrt(deviation) if len(values) > 1 else self.std[i] / 2.0
+            self.mean[i] = alpha * centre + (1.0 - alpha) * self.mean[i]
             self.std[i] = max(floor, alpha * spread + (1.0 - alpha) * self.std[i])
         self.generation += 1
 

@@ -373,6 +373,94 @@ def _in_unit(value: float, requirement: str) -> str:
     return format_value(value, unit, reference=reference)
 
 
+# -- estimate ---------------------------------------------------------------------------------
+
+
+def _estimate(args: argparse.Namespace) -> int:
+    from fault_scenarios.campaigns.rare_event import (
+        EstimateConfig,
+        check_estimable,
+        run_estimate,
+    )
+
+    ref = resolve_scenario(args.scenario, parse_overrides(args.overrides))
+    config = EstimateConfig(
+        scenario=ref,
+        requirement=args.requirement,
+        budget=args.budget,
+        seed=args.seed,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        requested=(args.scenario,),
+    )
+    check_estimable(config)
+    bar = _ProgressBar(2 * args.budget, quiet=args.quiet)
+    with interrupts_as_keyboard() as interruption:
+        try:
+            result = run_estimate(config, args.out, resume=args.resume, progress=bar)
+        except KeyboardInterrupt:
+            bar.close()
+            done = _summarise_interrupted(args.out)
+            print(
+                f"rcm-bench estimate: interrupted ({interruption.name}); {done} runs are stored "
+                f"in {args.out} with a summary marked incomplete: `rcm-bench estimate ... "
+                "--resume` finishes it",
+                file=sys.stderr,
+            )
+            return interruption.exit_code
+        finally:
+            bar.close()
+    data = result.as_dict()
+    if args.json:
+        print(json.dumps({**data, "directory": args.out}, indent=2, sort_keys=True))
+    else:
+        print(render_estimate(data, args.out))
+    return EXIT_OK if result.trustworthy else EXIT_FAILED
+
+
+def _probability(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3g}"
+
+
+def render_estimate(data: dict[str, Any], directory: str) -> str:
+    """An estimate's result in a few lines: both methods, the diagnostics, the verdict."""
+    diagnostics = data["diagnostics"]
+    check = data["cross_check"]
+    check_figures = check["diagnostics"]
+    lines = [
+        f"estimate {directory}: P({data['scenario']} violates {data['requirement']}), seed "
+        f"{data['seed']}, budget {data['budget']} runs per method",
+        f"  importance sampling: {_probability(data['probability'])} (95 % "
+        f"[{_probability(data['ci_low'])}, {_probability(data['ci_high'])}]) in {data['runs']} "
+        f"runs, {diagnostics['failures']} failing; {diagnostics['stages']} stages fitted the "
+        f"proposal in {diagnostics['adaptation_runs']} runs; effective failing runs "
+        f"{diagnostics['ess_failures']:.1f}, largest weight "
+        f"{100 * diagnostics['max_weight_share']:.1f} % of the estimate"
+        + ("; WEIGHTS DEGENERATE: the interval is not to be trusted" if data["degenerate"] else ""),
+        f"  subset simulation (cross-check): {_probability(check['probability'])} (95 % "
+        f"[{_probability(check['ci_low'])}, {_probability(check['ci_high'])}]) in "
+        f"{check['runs']} runs, {len(check_figures['level_fractions'])} levels"
+        + ("" if check_figures["reached_failure_level"] else "; did not reach a failing run"),
+        "  the two intervals " + ("overlap" if data["agree"] else "DO NOT overlap"),
+        f"  randomised: {data['randomised']}",
+    ]
+    lines.extend(f"  assumes: {text}" for text in data["assumptions"])
+    if data["failing_runs"]:
+        lines.append(
+            f"replay a failing run: rcm-bench replay {directory} {data['failing_runs'][0]}"
+        )
+    lines.append(
+        "trustworthy (exit 0)"
+        if data["trustworthy"]
+        else "NOT trustworthy (exit 1): "
+        + ("degenerate weights" if data["degenerate"] else "")
+        + ("; " if data["degenerate"] and not data["agree"] else "")
+        + ("the cross-check does not agree" if not data["agree"] else "")
+    )
+    lines.append(f"summary: {Path(directory) / 'summary.json'}")
+    return "\n".join(lines)
+
+
 # -- replay -----------------------------------------------------------------------------------
 
 
@@ -386,7 +474,7 @@ def _replay(args: argparse.Namespace) -> int:
     if stored is None:
         raise ConfigError("RUN_ID", f"run {args.run_id} is not stored in {args.directory}")
     refs = [ScenarioRef.from_dict(s) for s in identity["scenarios"]]
-    if identity.get("kind") == "search":
+    if identity.get("kind") in ("search", "estimate"):
         point = stored.parameters.get("search_point")
         run = RunSpec(stored.run_id, refs[0], stored.index, stored.seed, point)
     else:
@@ -516,5 +604,6 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "run": _run,
     "replay": _replay,
     "search": _search,
+    "estimate": _estimate,
 }
 LOGGER = logging.getLogger(__name__)

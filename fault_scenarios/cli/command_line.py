@@ -28,9 +28,9 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 3
 PAPER_LAMBDAS = (1.0, 0.8, 0.6)
 LOGGER = logging.getLogger("rcm-bench")
-CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "replay")
+CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "estimate", "replay")
 """Handled by :mod:`fault_scenarios.cli.campaign_commands`, imported only when one runs."""
-SIMULATING_COMMANDS = ("run", "search", "replay")
+SIMULATING_COMMANDS = ("run", "search", "estimate", "replay")
 """Commands that run the compiled kernels (announced before they first compile)."""
 REPORT_COMMANDS = ("report", "baseline", "compare")
 """Handled by :mod:`fault_scenarios.cli.report_commands`, likewise."""

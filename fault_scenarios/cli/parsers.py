@@ -156,6 +156,38 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         "--json", action="store_true", help="print the summary and the worst case as JSON"
     )
 
+    estimate = subcommand(
+        commands,
+        "estimate",
+        "rcm-bench estimate motor-slip-rare-v1 --requirement RCM-TRUE --budget 400 --out runs/rare",
+        help="estimate the probability that a run violates a requirement (rare events)",
+        description="Estimate the probability that a run of SCENARIO violates --requirement, "
+        "over its fault distributions and the plant noise, below what Monte Carlo reaches in "
+        "--budget runs: cross-entropy importance sampling (--budget runs), cross-checked by "
+        "subset simulation on the requirement's margin (at most --budget runs more). Runs are "
+        "stored in --out like a campaign's and replay the same way. Exit 0 when the estimate "
+        "is trustworthy (its weights did not degenerate and the cross-check agrees), 1 when it "
+        "is not, 2 on bad input, 128 + the signal when interrupted (--resume finishes it).",
+    )
+    estimate.add_argument("scenario", metavar="SCENARIO_OR_FILE")
+    estimate.add_argument(
+        "--requirement", required=True, metavar="R", help="a requirement the scenario checks"
+    )
+    estimate.add_argument(
+        "--budget", type=int, default=400, help="runs for each method (default 400)"
+    )
+    estimate.add_argument("--seed", type=int, default=0, help="the estimate's seed")
+    estimate.add_argument("--out", default="rcm-estimate", help="result directory")
+    estimate.add_argument("--workers", type=int, default=1, help="local worker processes")
+    estimate.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:port")
+    _add_overrides(estimate, "speed_deg_s=9")
+    estimate.add_argument(
+        "--resume", action="store_true", help="finish an interrupted estimate in --out"
+    )
+    estimate.add_argument(
+        "--json", action="store_true", help="print the estimate and its diagnostics as JSON"
+    )
+
     replay = subcommand(
         commands,
         "replay",
