@@ -16,6 +16,7 @@ from reports.render_text import (
     _probability,
     _um,
     _value,
+    estimate_lines,
     safety_table,
     search_intro,
     search_rows,
@@ -172,6 +173,14 @@ def _insertion_section(report: Report, results: CampaignResults) -> list[str]:
     ]
 
 
+def _estimate_section(report: Report) -> list[str]:
+    """A rare-event estimate, as the Markdown report gives it."""
+    if report.estimate is None:
+        return []
+    items = "".join(f"<li>{_escape(line)}</li>" for line in estimate_lines(report))
+    return ["<h2>Rare-event estimate</h2>", f"<ul>{items}</ul>"]
+
+
 def _search_section(report: Report) -> list[str]:
     search = report.search
     assert search is not None
@@ -231,9 +240,12 @@ def render_html(report: Report, results: CampaignResults) -> str:
         _identity_table(report.identity),
         *_configuration_section(report),
         *_residual_risks_section(report),
+        *_estimate_section(report),
         *(
             _search_section(report)
             if report.search is not None
+            else []
+            if report.estimate is not None
             else _deviation_section(report, results, timeline)
         ),
         *_insertion_section(report, results),
@@ -365,8 +377,8 @@ def _traceability_section(report: Report) -> list[str]:
 
 def _coverage_section(report: Report) -> list[str]:
     """Which faults became visible and were detected, and how fast; a search's runs are
-    chosen, not sampled, so it has none."""
-    if report.search is not None:
+    chosen, not sampled, so it has none (an estimate's likewise)."""
+    if report.search is not None or report.estimate is not None:
         return []
     if not report.coverage:
         return ["<h2>Fault coverage</h2>", f"<p>{_escape(NO_FAULTS)}</p>"]

@@ -213,12 +213,43 @@ def verdict_text(report: Report) -> str:
     return "every requirement holds"
 
 
+def estimate_lines(report: Report) -> list[str]:
+    """A rare-event estimate in sentences: both methods, the diagnostics, the verdict."""
+    e = report.estimate
+    assert e is not None
+    check = e.cross_check
+    lines = [
+        f"P(a run violates {e.requirement}) = {_probability(e.probability)}, 95 % interval "
+        f"[{_probability(e.ci_low)}, {_probability(e.ci_high)}], by {e.method} in {e.runs} "
+        f"runs ({e.stages} stages fitted the proposal); effective failing runs "
+        f"{e.ess_failures:.1f}, largest weight {100 * e.max_weight_share:.1f} % of the estimate"
+        + (
+            "; the weights DEGENERATED: the interval is not to be trusted." if e.degenerate else "."
+        ),
+        f"Cross-check, {check.get('method', 'subset simulation')}: "
+        f"{_probability(check.get('probability'))}, 95 % interval "
+        f"[{_probability(check.get('ci_low'))}, {_probability(check.get('ci_high'))}] in "
+        f"{check.get('runs', 0)} runs; the intervals "
+        + ("overlap." if e.agree else "do NOT overlap."),
+        "Trustworthy." if e.trustworthy else "NOT trustworthy.",
+    ]
+    lines += [f"Assumes: {text}" for text in e.assumptions]
+    if e.failing_runs:
+        lines.append(f"A failing run: `rcm-bench replay {report.directory} {e.failing_runs[0]}`.")
+    return lines
+
+
+def estimate_markdown(report: Report) -> list[str]:
+    return ["", "## Rare-event estimate", ""] + [f"- {line}" for line in estimate_lines(report)]
+
+
 def render_markdown(report: Report) -> str:
     lines = [
         *_identity_markdown(report),
         *_residual_risks_markdown(report),
         *_traceability_markdown(report),
         *(search_markdown(report.search, report.directory) if report.search is not None else []),
+        *(estimate_markdown(report) if report.estimate is not None else []),
         *_deviation_markdown(report),
         *_insertion_markdown(report),
         *_coverage_markdown(report),
@@ -295,8 +326,8 @@ def _traceability_markdown(report: Report) -> list[str]:
 
 
 def _deviation_markdown(report: Report) -> list[str]:
-    """The deviation per scenario (a search reports its own instead)."""
-    if report.search is not None:
+    """The deviation per scenario (a search or an estimate reports its own instead)."""
+    if report.search is not None or report.estimate is not None:
         return []
     lines = [
         "",
@@ -356,9 +387,9 @@ def _insertion_markdown(report: Report) -> list[str]:
 def _coverage_markdown(report: Report) -> list[str]:
     """Which faults became visible and were detected, and how fast."""
     lines: list[str] = []
-    # A search's runs are chosen, not sampled: no coverage counts of them (report.coverage is
-    # empty and the section is left out).
-    if report.search is None:
+    # A search's or an estimate's runs are chosen, not sampled: no coverage counts of them
+    # (report.coverage is empty and the section is left out).
+    if report.search is None and report.estimate is None:
         lines += ["", "## Fault coverage", ""]
         if not report.coverage:
             lines.append(NO_FAULTS)

@@ -212,6 +212,30 @@ class SearchTrajectory:
 
 
 @dataclass(frozen=True, slots=True)
+class RareEventEstimate:
+    """A rare-event estimate (``rcm-bench estimate``): the probability that a run violates
+    a requirement, by importance sampling, with its cross-check. Its runs are chosen (drawn
+    from a proposal, grown along chains), not a sample of the scenario, so the report gives no
+    population statistics of them: only the estimate, as stored."""
+
+    requirement: str
+    probability: float | None
+    ci_low: float | None
+    ci_high: float | None
+    runs: int
+    method: str
+    ess_failures: float
+    max_weight_share: float
+    degenerate: bool
+    stages: int
+    cross_check: Mapping[str, Any]
+    agree: bool
+    trustworthy: bool
+    assumptions: tuple[str, ...]
+    failing_runs: tuple[int, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class Report:
     identity: Mapping[str, Any]
     traceability: tuple[TraceRow, ...]
@@ -224,6 +248,7 @@ class Report:
     residual_risks: tuple[ResidualRiskRow, ...] = ()
     configuration: Configuration | None = None
     search: SearchTrajectory | None = None
+    estimate: RareEventEstimate | None = None
 
     @property
     def risks_violated(self) -> int:
@@ -243,6 +268,8 @@ class Report:
             "configuration": None if self.configuration is None else asdict(self.configuration),
             "search": None if self.search is None else asdict(self.search),
             "notes": list(self.notes),
+            # Only an estimate's report has one (a campaign's report keeps its keys).
+            **({"estimate": asdict(self.estimate)} if self.estimate is not None else {}),
         }
 
 
@@ -257,12 +284,14 @@ def build_report(results: CampaignResults) -> Report:
     identity = {key: summary.get(key) for key in IDENTITY_KEYS}
     identity["document_id"] = document_id(summary)
     search = _search(results, catalogue)
+    estimate = _estimate(results)
+    chosen = search is not None or estimate is not None
     return Report(
         identity=identity,
         traceability=_traceability(results, catalogue),
-        # A search's runs are chosen, not sampled: no population statistics of them.
-        scenarios=() if search else tuple(_scenario(results, name) for name in results.scenarios),
-        coverage=() if search else _coverage(results),
+        # A search's or an estimate's runs are chosen, not sampled: no population statistics.
+        scenarios=() if chosen else tuple(_scenario(results, name) for name in results.scenarios),
+        coverage=() if chosen else _coverage(results),
         passed=bool(summary.get("passed")),
         directory=str(results.directory),
         notes=_notes(results),
@@ -274,6 +303,36 @@ def build_report(results: CampaignResults) -> Report:
         residual_risks=_residual_risks(results, catalogue),
         configuration=_configuration(results),
         search=search,
+        estimate=estimate,
+    )
+
+
+def _estimate(results: CampaignResults) -> RareEventEstimate | None:
+    """The stored result of an estimate (None: not an estimate, or one not finished)."""
+    summary = results.summary
+    about = summary.get("estimate")
+    if summary.get("kind") != "estimate" or not isinstance(about, Mapping):
+        return None
+    result = about.get("result")
+    if not isinstance(result, Mapping):
+        return None
+    diagnostics = result.get("diagnostics", {})
+    return RareEventEstimate(
+        requirement=str(result["requirement"]),
+        probability=result.get("probability"),
+        ci_low=result.get("ci_low"),
+        ci_high=result.get("ci_high"),
+        runs=int(result.get("runs", 0)),
+        method=str(result.get("method", "")),
+        ess_failures=float(diagnostics.get("ess_failures", 0.0)),
+        max_weight_share=float(diagnostics.get("max_weight_share", 1.0)),
+        degenerate=bool(result.get("degenerate", True)),
+        stages=int(diagnostics.get("stages", 0)),
+        cross_check=dict(result.get("cross_check", {})),
+        agree=bool(result.get("agree")),
+        trustworthy=bool(result.get("trustworthy")),
+        assumptions=tuple(result.get("assumptions", ())),
+        failing_runs=tuple(result.get("failing_runs", ())),
     )
 
 

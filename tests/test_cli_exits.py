@@ -285,7 +285,8 @@ def test_the_shared_options_work_after_the_subcommand_too(tmp_path: Path) -> Non
 
 
 @pytest.mark.parametrize(
-    "command", ["pivot", "scenarios", "run", "search", "replay", "report", "baseline", "compare"]
+    "command",
+    ["pivot", "scenarios", "run", "search", "estimate", "replay", "report", "baseline", "compare"],
 )
 def test_every_subcommand_has_help_with_defaults_and_an_example(command: str) -> None:
     done = _cli(command, "--help")

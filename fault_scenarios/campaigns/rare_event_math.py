@@ -245,7 +245,9 @@ def weighted_estimate(log_weights: np.ndarray, failed: np.ndarray) -> dict[str, 
 class ImportanceSamplingParams:
     stage_size: int
     """Runs per adaptation stage."""
-    elite_fraction: float = 0.2
+    elite_fraction: float = 0.1
+    min_elites: int = 5
+    """A stage's elites are at least this many runs (a small stage's tenth is too few to fit)."""
     smoothing: float = 0.7
     min_spread: float = 1e-4
     """Floor on the proposal's spread, a fraction of each input's search range."""
@@ -270,7 +272,7 @@ class ImportanceSamplingParams:
 
     @classmethod
     def for_budget(cls, budget: int) -> ImportanceSamplingParams:
-        return cls(stage_size=max(10, min(200, budget // 20)))
+        return cls(stage_size=max(20, min(200, budget // 40)))
 
 
 IS_ASSUMPTIONS = (
@@ -326,7 +328,7 @@ def importance_sampling(
         points = _points(inputs, latent)
         margins = np.asarray((yield Batch(points, f"is-stage-{stage}")), dtype=float)
         used += len(points)
-        elite_count = max(1, math.ceil(params.elite_fraction * len(points)))
+        elite_count = max(params.min_elites, math.ceil(params.elite_fraction * len(points)))
         order = np.sort(margins, kind="stable")
         level = max(float(order[elite_count - 1]), 0.0)
         levels.append(level)
