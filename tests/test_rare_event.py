@@ -282,6 +282,7 @@ def test_every_stored_run_carries_its_margin_and_replays(
         (["--requirement", "DEPTH-LIMIT"], "--requirement"),
         (["--requirement", "RCM-TRUE", "--budget", "10"], "--budget"),
         (["--requirement", "RCM-TRUE", "--workers", "0"], "--workers"),
+        (["--requirement", "RCM-TRUE", "--scheduler", "tcp://127.0.0.1:9"], "--scheduler"),
     ],
 )
 def test_bad_estimate_input_is_one_line_and_exit_2(
