@@ -31,7 +31,7 @@ from typing import Any
 from scipy import stats
 
 from fault_scenarios.campaigns.campaign import resolve_scenario
-from fault_scenarios.campaigns.rare_event import EstimateConfig, run_estimate
+from fault_scenarios.campaigns.rare_event import ALGORITHM_VERSION, EstimateConfig, run_estimate
 from fault_scenarios.campaigns.rare_event_math import Z_95
 from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
 from fault_scenarios.campaigns.store import CampaignStore
@@ -69,12 +69,14 @@ def monte_carlo(
     }
 
 
-def _finished_estimate(directory: Path) -> dict[str, Any] | None:
+def _finished_estimate(directory: Path, expected_hash: str) -> dict[str, Any] | None:
     """A finished estimate's result, read back (made once, like the reference)."""
     path = directory / "summary.json"
     if not path.exists():
         return None
     summary = json.loads(path.read_text(encoding="utf-8"))
+    if summary.get("config_hash") != expected_hash:
+        raise SystemExit(f"{directory} holds another estimate (budget, seed or algorithm)")
     about = summary.get("estimate") or {}
     return about.get("result") if summary.get("complete") else None
 
@@ -140,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     mc = monte_carlo(
         out / "montecarlo", args.mc_runs, args.mc_seed, args.workers, args.reference_partial
     )
-    estimate_dir = out / f"estimate-seed{args.seed}-budget{args.budget}"
+    estimate_dir = out / f"estimate-seed{args.seed}-budget{args.budget}-v{ALGORITHM_VERSION}"
     config = EstimateConfig(
         scenario=resolve_scenario(SCENARIO, {}),
         requirement=REQUIREMENT,
@@ -150,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     start = time.perf_counter()
     estimate = (
-        _finished_estimate(estimate_dir)
+        _finished_estimate(estimate_dir, config.config_hash)
         or run_estimate(config, estimate_dir, resume=estimate_dir.exists()).as_dict()
     )
     result: dict[str, Any] = {

@@ -257,6 +257,11 @@ class ImportanceSamplingParams:
     """The proposal's spread is the fitted one times this: a proposal narrower than the
     conditional distribution it fits gives heavy-tailed weights (the estimate is then typically
     low, with an interval too short); a wider one costs a little efficiency."""
+    categorical_floor: float = 0.2
+    """The nominal choice probabilities' share of each choice's proposal: the cross-entropy
+    update can put every elite on one choice within a few stages (motor-slip-rare-v1 put 99.96 %
+    on motor 1 and lost motor 0, a third of the failures, to the defensive mixture alone: an
+    estimate 30 % low); so every choice keeps at least this share of its nominal probability."""
     adaptation_share: float = 0.5
     """At most this share of the budget fits the proposal; the final stage has the rest."""
 
@@ -267,6 +272,10 @@ class ImportanceSamplingParams:
             raise ConfigError("elite_fraction", f"must be in (0, 1), got {self.elite_fraction}")
         if not 0.0 < self.defensive < 1.0:
             raise ConfigError("defensive", f"must be in (0, 1), got {self.defensive}")
+        if not 0.0 <= self.categorical_floor <= 1.0:
+            raise ConfigError(
+                "categorical_floor", f"must be in [0, 1], got {self.categorical_floor}"
+            )
         if not 0.0 < self.adaptation_share < 1.0:
             raise ConfigError("adaptation_share", f"must be in (0, 1), got {self.adaptation_share}")
 
@@ -345,10 +354,18 @@ def importance_sampling(
         if reached or used + params.stage_size > adaptation_budget:
             break
         latent, log_weights = _draw_mixture(
-            inputs, method, rng, params.stage_size, 0.0, params.widen
+            inputs,
+            method,
+            rng,
+            params.stage_size,
+            0.0,
+            params.widen,
+            params.categorical_floor,
         )
     final = budget - used
-    latent, log_weights = _draw_mixture(inputs, method, rng, final, params.defensive, params.widen)
+    latent, log_weights = _draw_mixture(
+        inputs, method, rng, final, params.defensive, params.widen, params.categorical_floor
+    )
     points = _points(inputs, latent)
     margins = np.asarray((yield Batch(points, "is-final")), dtype=float)
     failed = margins <= 0.0
@@ -408,6 +425,7 @@ def _draw_mixture(
     count: int,
     defensive: float,
     widen: float,
+    categorical_floor: float,
 ) -> tuple[Columns, np.ndarray]:
     """``count`` draws from ``defensive * p + (1 - defensive) * g`` (``g`` the fitted
     proposal) and their log likelihood ratios log p / q."""
@@ -418,7 +436,10 @@ def _draw_mixture(
     for index, item in enumerate(inputs):
         dimension = item.dimension
         if dimension.categorical:
-            probabilities = method.probabilities[index]
+            uniform = np.full(len(dimension.choices), 1.0 / len(dimension.choices))
+            probabilities = (1.0 - categorical_floor) * method.probabilities[
+                index
+            ] + categorical_floor * uniform
             drawn = rng.choice(len(dimension.choices), size=count, p=probabilities).astype(float)
             values = np.where(nominal, item.sample_nominal(rng, count), drawn)
             log_g += np.log(np.maximum(probabilities[values.astype(int)], 1e-300))
