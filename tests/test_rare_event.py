@@ -102,6 +102,37 @@ def test_importance_sampling_intervals_cover_the_analytic_probability(
     assert abs(np.mean(ratios) - 1.0) < 4.0 * np.std(ratios) / math.sqrt(SEEDS) + 0.02
 
 
+def test_importance_sampling_keeps_every_failing_choice_in_its_proposal() -> None:
+    """Two choices of five fail (as motors 0 and 1 do in motor-slip-rare-v1), one a little
+    more often: a proposal that let the cross-entropy update put everything on the commoner
+    one covered the truth in 51 of 100 seeds here; the categorical floor keeps both."""
+
+    def tail(t: float) -> float:
+        return 1.0 - t + t * math.log(t)
+
+    def total(t: float) -> float:
+        return (tail(t) + tail(t + 0.3 * (1.0 - t))) / 5.0
+
+    t = float(optimize.brentq(lambda t: total(t) - 1e-3, 1e-9, 1.0 - 1e-12))
+    rarer = t + 0.3 * (1.0 - t)
+    inputs = [
+        Input.of("u1", Uniform(0.0, 1.0)),
+        Input.of("u2", Uniform(0.0, 1.0)),
+        Input.of("m", Choice((0, 1, 2, 3, 4))),
+    ]
+
+    def margin(batch: Batch) -> np.ndarray:
+        product = _column(batch, "u1") * _column(batch, "u2")
+        choice = _column(batch, "m")
+        return np.where(choice == 1, t - product, np.where(choice == 0, rarer - product, 1.0))
+
+    covered = 0
+    for seed in range(100):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+        covered += drive(importance_sampling(inputs, 600, rng), margin).covers(total(t))
+    assert covered >= 90
+
+
 @pytest.mark.parametrize("probability", PROBABILITIES)
 @pytest.mark.parametrize("double", sorted(DOUBLES))
 def test_subset_simulation_intervals_cover_the_analytic_probability(
