@@ -231,7 +231,9 @@ def estimate_lines(report: Report) -> list[str]:
         f"[{_probability(check.get('ci_low'))}, {_probability(check.get('ci_high'))}] in "
         f"{check.get('runs', 0)} runs; the intervals "
         + ("overlap." if e.agree else "do NOT overlap."),
-        "Trustworthy." if e.trustworthy else "NOT trustworthy.",
+        "No check objected (which does not rule out a failure region the proposal missed)."
+        if e.trustworthy
+        else "NOT trustworthy: a check objected.",
     ]
     lines += [f"Assumes: {text}" for text in e.assumptions]
     if e.failing_runs:

@@ -450,7 +450,8 @@ def render_estimate(data: dict[str, Any], directory: str) -> str:
             f"replay a failing run: rcm-bench replay {directory} {data['failing_runs'][0]}"
         )
     lines.append(
-        "trustworthy (exit 0)"
+        "no check objected (exit 0): the weights did not degenerate and the cross-check "
+        "agrees, which does not rule out a failure region the proposal missed"
         if data["trustworthy"]
         else "NOT trustworthy (exit 1): "
         + ("degenerate weights" if data["degenerate"] else "")
