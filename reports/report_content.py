@@ -235,6 +235,30 @@ class SearchTrajectory:
 
 
 @dataclass(frozen=True, slots=True)
+class RareEventEstimate:
+    """A rare-event estimate (``rcm-bench estimate``): the probability that a run violates
+    a requirement, by importance sampling, with its cross-check. Its runs are chosen (drawn
+    from a proposal, grown along chains), not a sample of the scenario, so the report gives no
+    population statistics of them: only the estimate, as stored."""
+
+    requirement: str
+    probability: float | None
+    ci_low: float | None
+    ci_high: float | None
+    runs: int
+    method: str
+    ess_failures: float
+    max_weight_share: float
+    degenerate: bool
+    stages: int
+    cross_check: Mapping[str, Any]
+    agree: bool
+    trustworthy: bool
+    assumptions: tuple[str, ...]
+    failing_runs: tuple[int, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class Report:
     identity: Mapping[str, Any]
     traceability: tuple[TraceRow, ...]
@@ -252,6 +276,7 @@ class Report:
     headline: str = ""
     """What the runs show, at which confidence: the report's first sentence."""
     not_applicable: tuple[NotApplicableRow, ...] = ()
+    estimate: RareEventEstimate | None = None
 
     @property
     def risks_violated(self) -> int:
@@ -274,6 +299,8 @@ class Report:
             "configuration": None if self.configuration is None else asdict(self.configuration),
             "search": None if self.search is None else asdict(self.search),
             "notes": list(self.notes),
+            # Only an estimate's report has one (a campaign's report keeps its keys).
+            **({"estimate": asdict(self.estimate)} if self.estimate is not None else {}),
         }
 
 
@@ -294,6 +321,8 @@ def build_report(results: CampaignResults) -> Report:
     identity = {key: summary.get(key) for key in IDENTITY_KEYS}
     identity["document_id"] = document_id(summary)
     search = _search(results, catalogue)
+    estimate = _estimate(results)
+    chosen = search is not None or estimate is not None
     rows = _traceability(results, catalogue)
     outcome = str(summary.get("outcome") or ("pass" if summary.get("passed") else "fail"))
     return Report(
@@ -301,10 +330,10 @@ def build_report(results: CampaignResults) -> Report:
         traceability=rows,
         not_applicable=_not_applicable(rows),
         outcome=outcome,
-        headline=evidence_headline(rows, outcome, search is not None),
-        # A search's runs are chosen, not sampled: no population statistics of them.
-        scenarios=() if search else tuple(_scenario(results, name) for name in results.scenarios),
-        coverage=() if search else _coverage(results),
+        headline=evidence_headline(rows, outcome, search is not None, estimate is not None),
+        # A search's or an estimate's runs are chosen, not sampled: no population statistics.
+        scenarios=() if chosen else tuple(_scenario(results, name) for name in results.scenarios),
+        coverage=() if chosen else _coverage(results),
         passed=bool(summary.get("passed")),
         directory=str(results.directory),
         notes=_notes(results),
@@ -316,6 +345,36 @@ def build_report(results: CampaignResults) -> Report:
         residual_risks=_residual_risks(results, catalogue),
         configuration=_configuration(results),
         search=search,
+        estimate=estimate,
+    )
+
+
+def _estimate(results: CampaignResults) -> RareEventEstimate | None:
+    """The stored result of an estimate (None: not an estimate, or one not finished)."""
+    summary = results.summary
+    about = summary.get("estimate")
+    if summary.get("kind") != "estimate" or not isinstance(about, Mapping):
+        return None
+    result = about.get("result")
+    if not isinstance(result, Mapping):
+        return None
+    diagnostics = result.get("diagnostics", {})
+    return RareEventEstimate(
+        requirement=str(result["requirement"]),
+        probability=result.get("probability"),
+        ci_low=result.get("ci_low"),
+        ci_high=result.get("ci_high"),
+        runs=int(result.get("runs", 0)),
+        method=str(result.get("method", "")),
+        ess_failures=float(diagnostics.get("ess_failures", 0.0)),
+        max_weight_share=float(diagnostics.get("max_weight_share", 1.0)),
+        degenerate=bool(result.get("degenerate", True)),
+        stages=int(diagnostics.get("stages", 0)),
+        cross_check=dict(result.get("cross_check", {})),
+        agree=bool(result.get("agree")),
+        trustworthy=bool(result.get("trustworthy")),
+        assumptions=tuple(result.get("assumptions", ())),
+        failing_runs=tuple(result.get("failing_runs", ())),
     )
 
 
@@ -655,12 +714,20 @@ def _not_applicable(rows: tuple[TraceRow, ...]) -> tuple[NotApplicableRow, ...]:
     )
 
 
-def evidence_headline(rows: tuple[TraceRow, ...], outcome: str, searched: bool) -> str:
+def evidence_headline(
+    rows: tuple[TraceRow, ...], outcome: str, searched: bool, estimated: bool = False
+) -> str:
     """The report's first sentence: the verdict and what the runs show, at which confidence."""
     if searched:
         return (
             "A worst-case search: its runs are chosen, not drawn, so they show the worst case "
             "found, not how often a requirement fails."
+        )
+    if estimated:
+        return (
+            "A rare-event estimate: its runs are drawn from fitted proposals, not from the "
+            "scenario's own distributions, so their failure counts bound nothing by themselves; "
+            "the estimate below, with its interval and diagnostics, is what they show."
         )
     judged = [(r, r.evidence) for r in rows if r.evidence is not None and r.runs_applicable]
     failing = sorted({r.requirement for r in rows if r.verdict == "FAIL"})
