@@ -147,16 +147,7 @@ def _add_overrides(parser: argparse.ArgumentParser, example: str) -> None:
     )
 
 
-def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
-    scenarios = subcommand(
-        commands,
-        "scenarios",
-        "rcm-bench scenarios --json",
-        help="list the built-in scenarios",
-        description="List the built-in scenarios: id, what it is, its parameters.",
-    )
-    scenarios.add_argument("--json", action="store_true", help="one JSON object")
-
+def _add_run_command(commands: argparse._SubParsersAction) -> None:
     run = subcommand(
         commands,
         "run",
@@ -200,6 +191,19 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         "file's, else 0.95)",
     )
     run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
+
+
+def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
+    scenarios = subcommand(
+        commands,
+        "scenarios",
+        "rcm-bench scenarios --json",
+        help="list the built-in scenarios",
+        description="List the built-in scenarios: id, what it is, its parameters.",
+    )
+    scenarios.add_argument("--json", action="store_true", help="one JSON object")
+
+    _add_run_command(commands)
 
     search = subcommand(
         commands,
