@@ -161,6 +161,16 @@ def failures_increased(
     )
 
 
+def paired_differences(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """Candidate minus baseline, run by run; two infinities of one sign (a failure without bound
+    on both sides) are a tie, 0."""
+    if len(before) != len(after):
+        raise ValueError("a paired comparison needs as many runs on both sides")
+    both_infinite = np.isinf(before) & np.isinf(after) & (np.sign(before) == np.sign(after))
+    with np.errstate(invalid="ignore"):
+        return np.where(both_infinite, 0.0, after - before)
+
+
 def values_increased(
     baseline: Sequence[float], candidate: Sequence[float], paired: bool
 ) -> TestResult:
@@ -168,11 +178,7 @@ def values_increased(
     bound, such as a fault never detected) ranks above every finite value."""
     before, after = np.asarray(baseline, dtype=float), np.asarray(candidate, dtype=float)
     if paired:
-        if len(before) != len(after):
-            raise ValueError("a paired comparison needs as many runs on both sides")
-        both_infinite = np.isinf(before) & np.isinf(after) & (np.sign(before) == np.sign(after))
-        with np.errstate(invalid="ignore"):
-            differences = np.where(both_infinite, 0.0, after - before)
+        differences = paired_differences(before, after)
         effect = float(np.median(differences)) if len(differences) else 0.0
         nonzero = differences[differences != 0.0]
         if len(nonzero) == 0:
@@ -227,11 +233,7 @@ def values_within(
     shift, as in :func:`values_increased`."""
     before, after = np.asarray(baseline, dtype=float), np.asarray(candidate, dtype=float)
     if paired:
-        if len(before) != len(after):
-            raise ValueError("a paired comparison needs as many runs on both sides")
-        both_infinite = np.isinf(before) & np.isinf(after) & (np.sign(before) == np.sign(after))
-        with np.errstate(invalid="ignore"):
-            differences = np.where(both_infinite, 0.0, after - before)
+        differences = paired_differences(before, after)
         effect = float(np.median(differences)) if len(differences) else 0.0
         excess = differences - margin
         nonzero = excess[excess != 0.0]
