@@ -244,6 +244,11 @@ def _execute_pool(runs: Sequence[RunSpec], workers: int) -> Iterable[RunRecord]:
         executor.shutdown(wait=True, cancel_futures=True)
 
 
+SCHEDULER_TIMEOUT_S = 10.0
+"""How long a campaign tries to reach its Dask scheduler before calling the address bad input
+(Dask retries a refused connection until then)."""
+
+
 def _connect(address: str) -> Any:
     """A Dask client for the scheduler at ``address`` (bad input if it cannot be reached)."""
     try:
@@ -251,7 +256,7 @@ def _connect(address: str) -> Any:
     except ImportError:  # pragma: no cover - distributed is a dependency
         raise ConfigError("--scheduler", "needs the 'distributed' package") from None
     try:
-        return Client(address, timeout=10)
+        return Client(address, timeout=SCHEDULER_TIMEOUT_S)
     except (OSError, TimeoutError, ValueError) as error:
         raise ConfigError("--scheduler", f"cannot reach {address} ({error})") from None
 
