@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from scipy import optimize, stats
 
+from fault_scenarios.campaigns import runner
 from fault_scenarios.campaigns.campaign import ScenarioRef
 from fault_scenarios.campaigns.rare_event import EstimateConfig, margin_of, run_estimate
 from fault_scenarios.campaigns.rare_event_math import (
@@ -27,6 +28,7 @@ from fault_scenarios.campaigns.rare_event_math import (
     ImportanceSamplingParams,
     Input,
     SubsetParams,
+    allocate,
     drive,
     importance_sampling,
     subset_simulation,
@@ -35,6 +37,7 @@ from fault_scenarios.campaigns.rare_event_math import (
 from fault_scenarios.campaigns.store import CampaignStore
 from fault_scenarios.cli import main
 from fault_scenarios.faults.distributions import Choice, Normal, Uniform
+from safety_core.validation import ConfigError
 
 SEEDS = 100
 PROBABILITIES = (1e-2, 1e-4, 1e-6)
@@ -80,6 +83,37 @@ def uniform_double(probability: float) -> tuple[list[Input], float, Any]:
     return inputs, exact(t), margin
 
 
+def moving_double(probability: float) -> tuple[list[Input], float, Any]:
+    """A choice of five and three uniforms, the failure region moving with the choice (as the
+    slip's trigger does with the motor in motor-slip-rare-v1): choice 1 fails when u1 u2 > t
+    and u3 < 0.4, choice 0 when u1 u2 > t + 0.3 (1 - t) and u3 > 0.7, no other choice fails.
+    P = (0.3 tail(t + 0.3 (1 - t)) + 0.4 tail(t)) / 5 with tail(s) = P(u1 u2 > s)."""
+
+    def tail(s: float) -> float:
+        return 1.0 - s + s * math.log(s)
+
+    def exact(t: float) -> float:
+        return (0.3 * tail(t + 0.3 * (1.0 - t)) + 0.4 * tail(t)) / 5.0
+
+    t = float(optimize.brentq(lambda t: exact(t) - probability, 1e-9, 1.0 - 1e-12))
+    rarer = t + 0.3 * (1.0 - t)
+    inputs = [
+        Input.of("u1", Uniform(0.0, 1.0)),
+        Input.of("u2", Uniform(0.0, 1.0)),
+        Input.of("u3", Uniform(0.0, 1.0)),
+        Input.of("m", Choice((0, 1, 2, 3, 4))),
+    ]
+
+    def margin(batch: Batch) -> np.ndarray:
+        product = _column(batch, "u1") * _column(batch, "u2")
+        u3, choice = _column(batch, "u3"), _column(batch, "m")
+        late = np.maximum(rarer - product, 0.7 - u3)
+        early = np.maximum(t - product, u3 - 0.4)
+        return np.where(choice == 0, late, np.where(choice == 1, early, 1.0))
+
+    return inputs, exact(t), margin
+
+
 DOUBLES = {"gaussian": gaussian_double, "uniform-choice": uniform_double}
 
 
@@ -105,7 +139,7 @@ def test_importance_sampling_intervals_cover_the_analytic_probability(
 def test_importance_sampling_keeps_every_failing_choice_in_its_proposal() -> None:
     """Two choices of five fail (as motors 0 and 1 do in motor-slip-rare-v1), one a little
     more often: a proposal that let the cross-entropy update put everything on the commoner
-    one covered the truth in 51 of 100 seeds here; the categorical floor keeps both."""
+    one covered the truth in 51 of 100 seeds here; stratifying by the choice keeps both."""
 
     def tail(t: float) -> float:
         return 1.0 - t + t * math.log(t)
@@ -131,6 +165,39 @@ def test_importance_sampling_keeps_every_failing_choice_in_its_proposal() -> Non
         rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
         covered += drive(importance_sampling(inputs, 600, rng), margin).covers(total(t))
     assert covered >= 90
+
+
+def test_importance_sampling_follows_a_failure_region_that_moves_with_the_choice() -> None:
+    """One Gaussian over every choice's elites sits on the commoner choice's region and
+    misses the other's: the previous estimator (one fit, the choices importance-sampled)
+    covered P here in 48 of 100 seeds. A fit per choice, each climbing its own levels, and
+    the choices stratified, cover it."""
+    inputs, truth, margin = moving_double(1e-2)
+    covered, by_choice = 0, []
+    for seed in range(SEEDS):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+        estimate = drive(importance_sampling(inputs, 1000, rng), margin)
+        covered += estimate.covers(truth)
+        cells = {tuple(c["choices"].values()) for c in estimate.diagnostics["proposal"]["cells"]}
+        by_choice.append({(0,), (1,)} <= cells)
+    assert covered >= 0.9 * SEEDS, f"{covered} of {SEEDS} intervals cover P = {truth:.3g}"
+    assert all(by_choice), "both failing choices have a fit of their own"
+
+
+def test_the_final_runs_go_to_the_cells_by_failing_mass_with_a_floor() -> None:
+    # Five cells of nominal probability 0.2; failing mass 0.01 in one, 0.03 in another. With
+    # floor 0.2 a cell's share is 0.8 x its share of the mass + 0.2 x 0.2; 100 runs, two of
+    # them in each cell first, the other 90 by share: 0.8 x 0.25 + 0.04 = 0.24 -> 21.6,
+    # 0.8 x 0.75 + 0.04 = 0.64 -> 57.6, 0.04 -> 3.6 each; largest remainders round them.
+    nominal = {(c,): 0.2 for c in range(5)}
+    mass = {(0,): 0.01, (1,): 0.03, (2,): 0.0, (3,): 0.0, (4,): 0.0}
+    counts = allocate(mass, nominal, 100, 0.2)
+    assert counts == {(0,): 24, (1,): 60, (2,): 6, (3,): 5, (4,): 5}
+    assert sum(counts.values()) == 100
+    # No failing mass anywhere: by the nominal probabilities.
+    assert allocate(dict.fromkeys(nominal, 0.0), nominal, 10, 0.2) == dict.fromkeys(nominal, 2)
+    with pytest.raises(ConfigError, match="--budget"):
+        allocate(mass, nominal, 9, 0.2)
 
 
 @pytest.mark.parametrize("probability", PROBABILITIES)
@@ -317,8 +384,14 @@ def test_every_stored_run_carries_its_margin_and_replays(
     ],
 )
 def test_bad_estimate_input_is_one_line_and_exit_2(
-    arguments: list[str], named: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    arguments: list[str],
+    named: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    # A refused connection is retried until the timeout: half a second shows the same error.
+    monkeypatch.setattr(runner, "SCHEDULER_TIMEOUT_S", 0.5)
     code = main(["estimate", SCENARIO, *arguments, "--out", str(tmp_path / "x"), "-q"])
     error = capsys.readouterr().err
     assert code == 2

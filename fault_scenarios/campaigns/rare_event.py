@@ -69,7 +69,7 @@ from safety_core.validation import ConfigError
 
 LOGGER = logging.getLogger(__name__)
 KIND = "estimate"
-ALGORITHM_VERSION = 2
+ALGORITHM_VERSION = 5
 """Part of an estimate's identity: a resume must run the same algorithm."""
 
 

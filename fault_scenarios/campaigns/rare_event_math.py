@@ -10,20 +10,28 @@ limit-state function with a known probability (the tests). Whatever else a run d
 (the plant's noise, from the run's own seed) is not an input: it is drawn fresh for every
 evaluation, under the proposal as under the nominal distribution, so it needs no weight.
 
-**Importance sampling** (:func:`importance_sampling`). The proposal is the worst-case search's
-family (:class:`~fault_scenarios.campaigns.worst_case_search.CrossEntropyMethod`: per input a
-Gaussian in the search's coordinate, on a log-like scale for magnitudes spanning decades, here
-truncated to the support so that it has a density; categorical probabilities for choices),
-fitted by the multilevel cross-entropy method: stage 0 samples the nominal distribution; each
-stage's elites (the ``elite_fraction`` smallest margins, or every failing run once that many
-fail) move the proposal towards them, weighted by their likelihood ratios. The estimate comes
-from the final stage alone, drawn from the fitted proposal mixed with the nominal density
-(defensive mixture: ``q = a p + (1 - a) g``, so that every weight ``p / q <= 1 / a``):
-``P = mean(w 1[fail])``, unbiased for any proposal fixed before its draws. Its interval is the
-normal approximation ``P +- z se`` with the weighted terms' standard error: it assumes their
+**Importance sampling** (:func:`importance_sampling`). The choices (categorical inputs, such as
+which motor slips) are stratified, not importance-sampled: ``P = sum_c p(c) P(fail | c)``
+over the cells ``c`` of choices. Within a cell the proposal (:class:`ConditionalProposal`) is
+the worst-case search's family (:class:`~fault_scenarios.campaigns.worst_case_search.
+CrossEntropyMethod`: per continuous input a Gaussian in the search's coordinate, on a log-like
+scale for magnitudes spanning decades, here truncated to the support so that it has a
+density), the cell's own fit mixed with one pooled over every cell, each fitted by the
+multilevel cross-entropy method: stage 0 samples the nominal distribution; after each stage,
+every run so far below a level (the pooled fit: the ``elite_fraction`` quantile of the stage;
+a cell's: of the cell's runs in the stage; every failing run once enough fail) is an elite,
+weighted by its own stage's likelihood ratio, and moves the fit towards it. The stages' runs
+go to the cells in proportion to their mass in the nominal lower tail (with a floor); the
+adaptation uses ``adaptation_share`` of the budget. The estimate comes from the final stage
+alone, its runs allocated to the cells by their failing mass (:func:`allocate`), drawn in each
+from the fitted proposal mixed with the nominal density (defensive mixture: ``q_c = a p + (1 -
+a) g_c``, so that every weight ``p / q_c <= 1 / a``): ``P_c = mean(w 1[fail])`` in each cell,
+unbiased for any proposal and allocation fixed before its draws. Its interval is the normal
+approximation ``P +- z se`` with the stratified standard error: it assumes the weighted terms'
 variance is finite and well estimated, which fails when a few weights carry the estimate
 (**degenerate**: fewer than :data:`MIN_EFFECTIVE_FAILURES` effective failing runs, or one run
-carrying more than :data:`MAX_WEIGHT_SHARE` of the estimate; then it is flagged, not trusted).
+carrying more than :data:`MAX_WEIGHT_SHARE` of the estimate; then it is flagged, not trusted),
+and it cannot see a failure region that no stage reached.
 
 **Subset simulation** (:func:`subset_simulation`, Au and Beck 2001) on the margin, in the
 standard normal space of the inputs (uniforms through the normal CDF, choices by equal slices
@@ -248,7 +256,11 @@ class ImportanceSamplingParams:
     elite_fraction: float = 0.1
     min_elites: int = 5
     """A stage's elites are at least this many runs (a small stage's tenth is too few to fit)."""
-    smoothing: float = 0.7
+    smoothing: float = 0.6
+    """The new elites' share of each update. 0.7 narrowed the proposals faster than the
+    elites could fill them (a test double whose failure region moves with the choice: 87 of
+    100 intervals covered at a budget of 1000; 94 at 0.6); 0.5 climbed too slowly to reach
+    P = 1e-6 in 2000 runs."""
     min_spread: float = 1e-4
     """Floor on the proposal's spread, a fraction of each input's search range."""
     defensive: float = 0.1
@@ -257,11 +269,17 @@ class ImportanceSamplingParams:
     """The proposal's spread is the fitted one times this: a proposal narrower than the
     conditional distribution it fits gives heavy-tailed weights (the estimate is then typically
     low, with an interval too short); a wider one costs a little efficiency."""
+    pooled_share: float = 0.5
+    """The pooled fit's share of each cell's proposal (the rest: the cell's own fit)."""
     categorical_floor: float = 0.2
-    """The nominal choice probabilities' share of each choice's proposal: the cross-entropy
-    update can put every elite on one choice within a few stages (motor-slip-rare-v1 put 99.96 %
-    on motor 1 and lost motor 0, a third of the failures, to the defensive mixture alone: an
-    estimate 30 % low); so every choice keeps at least this share of its nominal probability."""
+    """Every cell of choices keeps at least this share of its nominal probability in the final
+    stage's allocation (:func:`allocate`): a cell the adaptation saw no failure in is still
+    sampled. (With choices importance-sampled by the cross-entropy update, motor-slip-rare-v1
+    put 99.96 % on motor 1 and lost motor 0, a third of the failures: an estimate 30 % low.)"""
+    adaptation_floor: float = 0.5
+    """The same floor for the adaptation's stages: there each cell's fit must climb its own
+    levels, and a cell drawn in two runs of fifty does not (one in eight seeds of a test
+    double whose rarer failing cell is a quarter of P lost that cell with 0.2)."""
     adaptation_share: float = 0.5
     """At most this share of the budget fits the proposal; the final stage has the rest."""
 
@@ -276,23 +294,30 @@ class ImportanceSamplingParams:
             raise ConfigError(
                 "categorical_floor", f"must be in [0, 1], got {self.categorical_floor}"
             )
+        if not 0.0 <= self.pooled_share < 1.0:
+            raise ConfigError("pooled_share", f"must be in [0, 1), got {self.pooled_share}")
+        if not 0.0 <= self.adaptation_floor <= 1.0:
+            raise ConfigError("adaptation_floor", f"must be in [0, 1], got {self.adaptation_floor}")
         if not 0.0 < self.adaptation_share < 1.0:
             raise ConfigError("adaptation_share", f"must be in (0, 1), got {self.adaptation_share}")
 
     @classmethod
     def for_budget(cls, budget: int) -> ImportanceSamplingParams:
-        return cls(stage_size=max(20, min(200, budget // 40)))
+        # Stages of 40 or more where the budget allows: a smaller one spreads a few runs over
+        # each cell of choices; at most 200, and at least 15 stages for the largest budgets.
+        return cls(stage_size=max(min(40, budget // 4), min(200, budget // 30)))
 
 
 IS_ASSUMPTIONS = (
-    "runs are independent draws of the fault values from the proposal (the fitted "
-    "cross-entropy density mixed with the nominal one), the plant noise drawn fresh from each "
-    "run's seed as the scenario draws it",
-    "the estimate uses the final stage only: its proposal is fixed before its draws, so it is "
-    "unbiased",
-    "the 95 % interval is the normal approximation with the weighted runs' standard error: it "
+    "stratified by the cells of choices (P = sum of p(c) P(fail | c)); within each cell, runs "
+    "are independent draws of the continuous fault values from the proposal (the cell's "
+    "cross-entropy fit and the pooled one, mixed with the nominal density), the plant noise "
+    "drawn fresh from each run's seed as the scenario draws it",
+    "the estimate uses the final stage only: its proposal and its allocation to the cells are "
+    "fixed before its draws, so it is unbiased",
+    "the 95 % interval is the normal approximation with the stratified standard error: it "
     "assumes a non-degenerate weight distribution (see degenerate, ess_failures, "
-    "max_weight_share)",
+    "max_weight_share), and a failure region no stage reached (in any cell) is invisible to it",
 )
 
 
@@ -310,29 +335,17 @@ def importance_sampling(
             f"must be at least {2 * params.stage_size} for stages of "
             f"{params.stage_size} runs, got {budget}",
         )
-    dimensions = [i.dimension for i in inputs]
-    method = CrossEntropyMethod(
-        dimensions,
-        CrossEntropyParams(
-            population=params.stage_size,
-            elite_fraction=params.elite_fraction,
-            smoothing=params.smoothing,
-            min_spread=params.min_spread,
-        ),
-        rng,
-    )
-    for index, item in enumerate(inputs):
-        # Start from the nominal distribution where the search's coordinate is its own (a
-        # normal's +-10 standard deviations would otherwise start the proposal ten times too
-        # wide); elsewhere from the search's start, the middle of the support.
-        if isinstance(item.nominal, Normal) and item.dimension.scale is None:
-            method.mean[index], method.std[index] = item.nominal.mean, item.nominal.std
+    proposal = ConditionalProposal(inputs, params, rng)
+    nominal = {c: proposal.nominal_probability(c) for c in proposal.all_cells}
     used, stage, fitted = 0, 0, False
     adaptation_budget = int(params.adaptation_share * budget)
     levels: list[float] = []
     # Stage 0 samples the nominal distribution (every weight 1).
     latent = {i.key: i.sample_nominal(rng, params.stage_size) for i in inputs}
     log_weights = np.zeros(params.stage_size)
+    seen_points: list[dict[str, Any]] = []
+    seen_margins = np.empty(0)
+    seen_log_weights = np.empty(0)
     while True:
         points = _points(inputs, latent)
         margins = np.asarray((yield Batch(points, f"is-stage-{stage}")), dtype=float)
@@ -341,40 +354,88 @@ def importance_sampling(
         order = np.sort(margins, kind="stable")
         level = max(float(order[elite_count - 1]), 0.0)
         levels.append(level)
-        failing = int(np.count_nonzero(margins <= 0.0))
-        reached = level <= 0.0
-        count = failing if reached else elite_count
-        elites = np.argsort(margins, kind="stable")[:count]
-        # Likelihood ratios relative to the largest elite's: the update is scale-free, and this
-        # keeps them from underflowing.
-        relative = np.exp(log_weights - float(log_weights[elites].max()))
-        method.tell(points, list(-margins), weights=list(relative), elite_count=count)
+        # Every run so far at or below the level is an elite, weighted by its own stage's
+        # likelihood ratio (each is a draw from a known density: the fit is the cross-entropy
+        # update with every stage's samples reused). A stage of a few dozen runs has a few
+        # elites of its own; all stages together give each cell of choices enough to fit.
+        seen_points.extend(points)
+        seen_margins = np.concatenate([seen_margins, margins])
+        seen_log_weights = np.concatenate([seen_log_weights, log_weights])
+        proposal.tell(
+            seen_points, seen_margins, seen_log_weights, level, len(seen_points) - len(points)
+        )
         fitted = True
         stage += 1
-        if reached or used + params.stage_size > adaptation_budget:
+        if used + params.stage_size > adaptation_budget:
             break
-        latent, log_weights = _draw_mixture(
-            inputs,
-            method,
+        # The next stage's runs go to each cell in proportion to its share of the runs below
+        # the first level (the nominal lower tail; a cell without a run there keeps the
+        # floor): a cell drawn in a fifth of a stage climbs its levels too slowly, and a cell
+        # that cannot fail wastes it. Not the latest level: once the commoner cell reaches its
+        # failures, a rarer one would lose its runs before reaching its own.
+        latent, log_weights, _ = proposal.draw(
             rng,
-            params.stage_size,
-            0.0,
-            params.widen,
-            params.categorical_floor,
+            allocate(
+                proposal.mass_below(seen_points, seen_margins, seen_log_weights, levels[0]),
+                nominal,
+                params.stage_size,
+                params.adaptation_floor,
+                minimum=0,
+            ),
+            defensive=0.0,
+            widen=params.widen,
         )
     final = budget - used
-    latent, log_weights = _draw_mixture(
-        inputs, method, rng, final, params.defensive, params.widen, params.categorical_floor
+    # The final runs by each cell's failing mass and, as much, by its mass below the first
+    # level (the nominal lower tail): a cell whose fit had not reached its failures when the
+    # adaptation ended still gets runs in proportion to how close it came.
+    failing = proposal.mass_below(seen_points, seen_margins, seen_log_weights)
+    tail = proposal.mass_below(seen_points, seen_margins, seen_log_weights, levels[0])
+    mass = _blend(failing, tail)
+    allocation = allocate(
+        mass,
+        nominal,
+        final,
+        params.categorical_floor,
+    )
+    # The final stage, stratified by cell: P = sum_c p(c) P_c, each P_c estimated from its
+    # n_c draws of q_c = a p(x | c) + (1 - a) g_c(x); a run's weight in the whole estimate is
+    # p(c) (p / q_c) N / n_c.
+    latent, log_weights, stratum = proposal.draw(rng, allocation, params.defensive, params.widen)
+    cells = sorted(allocation)
+    log_weights = log_weights + np.array(
+        [math.log(nominal[cells[k]] * final / allocation[cells[k]]) for k in stratum]
     )
     points = _points(inputs, latent)
     margins = np.asarray((yield Batch(points, "is-final")), dtype=float)
     failed = margins <= 0.0
     figures = weighted_estimate(log_weights, failed)
+    # The stratified standard error: sum_c (N_c / N)^2 s_c^2 / n_c over the runs' weights in
+    # the whole estimate (N_c = p(c) N / n_c times a cell's own weights), between-cell
+    # variation excluded.
+    hits = np.where(failed, np.exp(log_weights), 0.0)
+    variance = 0.0
+    for index in range(len(cells)):
+        in_cell = hits[stratum == index]
+        share = len(in_cell) / final
+        variance += share**2 * float(in_cell.var(ddof=1)) / len(in_cell)
+    figures["standard_error"] = math.sqrt(variance)
     probability = figures["probability"]
+    figures["relative_error"] = (
+        figures["standard_error"] / probability if probability > 0.0 else None
+    )
     if figures["failures"] == 0:
-        # No failing run: the weights are at most 1 / defensive, so P <= P_q(fail) / defensive,
-        # and P_q(fail) <= 1 - 0.05^(1/n) at 95 % (no hit in n draws).
-        low, high = 0.0, min(1.0, (1.0 - 0.05 ** (1.0 / final)) / params.defensive)
+        # No failing run: in each cell the weights p / q_c are at most 1 / defensive, so
+        # P_c <= P_q(fail) / defensive, and P_q(fail) <= 1 - 0.05^(1/n_c) at 95 % (no hit in
+        # n_c draws); P <= sum_c p(c) of those bounds.
+        low = 0.0
+        high = min(
+            1.0,
+            sum(
+                nominal[c] * min(1.0, (1.0 - 0.05 ** (1.0 / n)) / params.defensive)
+                for c, n in allocation.items()
+            ),
+        )
     else:
         half = Z_95 * figures["standard_error"]
         low, high = max(0.0, probability - half), min(1.0, probability + half)
@@ -388,7 +449,10 @@ def importance_sampling(
         "reached_failure_level": bool(levels and levels[-1] <= 0.0),
         "defensive": params.defensive,
         "fitted": fitted,
-        "proposal": _describe(inputs, method),
+        "proposal": proposal.describe(),
+        "allocation": [
+            {"choices": proposal.choices_of(c), "runs": n} for c, n in sorted(allocation.items())
+        ],
     }
     return Estimate(
         method="cross-entropy importance sampling",
@@ -402,12 +466,330 @@ def importance_sampling(
     )
 
 
-def _truncated(
-    inputs: Sequence[Input], method: CrossEntropyMethod, index: int, widen: float
-) -> Any:
-    low, high = inputs[index].dimension.search_bounds
-    mean, std = float(method.mean[index]), widen * float(method.std[index])
-    return stats.truncnorm((low - mean) / std, (high - mean) / std, loc=mean, scale=std)
+Cell = tuple[int, ...]
+"""One value of every categorical input (their indices)."""
+
+
+class ConditionalProposal:
+    """The importance-sampling proposal, conditional on the choices: for each cell ``c`` (one
+    value of every categorical input) a product of truncated Gaussians ``g_c`` over the
+    continuous inputs in their search coordinates, fitted by the cross-entropy method from
+    that cell's own elites, climbing that cell's own levels.
+
+    Why per cell: where the failure region of the continuous values moves with a choice (in
+    motor-slip-rare-v1 motor 1 fails for a slip triggered mid-pivot, motor 0 only for one late
+    in it), one Gaussian fitted to every elite sits on the commoner cell's region, and the
+    other's failures come only from the defensive component, with weights so large that the
+    estimate is typically low and its interval short (a third low there). The choices
+    themselves are not importance-sampled but stratified (:func:`allocate`): their likelihood
+    ratio, multiplied into the continuous one, is what made the weights heavy-tailed.
+
+    A cell with fewer than ``min_elites`` runs so far draws from the pooled fit (every
+    elite's); a cell's fit starts from the pooled one of the stage it first has enough. Pure
+    given its generator."""
+
+    def __init__(
+        self,
+        inputs: Sequence[Input],
+        params: ImportanceSamplingParams,
+        rng: np.random.Generator,
+    ) -> None:
+        self.inputs = list(inputs)
+        self.params = params
+        self.categorical = [k for k, i in enumerate(self.inputs) if i.dimension.categorical]
+        self.continuous = [k for k, i in enumerate(self.inputs) if not i.dimension.categorical]
+        self._fit_params = CrossEntropyParams(
+            population=params.stage_size,
+            elite_fraction=params.elite_fraction,
+            smoothing=params.smoothing,
+            min_spread=params.min_spread,
+        )
+        self._rng = rng
+        self.pooled = CrossEntropyMethod(
+            [self.inputs[k].dimension for k in self.continuous], self._fit_params, rng
+        )
+        for j, k in enumerate(self.continuous):
+            item = self.inputs[k]
+            # Start from the nominal distribution where the search's coordinate is its own (a
+            # normal's +-10 standard deviations would otherwise start the proposal ten times
+            # too wide); elsewhere from the search's start, the middle of the support.
+            if isinstance(item.nominal, Normal) and item.dimension.scale is None:
+                self.pooled.mean[j], self.pooled.std[j] = item.nominal.mean, item.nominal.std
+        self.cells: dict[Cell, CrossEntropyMethod] = {}
+        self._seen_cells: list[Cell] = []
+
+    @property
+    def all_cells(self) -> list[Cell]:
+        """Every cell of choices, in order (one, empty, without categorical inputs)."""
+        sizes = [len(self.inputs[k].dimension.choices) for k in self.categorical]
+        return [tuple(int(v) for v in c) for c in np.ndindex(*sizes)] if sizes else [()]
+
+    def nominal_probability(self, cell: Cell) -> float:
+        """p(c): the nominal choices are uniform and independent."""
+        return math.prod(1.0 / len(self.inputs[k].dimension.choices) for k in self.categorical)
+
+    def cells_of(self, points: Sequence[Mapping[str, Any]]) -> list[Cell]:
+        """The cells of the runs so far: ``points`` is every run so far in order, each call's
+        extending the last's (the cells of those already seen are kept)."""
+        seen = self._seen_cells
+        if len(points) < len(seen):
+            raise ValueError("the runs so far cannot shrink")
+        seen.extend(self.cell_of(point) for point in points[len(seen) :])
+        return seen
+
+    def cell_of(self, point: Mapping[str, Any]) -> Cell:
+        return tuple(
+            self.inputs[k].dimension.choices.index(point[self.inputs[k].key])
+            for k in self.categorical
+        )
+
+    def tell(
+        self,
+        points: Sequence[dict[str, Any]],
+        margins: np.ndarray,
+        log_weights: np.ndarray,
+        level: float,
+        stage_start: int = 0,
+    ) -> None:
+        """Move the pooled fit towards the runs at or below ``level`` and each cell's fit
+        towards its own smallest margins (its level: the elite fraction of its runs from
+        ``stage_start`` on), every run weighted by its likelihood ratio (``log_weights``)."""
+        margins = np.asarray(margins, dtype=float)
+        log_weights = np.asarray(log_weights, dtype=float)
+        self._fit(self.pooled, points, margins, log_weights, np.flatnonzero(margins <= level))
+        if not self.categorical:
+            return
+        members: dict[Cell, list[int]] = {}
+        for n, cell in enumerate(self.cells_of(points)):
+            members.setdefault(cell, []).append(n)
+        for cell in sorted(members):
+            rows = np.array(members[cell])
+            if len(rows) < self.params.min_elites:
+                continue
+            failing = rows[margins[rows] <= 0.0]
+            latest = rows[rows >= stage_start]
+            if len(failing) >= self.params.min_elites:
+                elites = failing
+            else:
+                cell_level = -math.inf
+                if len(latest):
+                    count = math.ceil(self.params.elite_fraction * len(latest))
+                    cell_level = float(np.sort(margins[latest], kind="stable")[count - 1])
+                ordered = rows[np.argsort(margins[rows], kind="stable")]
+                below = int(np.count_nonzero(margins[rows] <= cell_level))
+                elites = ordered[: max(self.params.min_elites, below)]
+            method = self.cells.get(cell)
+            if method is None:
+                method = CrossEntropyMethod(self.pooled.dimensions, self._fit_params, self._rng)
+                method.mean, method.std = self.pooled.mean.copy(), self.pooled.std.copy()
+                self.cells[cell] = method
+            self._fit(method, points, margins, log_weights, elites)
+
+    @staticmethod
+    def _fit(
+        method: CrossEntropyMethod,
+        points: Sequence[dict[str, Any]],
+        margins: np.ndarray,
+        log_weights: np.ndarray,
+        elites: np.ndarray,
+    ) -> None:
+        if len(elites) == 0:
+            return
+        # Likelihood ratios relative to the largest elite's: the update is scale-free, and
+        # this keeps them from underflowing.
+        relative = np.exp(log_weights[elites] - float(log_weights[elites].max()))
+        method.tell(
+            [points[int(n)] for n in elites],
+            [-float(margins[n]) for n in elites],
+            weights=[float(w) for w in relative],
+            elite_count=len(elites),
+        )
+
+    def mass_below(
+        self,
+        points: Sequence[dict[str, Any]],
+        margins: np.ndarray,
+        log_weights: np.ndarray,
+        level: float = 0.0,
+    ) -> dict[Cell, float]:
+        """Each cell's ``p(c) P(margin <= level | c)`` as the runs so far estimate it
+        (self-normalised within the cell; ``log_weights`` are the within-cell likelihood
+        ratios, the choices being stratified)."""
+        margins = np.asarray(margins, dtype=float)
+        weights = np.exp(np.asarray(log_weights, dtype=float) - float(np.max(log_weights)))
+        cells = self.cells_of(points)
+        mass: dict[Cell, float] = {}
+        for cell in self.all_cells:
+            rows = np.array([n for n, c in enumerate(cells) if c == cell], dtype=int)
+            total = float(weights[rows].sum()) if len(rows) else 0.0
+            failing = float(weights[rows][margins[rows] <= level].sum()) if len(rows) else 0.0
+            mass[cell] = self.nominal_probability(cell) * (failing / total if total else 0.0)
+        return mass
+
+    def draw(
+        self,
+        rng: np.random.Generator,
+        allocation: Mapping[Cell, int],
+        defensive: float,
+        widen: float,
+    ) -> tuple[Columns, np.ndarray, np.ndarray]:
+        """``allocation[c]`` draws in each cell (in cell order) of its continuous values from
+        ``defensive * p + (1 - defensive) * g_c`` (the fits' spreads times ``widen``); their
+        within-cell log likelihood ratios log p / q and each draw's cell (its index in the
+        order). ``g_c`` is the cell's own fit mixed with the pooled one (``pooled_share``):
+        where the cells' failure regions are alike, the pooled fit has every elite and the
+        cell's own only some."""
+        order = sorted(allocation)
+        stratum = np.repeat(np.arange(len(order)), [allocation[c] for c in order])
+        count = len(stratum)
+        latent: Columns = {
+            self.inputs[k].key: np.repeat(
+                [float(c[position]) for c in order], [allocation[c] for c in order]
+            )
+            for position, k in enumerate(self.categorical)
+        }
+        share = self.params.pooled_share
+        own_share = np.array([0.0 if c not in self.cells else 1.0 - share for c in order])
+        if share <= 0.0:
+            own_share = np.array([1.0 if c in self.cells else 0.0 for c in order])
+        nominal = rng.random(count) < defensive
+        from_own = rng.random(count) < own_share[stratum]
+        methods = [self.cells.get(c, self.pooled) for c in order]
+        log_own = np.where(
+            own_share[stratum] > 0.0, np.log(np.maximum(own_share[stratum], 1e-300)), -np.inf
+        )
+        log_pooled = np.log1p(-own_share[stratum])
+        log_p = np.zeros(count)
+        for j, k in enumerate(self.continuous):
+            item = self.inputs[k]
+            dimension = item.dimension
+            own = self._truncated_rows([methods[s] for s in stratum], j, widen)
+            pooled = self._truncated_rows([self.pooled] * count, j, widen)
+            chosen = {key: np.where(from_own, own[key], pooled[key]) for key in own}
+            u = np.asarray(stats.truncnorm.rvs(size=count, random_state=rng, **chosen), dtype=float)
+            values = np.where(nominal, item.sample_nominal(rng, count), _from_search(dimension, u))
+            low, high = dimension.low, dimension.high
+            inside = (values >= low) & (values <= high)
+            u_of = _to_search(dimension, np.clip(values, low, high))
+            jacobian = _log_jacobian(dimension, u_of)
+            log_own = log_own + np.where(
+                inside, stats.truncnorm.logpdf(u_of, **own) - jacobian, -np.inf
+            )
+            log_pooled = log_pooled + np.where(
+                inside, stats.truncnorm.logpdf(u_of, **pooled) - jacobian, -np.inf
+            )
+            log_p += item.log_nominal(values)
+            latent[item.key] = values
+        log_g = np.logaddexp(log_own, log_pooled)
+        if defensive <= 0.0:
+            return latent, log_p - log_g, stratum
+        # log p / (a p + (1 - a) g) = -log(a + (1 - a) g / p)
+        ratio = np.where(np.isfinite(log_g), log_g - log_p, -np.inf)
+        log_q_over_p = np.logaddexp(math.log(defensive), math.log1p(-defensive) + ratio)
+        return latent, -log_q_over_p, stratum
+
+    @staticmethod
+    def _truncated_rows(
+        methods: Sequence[CrossEntropyMethod], j: int, widen: float
+    ) -> dict[str, np.ndarray]:
+        """Per row, the truncated normal of input ``j`` in that row's fit (scipy.stats.truncnorm
+        unfrozen, with array parameters: freezing one per cell builds its docstring each time,
+        most of the time of a draw)."""
+        if not methods:
+            empty = np.empty(0)
+            return {"a": empty, "b": empty, "loc": empty, "scale": empty}
+        low, high = methods[0].dimensions[j].search_bounds
+        mean = np.array([float(m.mean[j]) for m in methods])
+        std = widen * np.array([float(m.std[j]) for m in methods])
+        return {"a": (low - mean) / std, "b": (high - mean) / std, "loc": mean, "scale": std}
+
+    def describe(self) -> dict[str, Any]:
+        """The fitted proposal: the pooled fit and each cell's."""
+
+        def continuous(method: CrossEntropyMethod) -> dict[str, Any]:
+            return {
+                d.key: {
+                    "search_mean": float(method.mean[j]),
+                    "search_std": float(method.std[j]),
+                    "log_scale": d.scale,
+                }
+                for j, d in enumerate(method.dimensions)
+            }
+
+        described: dict[str, Any] = continuous(self.pooled)
+        if self.cells:
+            described["cells"] = [
+                {"choices": self.choices_of(cell), "continuous": continuous(self.cells[cell])}
+                for cell in sorted(self.cells)
+            ]
+        return described
+
+    def choices_of(self, cell: Cell) -> dict[str, Any]:
+        return {
+            self.inputs[k].key: self.inputs[k].dimension.choices[index]
+            for k, index in zip(self.categorical, cell, strict=True)
+        }
+
+
+def _blend(first: Mapping[Cell, float], second: Mapping[Cell, float]) -> dict[Cell, float]:
+    """The mean of two allocations' shares (one that is all zero counts as the other)."""
+    shares = []
+    for mass in (first, second):
+        total = sum(mass.values())
+        if total > 0.0:
+            shares.append({c: m / total for c, m in mass.items()})
+    cells = set(first) | set(second)
+    if not shares:
+        return dict.fromkeys(cells, 0.0)
+    return {c: sum(share.get(c, 0.0) for share in shares) / len(shares) for c in cells}
+
+
+def allocate(
+    mass: Mapping[Cell, float],
+    nominal: Mapping[Cell, float],
+    runs: int,
+    floor: float,
+    minimum: int = 2,
+) -> dict[Cell, int]:
+    """The final stage's runs per cell: in proportion to ``(1 - floor) * mass share + floor *
+    nominal probability`` (Neyman's allocation where each cell's proposal fits its failure
+    region, the standard deviation of a cell's weighted indicator then being about its
+    failing mass; every cell keeps ``floor`` of its nominal share so that a cell the
+    adaptation saw no failure in is still sampled), at least ``minimum`` runs a cell (two for
+    an estimate: its variance), rounded by largest remainders."""
+    cells = sorted(nominal)
+    total_mass = sum(mass.get(c, 0.0) for c in cells)
+    share = {
+        c: (1.0 - floor) * (mass.get(c, 0.0) / total_mass if total_mass > 0.0 else nominal[c])
+        + floor * nominal[c]
+        for c in cells
+    }
+    if runs < minimum * len(cells):
+        raise ConfigError(
+            "--budget",
+            f"the final stage needs at least {minimum} runs for each of {len(cells)} cells of "
+            f"choices, got {runs}",
+        )
+    spare = runs - minimum * len(cells)
+    exact = {c: spare * share[c] for c in cells}
+    counts = {c: minimum + math.floor(exact[c]) for c in cells}
+    left = runs - sum(counts.values())
+    for c in sorted(cells, key=lambda c: (-(exact[c] - math.floor(exact[c])), c))[:left]:
+        counts[c] += 1
+    return counts
+
+
+def _from_search(dimension: Dimension, u: np.ndarray) -> np.ndarray:
+    """:meth:`Dimension.from_search` over an array."""
+    scale = dimension.scale
+    values = u if scale is None else scale * np.sinh(u)
+    return np.clip(values, dimension.low, dimension.high)
+
+
+def _to_search(dimension: Dimension, x: np.ndarray) -> np.ndarray:
+    """:meth:`Dimension.to_search` over an array."""
+    scale = dimension.scale
+    return x if scale is None else np.arcsinh(x / scale)
 
 
 def _log_jacobian(dimension: Dimension, u: np.ndarray) -> np.ndarray:
@@ -416,68 +798,6 @@ def _log_jacobian(dimension: Dimension, u: np.ndarray) -> np.ndarray:
     if scale is None:
         return np.zeros(u.shape)
     return math.log(scale) + np.log(np.cosh(u))
-
-
-def _draw_mixture(
-    inputs: Sequence[Input],
-    method: CrossEntropyMethod,
-    rng: np.random.Generator,
-    count: int,
-    defensive: float,
-    widen: float,
-    categorical_floor: float,
-) -> tuple[Columns, np.ndarray]:
-    """``count`` draws from ``defensive * p + (1 - defensive) * g`` (``g`` the fitted
-    proposal) and their log likelihood ratios log p / q."""
-    nominal = rng.random(count) < defensive
-    latent: Columns = {}
-    log_g = np.zeros(count)
-    log_p = np.zeros(count)
-    for index, item in enumerate(inputs):
-        dimension = item.dimension
-        if dimension.categorical:
-            uniform = np.full(len(dimension.choices), 1.0 / len(dimension.choices))
-            probabilities = (1.0 - categorical_floor) * method.probabilities[
-                index
-            ] + categorical_floor * uniform
-            drawn = rng.choice(len(dimension.choices), size=count, p=probabilities).astype(float)
-            values = np.where(nominal, item.sample_nominal(rng, count), drawn)
-            log_g += np.log(np.maximum(probabilities[values.astype(int)], 1e-300))
-        else:
-            proposal = _truncated(inputs, method, index, widen)
-            u = np.asarray(proposal.rvs(size=count, random_state=rng), dtype=float)
-            drawn = np.array([dimension.from_search(x) for x in u])
-            values = np.where(nominal, item.sample_nominal(rng, count), drawn)
-            low, high = dimension.low, dimension.high
-            inside = (values >= low) & (values <= high)
-            u_of = np.array([dimension.to_search(float(np.clip(x, low, high))) for x in values])
-            density = proposal.logpdf(u_of) - _log_jacobian(dimension, u_of)
-            log_g += np.where(inside, density, -np.inf)
-        latent[item.key] = values
-        log_p += item.log_nominal(values)
-    if defensive <= 0.0:
-        return latent, log_p - log_g
-    # log p / (a p + (1 - a) g) = -log(a + (1 - a) g / p)
-    ratio = np.where(np.isfinite(log_g), log_g - log_p, -np.inf)
-    log_q_over_p = np.logaddexp(math.log(defensive), math.log1p(-defensive) + ratio)
-    return latent, -log_q_over_p
-
-
-def _describe(inputs: Sequence[Input], method: CrossEntropyMethod) -> dict[str, Any]:
-    described: dict[str, Any] = {}
-    for index, item in enumerate(inputs):
-        if item.dimension.categorical:
-            described[item.key] = {
-                "choices": list(item.dimension.choices),
-                "probabilities": [float(p) for p in method.probabilities[index]],
-            }
-        else:
-            described[item.key] = {
-                "search_mean": float(method.mean[index]),
-                "search_std": float(method.std[index]),
-                "log_scale": item.dimension.scale,
-            }
-    return described
 
 
 # -- subset simulation ------------------------------------------------------------------------
