@@ -576,6 +576,17 @@ def render_estimate(data: dict[str, Any], directory: str) -> str:
         f"{diagnostics['ess_failures']:.1f}, largest weight "
         f"{100 * diagnostics['max_weight_share']:.1f} % of the estimate"
         + ("; WEIGHTS DEGENERATE: the interval is not to be trusted" if data["degenerate"] else ""),
+        *(
+            [
+                "  final runs by choice (stratified): "
+                + ", ".join(
+                    " ".join(f"{k}={v}" for k, v in cell["choices"].items()) + f": {cell['runs']}"
+                    for cell in diagnostics["allocation"]
+                )
+            ]
+            if len(diagnostics.get("allocation", [])) > 1
+            else []
+        ),
         f"  subset simulation (cross-check): {_probability(check['probability'])} (95 % "
         f"[{_probability(check['ci_low'])}, {_probability(check['ci_high'])}]) in "
         f"{check['runs']} runs, {len(check_figures['level_fractions'])} levels"
