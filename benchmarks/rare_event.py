@@ -1,7 +1,7 @@
 """Rare-event estimation against brute-force Monte Carlo on a real catalogue scenario.
 
-``motor-slip-rare-v1`` (a motor slipping at up to 2.5 mm/s) violates RCM-TRUE in a few runs
-in a thousand. The Monte Carlo reference is a campaign of ``--mc-runs`` runs (20,000 by
+``motor-slip-rare-v1`` (a motor slipping at up to 2.5 mm/s) violates RCM-TRUE in about one run
+in a hundred. The Monte Carlo reference is a campaign of ``--mc-runs`` runs (20,000 by
 default) made once into ``OUT/montecarlo`` and reused when the script runs again (it resumes an
 interrupted one; ``--reference-partial`` takes the runs stored so far instead, and says so).
 Then ``rcm-bench estimate`` with ``--budget`` runs per method into ``OUT/estimate-seedS``
@@ -10,7 +10,8 @@ error: the 95 % half-width over P, ``--relative-error`` (Monte Carlo: ``z^2 (1 -
 at its own P; importance sampling: its adaptation runs plus its final stage's runs scaled by
 the variance, which falls as 1 / runs; subset simulation: its runs scaled by its c.o.v.).
 
-    python benchmarks/rare_event.py [--out runs/bench-rare] [--budget 600] [--workers 2]
+    python benchmarks/rare_event.py [--out runs/bench-rare] [--budget 1000] [--seed 0]
+        [--workers 2]
 
 Exit 1 when importance sampling needs more than a tenth of Monte Carlo's runs for that relative
 error, or when its interval misses Monte Carlo's; ``--json``: one JSON object.
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/bench-rare")
     parser.add_argument("--mc-runs", type=int, default=20000)
     parser.add_argument("--mc-seed", type=int, default=2212)
-    parser.add_argument("--budget", type=int, default=600, help="runs per method")
+    parser.add_argument("--budget", type=int, default=1000, help="runs per method")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--relative-error", type=float, default=0.1)
