@@ -409,36 +409,10 @@ def importance_sampling(
     points = _points(inputs, latent)
     margins = np.asarray((yield Batch(points, "is-final")), dtype=float)
     failed = margins <= 0.0
-    figures = weighted_estimate(log_weights, failed)
-    # The stratified standard error: sum_c (N_c / N)^2 s_c^2 / n_c over the runs' weights in
-    # the whole estimate (N_c = p(c) N / n_c times a cell's own weights), between-cell
-    # variation excluded.
-    hits = np.where(failed, np.exp(log_weights), 0.0)
-    variance = 0.0
-    for index in range(len(cells)):
-        in_cell = hits[stratum == index]
-        share = len(in_cell) / final
-        variance += share**2 * float(in_cell.var(ddof=1)) / len(in_cell)
-    figures["standard_error"] = math.sqrt(variance)
-    probability = figures["probability"]
-    figures["relative_error"] = (
-        figures["standard_error"] / probability if probability > 0.0 else None
+    figures, low, high = _stratified_estimate(
+        log_weights, failed, stratum, allocation, nominal, params.defensive
     )
-    if figures["failures"] == 0:
-        # No failing run: in each cell the weights p / q_c are at most 1 / defensive, so
-        # P_c <= P_q(fail) / defensive, and P_q(fail) <= 1 - 0.05^(1/n_c) at 95 % (no hit in
-        # n_c draws); P <= sum_c p(c) of those bounds.
-        low = 0.0
-        high = min(
-            1.0,
-            sum(
-                nominal[c] * min(1.0, (1.0 - 0.05 ** (1.0 / n)) / params.defensive)
-                for c, n in allocation.items()
-            ),
-        )
-    else:
-        half = Z_95 * figures["standard_error"]
-        low, high = max(0.0, probability - half), min(1.0, probability + half)
+    probability = figures["probability"]
     ordinals = tuple(int(used + k) for k in np.flatnonzero(failed))
     diagnostics = {
         **figures,
@@ -464,6 +438,49 @@ def importance_sampling(
         diagnostics=diagnostics,
         assumptions=IS_ASSUMPTIONS,
     )
+
+
+def _stratified_estimate(
+    log_weights: np.ndarray,
+    failed: np.ndarray,
+    stratum: np.ndarray,
+    allocation: Mapping[Cell, int],
+    nominal: Mapping[Cell, float],
+    defensive: float,
+) -> tuple[dict[str, Any], float, float]:
+    """The final stage's estimate, its figures and its 95 % interval, from each run's weight
+    in the whole estimate (``log_weights``), whether it failed and its cell (``stratum``: the
+    index of its cell in order)."""
+    final = len(log_weights)
+    figures = weighted_estimate(log_weights, failed)
+    # The stratified standard error: sum_c (N_c / N)^2 s_c^2 / n_c over the runs' weights in
+    # the whole estimate (N_c = p(c) N / n_c times a cell's own weights), between-cell
+    # variation excluded.
+    hits = np.where(failed, np.exp(log_weights), 0.0)
+    variance = 0.0
+    for index in range(len(allocation)):
+        in_cell = hits[stratum == index]
+        share = len(in_cell) / final
+        variance += share**2 * float(in_cell.var(ddof=1)) / len(in_cell)
+    figures["standard_error"] = math.sqrt(variance)
+    probability = figures["probability"]
+    figures["relative_error"] = (
+        figures["standard_error"] / probability if probability > 0.0 else None
+    )
+    if figures["failures"] == 0:
+        # No failing run: in each cell the weights p / q_c are at most 1 / defensive, so
+        # P_c <= P_q(fail) / defensive, and P_q(fail) <= 1 - 0.05^(1/n_c) at 95 % (no hit in
+        # n_c draws); P <= sum_c p(c) of those bounds.
+        high = min(
+            1.0,
+            sum(
+                nominal[c] * min(1.0, (1.0 - 0.05 ** (1.0 / n)) / defensive)
+                for c, n in allocation.items()
+            ),
+        )
+        return figures, 0.0, high
+    half = Z_95 * figures["standard_error"]
+    return figures, max(0.0, probability - half), min(1.0, probability + half)
 
 
 Cell = tuple[int, ...]
