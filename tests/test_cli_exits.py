@@ -331,15 +331,19 @@ def test_search_prints_its_summary_and_worst_case_as_json(tmp_path: Path) -> Non
 
 def test_the_first_run_announces_the_kernel_compilation_once(tmp_path: Path) -> None:
     """An empty numba cache (NUMBA_CACHE_DIR) is a fresh install: the first run prints one
-    line with the expected time before it compiles; the next run, cached, prints none."""
+    line with the expected time before it compiles; the next run, cached, prints none. Bad
+    input on a fresh install is still one line: the notice waits until the input is checked."""
     environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
 
-    def run(out: str) -> subprocess.CompletedProcess[str]:
+    def run(out: str, *more: str) -> subprocess.CompletedProcess[str]:
         arguments = ["run", "paper-pivot-v1", "--runs", "1", "--out", str(tmp_path / out)]
         return subprocess.run(
-            [*CLI, *arguments], capture_output=True, text=True, env=environment, timeout=600
+            [*CLI, *arguments, *more], capture_output=True, text=True, env=environment, timeout=600
         )
 
+    bad = run("bad", "--set", "lambda=7")
+    assert bad.returncode == 2 and len(bad.stderr.splitlines()) == 1, bad.stderr
+    assert "lambda" in bad.stderr and "compiling" not in bad.stderr
     first, second = run("a"), run("b")
     assert first.returncode == second.returncode == 0, first.stderr
     notices = [line for line in first.stderr.splitlines() if "compiling" in line]

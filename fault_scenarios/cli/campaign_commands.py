@@ -180,6 +180,13 @@ def _summarise_interrupted(directory: str) -> int:
     return done
 
 
+def _announce_compilation(args: argparse.Namespace) -> None:
+    """The kernel-compilation notice, once the command's input has been checked."""
+    announce = getattr(args, "announce_compilation", None)
+    if announce is not None:
+        announce()
+
+
 def _run(args: argparse.Namespace) -> int:
     overrides = parse_overrides(args.overrides)
     names = args.scenarios or [DEFAULT_SUITE]
@@ -204,6 +211,7 @@ def _run(args: argparse.Namespace) -> int:
                 store.check_same_campaign(config.config_hash)
             already = len(store.stored_run_ids())
     total = args.runs * len(refs)
+    _announce_compilation(args)
     bar = _ProgressBar(total, already, args.quiet)
     with interrupts_as_keyboard() as interruption:
         try:
@@ -452,6 +460,7 @@ def _search(args: argparse.Namespace) -> int:
     ref = resolve_scenario(args.scenario, parse_overrides(args.overrides))
     if args.workers < 1:
         raise ConfigError("--workers", f"must be at least 1, got {args.workers}")
+    _announce_compilation(args)
     bar = _ProgressBar(args.budget, quiet=args.quiet)
     with interrupts_as_keyboard() as interruption:
         try:
@@ -533,6 +542,7 @@ def _estimate(args: argparse.Namespace) -> int:
         requested=(args.scenario,),
     )
     check_estimable(config)
+    _announce_compilation(args)
     bar = _ProgressBar(2 * args.budget, quiet=args.quiet)
     with interrupts_as_keyboard() as interruption:
         try:
@@ -631,6 +641,7 @@ def _replay(args: argparse.Namespace) -> int:
     else:
         runs = plan(refs, identity["runs_per_scenario"], identity["seed"])
         run = next(r for r in runs if r.run_id == args.run_id)
+    _announce_compilation(args)
     record, result = execute_run(run, keep_result=True)  # type: ignore[misc]
     check = replay_check(stored, record)
     if args.trace:

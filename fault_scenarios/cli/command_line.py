@@ -144,7 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             from fault_scenarios.cli import campaign_commands
 
             if args.command in SIMULATING_COMMANDS:
-                _announce_compilation(args)
+                # Announced by the command once its input is valid: bad input stays one line.
+                args.announce_compilation = lambda: _announce_compilation(args)
             return campaign_commands.COMMANDS[args.command](args)
         if args.command in REPORT_COMMANDS:
             from fault_scenarios.cli import report_commands
