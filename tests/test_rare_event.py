@@ -50,6 +50,18 @@ def _column(batch: Batch, key: str) -> np.ndarray:
     return np.array([point[key] for point in batch.points], dtype=float)
 
 
+def _product_tail(s: float) -> float:
+    """P(u1 u2 > s) for two independent uniforms on [0, 1]: 1 - s + s ln s."""
+    return 1.0 - s + s * math.log(s)
+
+
+def _uniforms_and_a_choice(*names: str) -> list[Input]:
+    """Uniforms on [0, 1] named ``names`` and a choice ``m`` of five."""
+    return [Input.of(name, Uniform(0.0, 1.0)) for name in names] + [
+        Input.of("m", Choice((0, 1, 2, 3, 4)))
+    ]
+
+
 def gaussian_double(probability: float) -> tuple[list[Input], float, Any]:
     """Two standard normals through a linear threshold: P((x1 + x2) / sqrt 2 > beta) =
     Phi(-beta)."""
@@ -67,14 +79,10 @@ def uniform_double(probability: float) -> tuple[list[Input], float, Any]:
     P(u1 u2 > t) = 1 - t + t ln t, so P = (1 - t + t ln t) / 5."""
 
     def exact(t: float) -> float:
-        return (1.0 - t + t * math.log(t)) / 5.0
+        return _product_tail(t) / 5.0
 
     t = float(optimize.brentq(lambda t: exact(t) - probability, 1e-9, 1.0 - 1e-12))
-    inputs = [
-        Input.of("u1", Uniform(0.0, 1.0)),
-        Input.of("u2", Uniform(0.0, 1.0)),
-        Input.of("m", Choice((0, 1, 2, 3, 4))),
-    ]
+    inputs = _uniforms_and_a_choice("u1", "u2")
 
     def margin(batch: Batch) -> np.ndarray:
         product = _column(batch, "u1") * _column(batch, "u2")
@@ -89,20 +97,12 @@ def moving_double(probability: float) -> tuple[list[Input], float, Any]:
     and u3 < 0.4, choice 0 when u1 u2 > t + 0.3 (1 - t) and u3 > 0.7, no other choice fails.
     P = (0.3 tail(t + 0.3 (1 - t)) + 0.4 tail(t)) / 5 with tail(s) = P(u1 u2 > s)."""
 
-    def tail(s: float) -> float:
-        return 1.0 - s + s * math.log(s)
-
     def exact(t: float) -> float:
-        return (0.3 * tail(t + 0.3 * (1.0 - t)) + 0.4 * tail(t)) / 5.0
+        return (0.3 * _product_tail(t + 0.3 * (1.0 - t)) + 0.4 * _product_tail(t)) / 5.0
 
     t = float(optimize.brentq(lambda t: exact(t) - probability, 1e-9, 1.0 - 1e-12))
     rarer = t + 0.3 * (1.0 - t)
-    inputs = [
-        Input.of("u1", Uniform(0.0, 1.0)),
-        Input.of("u2", Uniform(0.0, 1.0)),
-        Input.of("u3", Uniform(0.0, 1.0)),
-        Input.of("m", Choice((0, 1, 2, 3, 4))),
-    ]
+    inputs = _uniforms_and_a_choice("u1", "u2", "u3")
 
     def margin(batch: Batch) -> np.ndarray:
         product = _column(batch, "u1") * _column(batch, "u2")
@@ -141,19 +141,12 @@ def test_importance_sampling_keeps_every_failing_choice_in_its_proposal() -> Non
     more often: a proposal that let the cross-entropy update put everything on the commoner
     one covered the truth in 51 of 100 seeds here; stratifying by the choice keeps both."""
 
-    def tail(t: float) -> float:
-        return 1.0 - t + t * math.log(t)
-
     def total(t: float) -> float:
-        return (tail(t) + tail(t + 0.3 * (1.0 - t))) / 5.0
+        return (_product_tail(t) + _product_tail(t + 0.3 * (1.0 - t))) / 5.0
 
     t = float(optimize.brentq(lambda t: total(t) - 1e-3, 1e-9, 1.0 - 1e-12))
     rarer = t + 0.3 * (1.0 - t)
-    inputs = [
-        Input.of("u1", Uniform(0.0, 1.0)),
-        Input.of("u2", Uniform(0.0, 1.0)),
-        Input.of("m", Choice((0, 1, 2, 3, 4))),
-    ]
+    inputs = _uniforms_and_a_choice("u1", "u2")
 
     def margin(batch: Batch) -> np.ndarray:
         product = _column(batch, "u1") * _column(batch, "u2")
