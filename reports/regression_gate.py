@@ -255,7 +255,9 @@ class Check:
     attainable: bool = True
     """Whether the test can reach Holm's strictest threshold alpha / m at all."""
     runs_needed: int = 0
-    """Pairs (paired) or runs a side (unpaired) for the gate's power at the minimum effect."""
+    """Pairs (paired) or runs a side (unpaired) for the gate's power at the minimum effect: a
+    values test's, campaign runs, scaled from the runs its requirement applies in by their share
+    of this campaign's."""
     spread: float | None = None
     """The standard deviation the power of a values test assumes (see the module docstring)."""
     non_inferiority: TestResult | None = None
@@ -774,7 +776,11 @@ def _sized(check: Check, side: _Side, paired: bool, settings: GateSettings, fami
             spread=spread,
         )
     check = dataclasses.replace(
-        check, power=power, attainable=attainable, runs_needed=needed, spread=spread
+        check,
+        power=power,
+        attainable=attainable,
+        runs_needed=_campaign_runs(needed, len(after), n_after),
+        spread=spread,
     )
     if not _within(settings):
         return check
@@ -784,15 +790,28 @@ def _sized(check: Check, side: _Side, paired: bool, settings: GateSettings, fami
         check,
         non_inferiority=within,
         shown_within=within.p_value <= settings.alpha and not check.finding,
-        runs_needed_within=gate_sizing.runs_to_show_non_inferiority(
-            margin,
-            measure="values",
-            paired=paired,
-            alpha=settings.alpha,
-            power=settings.power,
-            spread=spread,
+        runs_needed_within=_campaign_runs(
+            gate_sizing.runs_to_show_non_inferiority(
+                margin,
+                measure="values",
+                paired=paired,
+                alpha=settings.alpha,
+                power=settings.power,
+                spread=spread,
+            ),
+            len(after),
+            n_after,
         ),
     )
+
+
+def _campaign_runs(needed: int, applicable: int, runs: int) -> int:
+    """A values test's runs needed, counted over the runs its requirement applies in, as
+    campaign runs at the share of them those are here (ESTOP-STOPS applies only in runs that
+    e-stop)."""
+    if 0 < applicable < runs and needed < gate_sizing.NEVER:
+        return math.ceil(needed * runs / applicable)
+    return needed
 
 
 def _within(settings: GateSettings) -> bool:

@@ -285,6 +285,23 @@ def test_four_unchanged_pairs_are_inconclusive_never_a_pass() -> None:
     assert "inconclusive" in render_comparison(comparison).splitlines()[-1]
 
 
+def test_the_runs_a_values_test_needs_count_the_runs_its_requirement_applies_in() -> None:
+    """RCM-TRUE applicable in 4 of 20 pairs (as ESTOP-STOPS is in runs that e-stop): the
+    values test has 4 pairs, which cannot reach alpha (2 ** -4); 5 would (2 ** -5 = 0.031).
+    At 4 in 20, 5 applicable pairs take 5 x 20 / 4 = 25 runs, and the verdict says 25, not
+    the 5 that the same 20 runs already exceed."""
+    baseline, candidate = _pairs(20, 2.5e-6)
+    for sample in (baseline, candidate):
+        for run in sample["scenarios"]["pivot"]["runs"][4:]:
+            run["verdicts"]["RCM-TRUE"] = {"applicable": False, "passed": True, "worst": None}
+    comparison = compare(baseline, candidate)
+    values = next(c for c in comparison.checks if c.measure == "values")
+    assert values.result.samples == "4 pairs" and not values.attainable
+    assert values.runs_needed == 25
+    assert comparison.verdict == "inconclusive"
+    assert "run at least 25 pairs" in render_comparison(comparison).splitlines()[-1]
+
+
 def test_a_zero_minimum_failure_increase_is_inconclusive_at_any_size() -> None:
     baseline, candidate = _pairs(200, 2.5e-6)
     comparison = compare(baseline, candidate, GateSettings(min_failure_increase=0.0))
