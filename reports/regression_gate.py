@@ -756,25 +756,18 @@ def _sized(check: Check, side: _Side, paired: bool, settings: GateSettings, fami
     if paired:
         attainable = gate_sizing.smallest_signed_rank_p(len(after)) <= level
         power = gate_sizing.signed_rank_power(check.threshold, spread, len(after), level)
-        needed = gate_sizing.pairs_to_detect(
-            check.threshold,
-            measure="values",
-            alpha=settings.alpha,
-            power=settings.power,
-            family_size=max(family, 1),
-            spread=spread,
-        )
     else:
         attainable = gate_sizing.smallest_rank_sum_p(len(before), len(after)) <= level
         power = gate_sizing.rank_sum_power(check.threshold, spread, len(before), len(after), level)
-        needed = gate_sizing.runs_per_side_to_detect(
-            check.threshold,
-            measure="values",
-            alpha=settings.alpha,
-            power=settings.power,
-            family_size=max(family, 1),
-            spread=spread,
-        )
+    size = gate_sizing.pairs_to_detect if paired else gate_sizing.runs_per_side_to_detect
+    needed = size(
+        check.threshold,
+        measure="values",
+        alpha=settings.alpha,
+        power=settings.power,
+        family_size=max(family, 1),
+        spread=spread,
+    )
     check = dataclasses.replace(
         check,
         power=power,
