@@ -22,6 +22,7 @@ from reports.render_text import (
     estimate_lines,
     evidence_cell,
     not_applicable_lines,
+    robustness_cell,
     safety_table,
     search_intro,
     search_rows,
@@ -371,23 +372,48 @@ def _traceability_section(report: Report) -> list[str]:
     rows = [
         [
             _escape(r.hazard) if first else "",
-            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}" if first else "",
+            f"<code>{_escape(r.requirement)}</code> {_escape(r.text)}"
+            + (
+                f"<br><code>{_escape(r.formula)}</code>"
+                if r.formula and r.formula != r.text
+                else ""
+            )
+            if first
+            else "",
             _escape(r.scenario),
             _verdict(r.verdict),
             f"{r.runs_failed} / {r.runs_applicable}",
             _escape("-" if r.evidence is None else r.evidence.interval),
             _escape(evidence_cell(r)),
             *(_escape(cell) for cell in worst_and_margin(r.worst, r.margin, r.unit)),
+            _escape(robustness_cell(r)),
             "-" if r.replay is None else f"run {r.witness_run}: <code>{_escape(r.replay)}</code>",
         ]
         for r, first in with_first_of_requirement(applicable_rows(report))
     ]
-    header = ["hazard", "requirement", "scenario", "verdict", "failed / applicable runs"]
+    header = [
+        "hazard",
+        "requirement (STL formula)",
+        "scenario",
+        "verdict",
+        "runs failed / applicable",
+    ]
     never = "".join(f"<li>{_escape(line)}</li>" for line in not_applicable_lines(report))
     return [
         "<h2>Requirements traceability</h2>",
         f"<p>{_escape(EVIDENCE_NOTE)}</p>" if any(r.evidence for r in report.traceability) else "",
-        _table([*header, "interval", "evidence", "worst", "margin", "witness run (replay)"], rows),
+        _table(
+            [
+                *header,
+                "interval",
+                "evidence",
+                "worst",
+                "margin",
+                "lowest robustness",
+                "witness run (replay)",
+            ],
+            rows,
+        ),
         f"<ul>{never}</ul>" if never else "",
     ]
 

@@ -18,7 +18,7 @@ from reports.report_content import (
     SearchTrajectory,
     TraceRow,
 )
-from reports.units import format_mm, format_number, format_value
+from reports.units import format_length, format_mm, format_number, format_value
 
 
 def _value(
@@ -325,22 +325,41 @@ def _traceability_markdown(report: Report) -> list[str]:
         "## Requirements traceability",
         "",
         *([EVIDENCE_NOTE, ""] if any(r.evidence for r in report.traceability) else []),
-        "| hazard | requirement | scenario | verdict | failed / applicable runs | interval "
-        "| evidence | worst | margin | witness (replay) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| hazard | requirement (STL formula) | scenario | verdict | failed / applicable runs "
+        "| interval | evidence | worst | margin | lowest robustness | witness (replay) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row, first in with_first_of_requirement(applicable_rows(report)):
-        hazard, requirement = (row.hazard, f"`{row.requirement}` {row.text}") if first else ("", "")
+        formula = f"<br>`{row.formula}`" if row.formula and row.formula != row.text else ""
+        hazard, requirement = (
+            (row.hazard, f"`{row.requirement}` {row.text}{formula}") if first else ("", "")
+        )
         lines.append(
             f"| {hazard} | {requirement} | {row.scenario} | **{row.verdict}** "
             f"| {row.runs_failed} / {row.runs_applicable} "
             f"| {'-' if row.evidence is None else row.evidence.interval} | {evidence_cell(row)} | "
             f"{' | '.join(worst_and_margin(row.worst, row.margin, row.unit))} | "
+            f"{robustness_cell(row)} | "
             + ("-" if row.replay is None else f"run {row.witness_run}: `{row.replay}`")
             + " |"
         )
     lines += ["", *(f"- {line}" for line in not_applicable_lines(report))]
     return lines
+
+
+def robustness_cell(row: TraceRow) -> str:
+    """The formula's lowest robustness, in its unit, and any run its verdict differed in."""
+    if row.formula is None:
+        return "-"
+    if row.worst_robustness is None:
+        text = "vacuous"
+    elif row.robustness_unit == "m":
+        text = format_length(row.worst_robustness)
+    else:
+        text = f"{row.worst_robustness:.4g} {row.robustness_unit}".strip()
+    if row.stl_disagreements:
+        text += f" (judged otherwise than its check in {row.stl_disagreements} runs)"
+    return text
 
 
 EVIDENCE_NOTE = (

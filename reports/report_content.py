@@ -80,6 +80,14 @@ class TraceRow:
     evidence: Evidence | None = None
     """What the runs show about the failure probability (None: a search, or a summary
     written before evidence was kept)."""
+    formula: str | None = None
+    """The requirement's STL formula (None: a summary written before formulas were kept)."""
+    worst_robustness: float | None = None
+    """The formula's lowest robustness over the runs (None: vacuous in every run, or not
+    recorded)."""
+    robustness_unit: str = ""
+    stl_disagreements: int = 0
+    """Runs whose formula judged otherwise than the requirement's Python check."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -665,6 +673,10 @@ def _traceability(
                     unit=about["unit"],
                     witness_run=witness,
                     replay=None if witness is None else results.replay_command(witness),
+                    formula=about.get("formula"),
+                    worst_robustness=verdict.get("worst_robustness"),
+                    robustness_unit=about.get("robustness_unit", about["unit"]),
+                    stl_disagreements=int(verdict.get("stl_disagreements", 0)),
                 )
             )
     return tuple(rows)

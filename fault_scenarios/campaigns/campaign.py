@@ -29,8 +29,8 @@ from fault_scenarios.campaigns.reproducibility import platform_identity
 from fault_scenarios.faults.taxonomy import SampledFault
 from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from fault_scenarios.scenarios.registry import make, scenario_ids
-from fault_scenarios.scenarios.requirements import evaluate
 from fault_scenarios.scenarios.scenario_file import ScenarioFile, load_scenario_file, parse_scenario
+from fault_scenarios.scenarios.stl_requirements import StlRequirement, judge
 from fault_scenarios.scenarios.suites import expand
 from fault_scenarios.simulation.closed_loop import SimulationResult
 from safety_core.controller_methods import controller_source, is_entry_point
@@ -248,6 +248,11 @@ def encode_trace(result: Any) -> bytes | None:
     return buffer.getvalue()
 
 
+def user_requirements_of(scenario: Any) -> Mapping[str, StlRequirement]:
+    """The STL requirements a built scenario's file states of its own (none: a built-in's)."""
+    return dict(getattr(getattr(scenario, "file", None), "stl_requirements", {}) or {})
+
+
 def requirements_of(scenario: Any) -> tuple[str, ...]:
     """The requirements a built scenario's runs are judged by (a paper scenario that names
     none: the paper's)."""
@@ -310,7 +315,8 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
         )
     summary = result.summary
     requirements = requirements_of(scenario)
-    verdicts = [v.as_dict() for v in evaluate(requirements, result, result.spec.supervisor)]
+    judged = judge(requirements, result, result.spec.supervisor, user_requirements_of(scenario))
+    verdicts = [v.as_dict() for v in judged]
     return RunRecord(
         *common,
         [f.as_dict() for f in result.applied_faults],

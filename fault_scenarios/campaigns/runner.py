@@ -33,6 +33,7 @@ from fault_scenarios.campaigns.campaign import (
     config_hash,
     execute_run,
     plan,
+    user_requirements_of,
 )
 from fault_scenarios.campaigns.claims import CampaignClaims
 from fault_scenarios.campaigns.configuration import campaign_configuration, configuration_of
@@ -41,6 +42,7 @@ from fault_scenarios.campaigns.store import CampaignStore
 from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, residual_risks_of
 from fault_scenarios.scenarios.scenario_file import declared_claims
+from fault_scenarios.scenarios.stl_requirements import BUILTIN_FORMULAS, StlRequirement
 from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, evidence_of
 from safety_core.validation import ConfigError
 
@@ -325,7 +327,7 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
     by_scenario: dict[str, list[RunRecord]] = {}
     for record in records:
         by_scenario.setdefault(record.scenario, []).append(record)
-    declared, declared_claims = _declarations(identity)
+    declared, declared_claims, stated = _declarations(identity)
     searched = identity.get("kind", "campaign") != "campaign"
     claims = CampaignClaims.from_dict(identity.get("claims"))
     scenarios = {
@@ -337,6 +339,7 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         )
         for key, rows in by_scenario.items()
     }
+    catalogue = requirement_catalogue(stated)
     outcomes = {s["outcome"] for s in scenarios.values()}
     outcome = FAIL if FAIL in outcomes else INCONCLUSIVE if INCONCLUSIVE in outcomes else PASS
     expected = identity.get("runs_per_scenario", 0) * len(identity.get("scenarios", []))
@@ -372,7 +375,7 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
             {
                 "scenario": key,
                 "requirement": name,
-                "hazard": REQUIREMENTS[name].hazard,
+                "hazard": catalogue[name]["hazard"],
                 **entry["residual_risk"],
                 **_figures(entry),
             }
@@ -380,28 +383,62 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
             for name, entry in summary["requirements"].items()
             if entry.get("residual_risk") is not None
         ],
-        "requirements": {
-            r.id: {"hazard": r.hazard, "text": r.text, "unit": r.unit}
-            for r in REQUIREMENTS.values()
-        },
+        "requirements": catalogue,
     }
 
 
 def _declarations(
     identity: dict[str, Any],
 ) -> tuple[
-    dict[str, tuple[ResidualRisk, ...]], dict[str, tuple[Mapping[str, float], float | None]]
+    dict[str, tuple[ResidualRisk, ...]],
+    dict[str, tuple[Mapping[str, float], float | None]],
+    dict[str, dict[str, StlRequirement]],
 ]:
-    """Each stored scenario's declared residual risks, and its declared targets and
-    confidence, by the label its runs are stored under."""
-    risks, claims = {}, {}
+    """Each stored scenario's declared residual risks, its declared targets and confidence,
+    and its file's own STL requirements, by the label its runs are stored under."""
+    risks, claims, stated = {}, {}, {}
     for data in identity.get("scenarios", []):
         ref = ScenarioRef.from_dict(data)
         scenario = ref.build()
         if declared := residual_risks_of(scenario):
             risks[ref.label] = declared
         claims[ref.label] = declared_claims(scenario)
-    return risks, claims
+        if own := user_requirements_of(scenario):
+            stated[ref.label] = dict(own)
+    return risks, claims, stated
+
+
+def requirement_catalogue(
+    stated: Mapping[str, Mapping[str, StlRequirement]],
+) -> dict[str, dict[str, Any]]:
+    """Every requirement a report may name: the built-ins, each with its STL formula, and the
+    STL requirements the campaign's scenario files state (with the scenarios stating them)."""
+    catalogue: dict[str, dict[str, Any]] = {
+        r.id: {
+            "hazard": r.hazard,
+            "text": r.text,
+            "unit": r.unit,
+            "formula": BUILTIN_FORMULAS[r.id].formula,
+            "robustness_unit": BUILTIN_FORMULAS[r.id].unit,
+        }
+        for r in REQUIREMENTS.values()
+    }
+    for label, own in stated.items():
+        for requirement in own.values():
+            entry = catalogue.setdefault(
+                requirement.id,
+                {
+                    "hazard": requirement.hazard,
+                    "text": requirement.text,
+                    "unit": requirement.unit,
+                    "formula": requirement.formula,
+                    "robustness_unit": requirement.unit,
+                    "stated_by": [],
+                },
+            )
+            if "stated_by" in entry:
+                entry["stated_by"].append(label)
+    return catalogue
 
 
 def _figures(entry: dict[str, Any]) -> dict[str, Any]:
@@ -442,8 +479,12 @@ def _scenario_summary(
                     "worst_margin": None,
                     "witness_run": None,
                     "residual_risk": None,
+                    "worst_robustness": None,
+                    "robustness_run": None,
+                    "stl_disagreements": 0,
                 },
             )
+            _add_robustness(entry, verdict, row.run_id)
             if not verdict["applicable"]:
                 continue
             entry["runs_applicable"] += 1
@@ -511,6 +552,20 @@ def _with_target(outcome: str, target_verdict: str | None) -> str:
     if target_verdict == SHOWN:
         return outcome
     return TARGET_OUTCOMES[target_verdict]
+
+
+def _add_robustness(entry: dict[str, Any], verdict: Mapping[str, Any], run_id: int) -> None:
+    """The lowest STL robustness of the requirement over the runs (a vacuous one, inf, is
+    stored as None and never lowest), and how many runs its formula judged otherwise than its
+    Python check."""
+    value = verdict.get("robustness")
+    if value is not None and (
+        entry["worst_robustness"] is None or value < entry["worst_robustness"]
+    ):
+        entry["worst_robustness"], entry["robustness_run"] = value, run_id
+    stl_passed = verdict.get("stl_passed")
+    if stl_passed is not None and stl_passed != verdict["passed"]:
+        entry["stl_disagreements"] += 1
 
 
 def _requirement_outcome(entry: Mapping[str, Any]) -> str:

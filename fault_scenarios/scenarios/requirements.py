@@ -57,6 +57,11 @@ class Verdict:
     """Limit minus worst (negative when violated)."""
     when_s: float | None
     detail: str = ""
+    robustness: float | None = None
+    """The robustness of the requirement's STL formula on the run (None: not evaluated);
+    see :mod:`fault_scenarios.scenarios.stl_requirements`."""
+    stl_passed: bool | None = None
+    """The verdict of the formula's robustness (None: not evaluated)."""
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -67,6 +72,8 @@ class Verdict:
             "margin": _finite_or_none(self.margin),
             "when_s": self.when_s,
             "detail": self.detail,
+            "robustness": _finite_or_none(self.robustness),
+            "stl_passed": self.stl_passed,
         }
 
 
@@ -225,7 +232,7 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
         after = estop_times[estop_times >= start - supervisor.loop_period_s]
         if fault.key in FORCED_MOTION_FAULTS and not len(after):
             end = fault.end_s if fault.end_s is not None else math.inf
-            if _stray_m(trace, int(fault.values["motor"]), start, end) < STRAY_M:
+            if stray_m(trace, int(fault.values["motor"]), start, end) < STRAY_M:
                 continue  # it moved its motor as commanded: nothing to tell it from health
         applicable = True
         if FAULT_TYPES[fault.key].acts_on_motion:
@@ -260,16 +267,16 @@ def _visible_motion_latency(
     motor = int(fault.values["motor"])
     if len(estops_after):
         stop = max(float(estops_after[0]), start)
-        held = _commanded_motion_s(trace, motor, start, min(stop, end), supervisor)
+        held = commanded_motion_s(trace, motor, start, min(stop, end), supervisor)
         return held, (
             f"e-stop {stop - start:.3f} s after its motor was first commanded visibly, "
             f"{held:.3f} s of visibly commanded motion"
         )
-    held = _commanded_motion_s(trace, motor, start, end, supervisor)
+    held = commanded_motion_s(trace, motor, start, end, supervisor)
     return held, f"no e-stop in {held:.3f} s of visibly commanded motion"
 
 
-def _stray_m(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:
+def stray_m(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> float:
     """How far ``motor`` strayed from where its last command put it, at worst, between
     ``start_s`` and one loop after ``end_s`` (what a forced motion left to detect)."""
     times = trace.time_s
@@ -278,7 +285,7 @@ def _stray_m(trace: LoopTrace, motor: int, start_s: float, end_s: float) -> floa
     return float(strayed[window].max()) if window.any() else 0.0
 
 
-def _commanded_motion_s(
+def commanded_motion_s(
     trace: LoopTrace, motor: int, start_s: float, end_s: float, supervisor: SupervisorParams
 ) -> float:
     """How long ``motor`` was commanded to move visibly between ``start_s`` and ``end_s``: the
@@ -300,7 +307,7 @@ def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     if first >= len(levels):
         return Verdict("ESTOP-STOPS", True, False, None, None, None, "e-stop in the last loops")
     motors = trace.true_motors_m
-    excused = _excused(result.applied_faults, trace.time_s)
+    excused = excused_motion(result.applied_faults, trace.time_s)
     # Motion is accumulated loop by loop, leaving out the loops in which a fault moved a motor
     # without power: what such a fault moved is not motion the e-stop failed to stop.
     travelled = np.zeros(motors.shape[1])
@@ -318,7 +325,7 @@ def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     )
 
 
-def _excused(faults: Sequence[AppliedFault], times: np.ndarray) -> np.ndarray:
+def excused_motion(faults: Sequence[AppliedFault], times: np.ndarray) -> np.ndarray:
     """Per loop and motor: a fault that moves the motor without power (judged on the motors'
     true positions, so an encoder fault excuses nothing)."""
     excused = np.zeros((len(times), 5), dtype=bool)

@@ -44,6 +44,11 @@ Schema (``schema_version = 1``; every key but ``id`` optional, defaults as shown
     target = { RCM-TRUE = 1.0e-3 }    # optional: the failure probability a campaign must
     confidence = 0.95                 # show (one-sided exact bound at this confidence)
 
+    [[requirements.stl]]              # any number: a requirement of the file's own, an STL
+    id = "RCM-HALF-EPS"               # formula over the run's signals (docs/requirements_stl.md)
+    formula = "always((rcm > 0.5) implies (true_dev < 0.5 * eps))"
+    hazard = "..."                    # optional, as are text, unit and zero_passes
+
     [[residual_risks]]                # a hazard the robot cannot sense (fault_scenarios/
     requirement = "RCM-TRUE"          # residual_risk.py): judged and reported, accepted
     reason = "..."                    # the physical reason
@@ -71,6 +76,7 @@ from fault_scenarios.scenarios.requirements import (
     REQUIREMENTS,
 )
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, parse_residual_risks
+from fault_scenarios.scenarios.stl_requirements import StlRequirement, parse_user_requirements
 from fault_scenarios.scenarios.suites import PIVOT_AXES
 from reports.evidence import check_confidence, check_target
 from safety_core.controller_methods import METHODS, check_method
@@ -187,6 +193,8 @@ class ScenarioFile:
     (:mod:`reports.evidence`)."""
     confidence: float | None = None
     """The confidence of those claims (None: the default, 95 %)."""
+    stl_requirements: Mapping[str, StlRequirement] = field(default_factory=dict)
+    """The file's own requirements, as STL formulas (``[[requirements.stl]]``)."""
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> ScenarioFile:
         """The scenario with ``--set`` overrides applied, each checked."""
@@ -247,9 +255,11 @@ def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> Scenar
     if not isinstance(faults_data, list):
         raise ConfigError("faults", "must be an array of tables ([[faults]])", source)
     faults = tuple(parse_fault(f, f"faults[{i}]", source) for i, f in enumerate(faults_data))
-    requirements = _requirements(
-        data.get("requirements", {}), source, settings["profile"] == "insertion"
+    table = data.get("requirements", {})
+    user = parse_user_requirements(
+        table.get("stl", []) if isinstance(table, Mapping) else [], source
     )
+    requirements = _requirements(table, source, settings["profile"] == "insertion", user)
     risks = parse_residual_risks(data.get("residual_risks", []), requirements, source)
     targets, confidence = _claims(data.get("requirements", {}), requirements, source)
     return ScenarioFile(
@@ -264,10 +274,11 @@ def parse_scenario(data: Mapping[str, Any], source: str | None = None) -> Scenar
         risks,
         targets,
         confidence,
+        user,
     )
 
 
-REQUIREMENT_KEYS = ("check", "target", "confidence")
+REQUIREMENT_KEYS = ("check", "target", "confidence", "stl")
 
 
 def _claims(
@@ -308,7 +319,11 @@ def _claims(
     return checked, confidence
 
 
-def _requirements(table: object, source: str | None, insertion: bool) -> tuple[str, ...]:
+def _requirements(
+    table: object, source: str | None, insertion: bool, user: Mapping[str, StlRequirement]
+) -> tuple[str, ...]:
+    """The ids ``check`` names (default: the profile's), then the file's own STL requirements
+    it does not name (a requirement a file states is always checked)."""
     if not isinstance(table, Mapping):
         raise ConfigError("requirements", "must be a table", source)
     for key in table:
@@ -322,14 +337,16 @@ def _requirements(table: object, source: str | None, insertion: bool) -> tuple[s
     if not isinstance(check, list) or not check:
         raise ConfigError("requirements.check", "must be a non-empty list of ids", source)
     for requirement in check:
-        if not isinstance(requirement, str) or requirement not in REQUIREMENTS:
-            known = ", ".join(REQUIREMENTS)
+        if not isinstance(requirement, str) or (
+            requirement not in REQUIREMENTS and requirement not in user
+        ):
+            known = ", ".join((*REQUIREMENTS, *user))
             raise ConfigError(
                 "requirements.check",
                 f"unknown requirement {requirement!r} (known: {known})",
                 source,
             )
-    return tuple(check)
+    return (*check, *(r for r in user if r not in check))
 
 
 def declared_claims(scenario: object) -> tuple[Mapping[str, float], float | None]:

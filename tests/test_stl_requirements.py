@@ -1,0 +1,186 @@
+"""Requirements in STL: the built-ins' formulas agree with their Python checks, a scenario
+file's own formulas are validated, checked, reported and searched."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fault_scenarios.campaigns.campaign import RunSpec, execute_run, resolve_scenario, run_seed
+from fault_scenarios.cli import main
+from fault_scenarios.scenarios.registry import scenario_ids
+from fault_scenarios.scenarios.requirements import REQUIREMENTS
+from fault_scenarios.scenarios.run_signals import SIGNALS, run_signals
+from fault_scenarios.scenarios.stl_requirements import (
+    BUILTIN_FORMULAS,
+    check_formula,
+    passes,
+    robustness,
+)
+from safety_core.safety_states import Mode
+from safety_core.validation import ConfigError
+
+EPS_M = 1.0e-3
+"""SPEC: the RCM tolerance eps, 1 mm."""
+MARGIN_IS_ROBUSTNESS = (
+    "RCM-TRUE",
+    "FAULT-ESTOP",
+    "ESTOP-STOPS",
+    "INSERTION-Q5",
+    "DEPTH-LIMIT",
+    "INSERTION-LATERAL",
+    "INSERTION-TARGET",
+    "OCT-STALE-ESTOP",
+)
+"""Requirements whose formula's robustness is, where it applied, the Python check's margin
+(limit minus worst) whenever that margin is below the indicators' 0.5."""
+
+
+def test_every_builtin_requirement_has_a_formula_over_known_signals() -> None:
+    assert set(BUILTIN_FORMULAS) == set(REQUIREMENTS)
+    for requirement in BUILTIN_FORMULAS.values():
+        assert check_formula(requirement.formula, "formula") == requirement.formula
+
+
+@pytest.fixture(scope="module")
+def catalogue_runs() -> list[tuple[str, object]]:
+    """One run of every scenario of the catalogue, at a seed no test or default uses."""
+    logging.disable(logging.WARNING)
+    try:
+        records = []
+        for key in scenario_ids():
+            ref = resolve_scenario(key, {})
+            records.append((key, execute_run(RunSpec(0, ref, 0, run_seed(8086, key, 0), None))))
+        return records
+    finally:
+        logging.disable(logging.NOTSET)
+
+
+def test_the_formulas_and_the_python_checks_agree_on_the_whole_catalogue(
+    catalogue_runs: list[tuple[str, object]],
+) -> None:
+    judged = 0
+    for key, record in catalogue_runs:
+        for verdict in record.verdicts:  # type: ignore[attr-defined]
+            assert verdict["stl_passed"] == verdict["passed"], (key, verdict)
+            judged += 1
+            margin, value = verdict["margin"], verdict["robustness"]
+            if (
+                verdict["requirement"] in MARGIN_IS_ROBUSTNESS
+                and verdict["applicable"]
+                and margin is not None
+                and abs(margin) < 0.5
+            ):
+                assert value == pytest.approx(margin, abs=1e-12), (key, verdict)
+    assert judged >= 5 * 30, "every closed-loop scenario judged"
+    failed = [v for _, r in catalogue_runs for v in r.verdicts if not v["passed"]]  # type: ignore[attr-defined]
+    assert failed, "the catalogue's residual risks give failing verdicts to agree on too"
+
+
+def test_rcm_true_robustness_is_eps_minus_the_worst_true_deviation_in_rcm_mode() -> None:
+    ref = resolve_scenario("eye-jerk-v1", {})
+    record, result = execute_run(RunSpec(0, ref, 0, 12, {"0.magnitude_m": 1.8e-3}), True)
+    trace = result.trace
+    in_rcm = np.array([m == Mode.RCM.value for m in trace.mode])
+    expected = EPS_M - float(trace.true_deviation_m[in_rcm].max())
+    signals = run_signals(result, result.spec.supervisor)
+    assert set(signals) == set(SIGNALS)
+    value = robustness(BUILTIN_FORMULAS["RCM-TRUE"].formula, signals)
+    assert value == pytest.approx(expected, abs=1e-12)
+    assert value < 0.0, "a 1.8 mm jerk takes the needle beyond eps"
+    verdict = next(v for v in record.verdicts if v["requirement"] == "RCM-TRUE")
+    assert verdict["robustness"] == pytest.approx(expected, abs=1e-12)
+    assert verdict["passed"] is False and verdict["stl_passed"] is False
+
+
+def test_zero_robustness_passes_only_a_non_strict_limit() -> None:
+    assert passes(1e-9, False) and not passes(-1e-9, True)
+    assert passes(0.0, True) and not passes(0.0, False)
+
+
+SCENARIO = """
+schema_version = 1
+id = "stuck-with-own-requirements-v1"
+[[faults]]
+channel = "encoder"
+type = "stuck"
+motor = {{ choice = [0, 1] }}
+trigger = {{ progress = {{ uniform = [0.2, 0.6] }} }}
+duration_s = 1.0
+{extra}
+"""
+HALF_EPS = """
+[[requirements.stl]]
+id = "RCM-HALF-EPS"
+formula = "always((rcm > 0.5) implies (true_dev < 0.5 * eps))"
+hazard = "H1 with a margin of half the tolerance"
+unit = "m"
+"""
+
+
+def _file(tmp_path: Path, extra: str) -> Path:
+    path = tmp_path / "own.toml"
+    path.write_text(SCENARIO.format(extra=extra), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize(
+    ("entry", "field", "message"),
+    [
+        ('id = "X-1"\nformula = "always(true_dev < wobble)"', "formula", "unknown signal 'wobble'"),
+        ('id = "X-1"\nformula = "always(true_dev <"', "formula", "is not STL rtamt can parse"),
+        ('id = "x one"\nformula = "always(true_dev < eps)"', "id", "upper-case words"),
+        ('id = "RCM-TRUE"\nformula = "always(true_dev < eps)"', "id", "already a requirement"),
+        ('id = "X-1"', "formula", "is required"),
+        ('id = "X-1"\nformula = "always(true_dev < eps)"\ncolour = 1', "colour", "not a field"),
+        ('id = "X-1"\nformula = "always(true_dev < eps)"\nzero_passes = 1', "zero_passes", "true"),
+    ],
+)
+def test_a_bad_stl_requirement_is_one_line_naming_file_and_field(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], entry: str, field: str, message: str
+) -> None:
+    path = _file(tmp_path, f"[[requirements.stl]]\n{entry}\n")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--runs", "1", "--out", str(out), "-q"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1, error
+    assert f"{path}: requirements.stl[0].{field}: " in error and message in error, error
+    assert not out.exists(), "nothing half-written"
+
+
+def test_check_formula_names_the_field() -> None:
+    with pytest.raises(ConfigError, match=r"^f\.toml: here: unknown signal 'nope'"):
+        check_formula("always(nope > 1)", "here", "f.toml")
+
+
+def test_a_files_own_requirement_is_checked_reported_and_searched(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An encoder stuck for a second takes the needle 0.4-0.6 mm off (within eps, so RCM-TRUE
+    holds), beyond the file's own half-eps requirement."""
+    path = _file(tmp_path, HALF_EPS)
+    out = tmp_path / "campaign"
+    assert main(["run", str(path), "--runs", "3", "--seed", "21", "--out", str(out), "-q"]) == 1
+    capsys.readouterr()
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    judged = summary["scenarios"]["stuck-with-own-requirements-v1"]["requirements"]
+    assert judged["RCM-TRUE"]["passed"] and not judged["RCM-HALF-EPS"]["passed"]
+    own = judged["RCM-HALF-EPS"]
+    worst_mm = summary["scenarios"]["stuck-with-own-requirements-v1"]["worst_true_deviation_mm"]
+    assert own["worst_robustness"] == pytest.approx(0.5 * EPS_M - worst_mm * 1e-3, abs=1e-9)
+    catalogue = summary["requirements"]["RCM-HALF-EPS"]
+    assert catalogue["stated_by"] == ["stuck-with-own-requirements-v1"]
+    assert main(["report", str(out)]) in (0, 1)
+    capsys.readouterr()
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "always((rcm > 0.5) implies (true_dev < 0.5 * eps))" in report
+    assert "H1 with a margin of half the tolerance" in report
+    search = tmp_path / "search"
+    args = ["search", str(path), "--objective", "RCM-HALF-EPS", "--budget", "4", "--json"]
+    assert main([*args, "--out", str(search), "-q"]) == 1
+    worst_case = json.loads(capsys.readouterr().out)["worst_case"]
+    assert worst_case["robustness"] < 0.0 and worst_case["first_falsified_run"] is not None
