@@ -11,7 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fault_scenarios.campaigns.campaign import resolve_scenario
-from fault_scenarios.campaigns.worst_case_search import Dimension, run_search, search_space
+from fault_scenarios.campaigns.search_space import Dimension, search_space
+from fault_scenarios.campaigns.worst_case_search import run_search
 from fault_scenarios.cli import main
 
 NARROW = "encoder-drift-window-v1"
@@ -89,11 +90,12 @@ def test_search_runs_replay_and_bad_input_is_refused(
 def test_the_search_can_maximise_a_requirements_worst_value(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """--objective DEPTH-LIMIT: the insertion search looks for the deepest tip, and its best run
-    is the one whose DEPTH-LIMIT worst value is largest; an objective the scenario does not
-    check is bad input."""
+    """--objective DEPTH-LIMIT: the insertion search minimises the requirement's robustness
+    (the hard limit minus the deepest tip), so its best run is the deepest; an objective the
+    scenario does not check is bad input."""
     from fault_scenarios.campaigns.campaign import resolve_scenario
-    from fault_scenarios.campaigns.worst_case_search import run_search, score
+    from fault_scenarios.campaigns.store import CampaignStore
+    from fault_scenarios.campaigns.worst_case_search import robustness_of, run_search
 
     outcome = run_search(
         resolve_scenario("tissue-stiffness-v1", {}),
@@ -103,7 +105,16 @@ def test_the_search_can_maximise_a_requirements_worst_value(
         objective="DEPTH-LIMIT",
     )
     assert outcome.objective == "DEPTH-LIMIT" and outcome.ran == 4
-    assert score(outcome.best, "DEPTH-LIMIT") > 100e-6, "the deepest run punctured"
+    records = list(CampaignStore(tmp_path / "depth").open().records())
+    depth = {r.run_id: _verdict(r, "DEPTH-LIMIT") for r in records}
+    assert outcome.best.run_id == max(depth, key=lambda k: depth[k]["worst"])
+    best = depth[outcome.best.run_id]
+    assert best["worst"] > 100e-6, "the deepest run punctured"
+    assert robustness_of(outcome.best, "DEPTH-LIMIT") == pytest.approx(best["margin"], abs=1e-12)
     bad = ["search", "tissue-stiffness-v1", "--budget", "2", "--objective", "VMAX-RESET"]
     assert main([*bad, "--out", str(tmp_path / "bad")]) == 2
     assert "--objective: must be one of" in capsys.readouterr().err
+
+
+def _verdict(record: object, requirement: str) -> dict:
+    return next(v for v in record.verdicts if v["requirement"] == requirement)  # type: ignore[attr-defined]

@@ -60,8 +60,8 @@ from fault_scenarios.campaigns.runner import (
     summarise,
     write_summary,
 )
+from fault_scenarios.campaigns.search_space import search_space
 from fault_scenarios.campaigns.store import CampaignStore
-from fault_scenarios.campaigns.worst_case_search import search_space
 from fault_scenarios.faults.distributions import Choice, Normal, Uniform
 from fault_scenarios.faults.taxonomy import FAULT_TYPES, MAX_PROGRESS, MAX_TIME_S
 from fault_scenarios.scenarios.fault_scenario import FaultScenario

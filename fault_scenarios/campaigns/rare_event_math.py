@@ -13,7 +13,7 @@ evaluation, under the proposal as under the nominal distribution, so it needs no
 **Importance sampling** (:func:`importance_sampling`). The choices (categorical inputs, such as
 which motor slips) are stratified, not importance-sampled: ``P = sum_c p(c) P(fail | c)``
 over the cells ``c`` of choices. Within a cell the proposal (:class:`ConditionalProposal`) is
-the worst-case search's family (:class:`~fault_scenarios.campaigns.worst_case_search.
+the worst-case search's family (:class:`~fault_scenarios.campaigns.cross_entropy.
 CrossEntropyMethod`: per continuous input a Gaussian in the search's coordinate, on a log-like
 scale for magnitudes spanning decades, here truncated to the support so that it has a
 density), the cell's own fit mixed with one pooled over every cell, each fitted by the
@@ -62,11 +62,8 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from fault_scenarios.campaigns.worst_case_search import (
-    CrossEntropyMethod,
-    CrossEntropyParams,
-    Dimension,
-)
+from fault_scenarios.campaigns.cross_entropy import CrossEntropyMethod, CrossEntropyParams
+from fault_scenarios.campaigns.search_space import Dimension
 from fault_scenarios.faults.distributions import Choice, Normal, Uniform
 from safety_core.validation import ConfigError
 

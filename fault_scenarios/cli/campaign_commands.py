@@ -481,7 +481,7 @@ def residual_risk_line(risk: dict[str, Any]) -> str:
 
 
 def _search(args: argparse.Namespace) -> int:
-    from fault_scenarios.campaigns.worst_case_search import run_search, score
+    from fault_scenarios.campaigns.worst_case_search import robustness_of, run_search, score
 
     ref = resolve_scenario(args.scenario, parse_overrides(args.overrides))
     if args.workers < 1:
@@ -498,6 +498,7 @@ def _search(args: argparse.Namespace) -> int:
                 args.workers,
                 progress=bar,
                 objective=args.objective,
+                optimizer=args.optimizer,
             )
         except KeyboardInterrupt:
             bar.close()
@@ -517,6 +518,10 @@ def _search(args: argparse.Namespace) -> int:
             "run_id": best.run_id,
             "objective": outcome.objective,
             "score": score(best, outcome.objective),
+            "robustness": None
+            if outcome.objective == "deviation"
+            else robustness_of(best, outcome.objective),
+            "first_falsified_run": outcome.first_falsified,
             "worst_true_deviation_m": best.worst_true_deviation_m,
             "point": best.parameters.get("search_point", {}),
             "replay": f"rcm-bench replay {args.out} {best.run_id}",
@@ -531,20 +536,41 @@ def _search(args: argparse.Namespace) -> int:
     if outcome.objective == "deviation":
         found = f"true deviation {best.worst_true_deviation_m * 1e3:.3f} mm"
     else:
-        worst = _in_unit(score(best, outcome.objective), outcome.objective)
-        found = f"{outcome.objective} worst {worst}"
+        found = f"{outcome.objective} robustness {_robustness_text(best, outcome)}"
+    falsified = (
+        "no run falsified it"
+        if outcome.first_falsified is None
+        else f"first falsified by run {outcome.first_falsified}"
+    )
     print(
-        f"worst case: run {best.run_id}, {found} at {point}; replay: rcm-bench replay "
-        f"{args.out} {best.run_id}"
+        f"worst case: run {best.run_id}, {found} at {point}; {falsified}; replay: rcm-bench "
+        f"replay {args.out} {best.run_id}"
     )
     return EXIT_OK if outcome.summary["passed"] else EXIT_FAILED
 
 
 def _in_unit(value: float, requirement: str) -> str:
-    unit = REQUIREMENTS[requirement].unit
+    unit = REQUIREMENTS[requirement].unit if requirement in REQUIREMENTS else ""
     # Deviations in mm, as the paper gives them (eps = 1 mm); depths and lateral motion in µm.
     reference = 1e-3 if requirement == "RCM-TRUE" else 1e-5
     return format_value(value, unit, reference=reference)
+
+
+def _robustness_text(best: Any, outcome: Any) -> str:
+    """The worst run's robustness in its formula's unit (mm for RCM-TRUE, as the paper gives
+    deviations; other lengths in µm)."""
+    from fault_scenarios.campaigns.worst_case_search import robustness_of
+
+    value = robustness_of(best, outcome.objective)
+    unit = (
+        outcome.summary.get("requirements", {})
+        .get(outcome.objective, {})
+        .get("robustness_unit", "")
+    )
+    if unit == "m":
+        reference = 1e-3 if outcome.objective == "RCM-TRUE" else 1e-5
+        return format_value(value, "m", reference=reference)
+    return f"{value:.4g} {unit}".strip()
 
 
 # -- estimate ---------------------------------------------------------------------------------

@@ -212,9 +212,10 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         "rcm-bench search encoder-drift-window-v1 --budget 40 --out runs/worst",
         help="search a scenario's fault distributions for its worst case",
         description="Explore the supports of SCENARIO's fault distributions with a seeded "
-        "cross-entropy method, maximising the worst true RCM deviation, for --budget runs "
-        "stored in --out like a campaign's. Exit 0 when every requirement held in every run, "
-        "1 when the search found a violation, 2 on bad input.",
+        "optimiser (optuna's TPE by default), maximising the worst true RCM deviation or "
+        "minimising a requirement's STL robustness, for --budget runs stored in --out like a "
+        "campaign's (same seed: the same runs with any --workers). Exit 0 when every "
+        "requirement held in every run, 1 when the search found a violation, 2 on bad input.",
     )
     search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
     search.add_argument("--budget", type=int, default=40, help="runs to spend (default 40)")
@@ -225,8 +226,16 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     search.add_argument(
         "--objective",
         default="deviation",
-        help="what to maximise: deviation (the worst true RCM deviation, default) or a "
-        "requirement the scenario checks, by its worst value (DEPTH-LIMIT: the deepest tip)",
+        help="deviation (maximise the worst true RCM deviation, the default) or a requirement "
+        "the scenario checks, built-in or its file's own (minimise its STL robustness: below "
+        "zero falsifies it)",
+    )
+    search.add_argument(
+        "--optimizer",
+        default="tpe",
+        choices=("tpe", "cross-entropy"),
+        help="tpe (optuna's tree-structured Parzen estimator, default) or cross-entropy (the "
+        "bench's own cross-entropy method)",
     )
     search.add_argument(
         "--json", action="store_true", help="print the summary and the worst case as JSON"

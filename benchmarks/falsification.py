@@ -1,0 +1,248 @@
+"""Falsification against the peer: this bench's search and PSY-TaLiRo's, same box, seed, budget.
+
+For each case (a scenario, the requirement to falsify and a seed) every method spends the same
+``--budget`` runs on the scenario's search box (:func:`~fault_scenarios.campaigns.search_space.
+search_space`), in the same search coordinates (magnitudes on the log-like scale, a choice as
+an interval ``[0, n)`` read by its integer part for the peer), on the same plant seed
+(``run_seed(seed, scenario, 0)``: common random numbers, so that every method minimises the same
+deterministic function), minimising the requirement's STL robustness:
+
+- ``search``: ``rcm-bench search`` (:func:`~fault_scenarios.campaigns.worst_case_search.
+  run_search`, ``--optimizer`` ``tpe`` by default);
+- ``uniform-random`` and ``dual-annealing``: PSY-TaLiRo 3.2's optimizers through its own driver
+  (benchmarks/psytaliro_peer.py), the bench's run as their black-box cost.
+
+It prints, per case, the lowest robustness each found and the runs each needed to first
+falsify (a run whose STL verdict fails), and then the bar (issue 24):
+
+- the search's worst case is at least as bad (robustness no higher) as the best peer's in at
+  least 90 % of the cases;
+- over the cases in which any method falsified, the search's mean runs to first falsification
+  is at most half the best peer's (per case the fewer of the two peers'); a method that never
+  falsified in a case is counted at ``budget + 1`` (favouring it: it would need more).
+
+Exit 1 when either is missed. ``--json``: one JSON object. PSY-TaLiRo is a benchmark extra
+(``pip install -e '.[peer]'``), not a dependency of the bench.
+
+    python benchmarks/falsification.py [--budget 40] [--seeds 0,1,2,3,4] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from fault_scenarios.campaigns.campaign import RunSpec, execute_run, resolve_scenario, run_seed
+from fault_scenarios.campaigns.search_space import Dimension, search_space
+from fault_scenarios.campaigns.worst_case_search import falsifies, robustness_of, run_search
+
+CASES = (
+    ("motor-slip-burst-v1", "RCM-TRUE"),
+    ("motor-slip-rare-v1", "RCM-TRUE"),
+    ("eye-jerk-v1", "RCM-TRUE"),
+    ("encoder-drift-window-v1", "RCM-TRUE"),
+    ("registration-offset-v1", "RCM-TRUE"),
+    ("encoder-drift-v1", "FAULT-ESTOP"),
+    ("motor-runaway-v1", "ESTOP-STOPS"),
+)
+"""Scenario and requirement: the residual-risk scenarios in which RCM-TRUE can be falsified
+(a slip burst, an eye jerk), the narrow window of an unseen drift, a registration error, and
+two requirements other than the deviation (how near an encoder drift comes to missing its
+e-stop deadline; how far a runaway motor moves after the e-stop)."""
+PEERS = ("uniform-random", "dual-annealing")
+AS_BAD_SHARE = 0.9
+FIRST_FALSIFICATION_RATIO = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class Trajectory:
+    """One method on one case: every run's robustness and verdict, in run order."""
+
+    method: str
+    robustness: tuple[float, ...]
+    falsified: tuple[bool, ...]
+    wall_s: float
+
+    @property
+    def worst(self) -> float:
+        return min(self.robustness)
+
+    def first_falsified(self, budget: int) -> int:
+        """Runs needed to first falsify (1-based); ``budget + 1`` when none did."""
+        return next((k + 1 for k, f in enumerate(self.falsified) if f), budget + 1)
+
+
+def _point(dimensions: list[Dimension], x: np.ndarray) -> dict[str, Any]:
+    """The peer's vector in the search coordinates as the search's point."""
+    point: dict[str, Any] = {}
+    for dimension, u in zip(dimensions, x, strict=True):
+        if dimension.categorical:
+            index = min(math.floor(u), len(dimension.choices) - 1)
+            point[dimension.key] = dimension.choices[max(index, 0)]
+        else:
+            point[dimension.key] = dimension.from_search(float(u))
+    return point
+
+
+def _bounds(dimensions: list[Dimension]) -> list[tuple[float, float]]:
+    return [(0.0, float(len(d.choices))) if d.categorical else d.search_bounds for d in dimensions]
+
+
+def run_case(job: tuple[str, str, int, str, int, str]) -> Trajectory:
+    """One method on one case (a process-pool job)."""
+    scenario, requirement, seed, method, budget, directory = job
+    logging.disable(logging.WARNING)  # the runs' e-stop log lines
+    ref = resolve_scenario(scenario, {})
+    started = time.perf_counter()
+    if method in PEERS:
+        from psytaliro_peer import run_peer
+
+        dimensions = search_space(ref.build())
+        plant_seed = run_seed(seed, ref.key, 0)
+        verdicts: list[bool] = []
+
+        def evaluate(x: np.ndarray) -> float:
+            k = len(verdicts)
+            record = execute_run(RunSpec(k, ref, k, plant_seed, _point(dimensions, x)))
+            verdicts.append(falsifies(record, requirement))  # type: ignore[arg-type]
+            return robustness_of(record, requirement)  # type: ignore[arg-type]
+
+        values = run_peer(method, _bounds(dimensions), evaluate, budget, seed)
+        return Trajectory(method, tuple(values), tuple(verdicts), time.perf_counter() - started)
+    out = Path(directory) / f"{scenario}-{requirement}-{seed}-{method}"
+    run_search(ref, budget, seed, out, 1, objective=requirement, optimizer=method)
+    from fault_scenarios.campaigns.store import CampaignStore
+
+    with CampaignStore(out).open() as store:
+        records = sorted(store.records(), key=lambda r: r.run_id)
+    return Trajectory(
+        f"search ({method})",
+        tuple(robustness_of(r, requirement) for r in records),
+        tuple(falsifies(r, requirement) for r in records),
+        time.perf_counter() - started,
+    )
+
+
+def compare(
+    budget: int, seeds: list[int], workers: int, optimizer: str, cases: tuple = CASES
+) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="rcm-falsify-") as directory:
+        jobs = [
+            (scenario, requirement, seed, method, budget, directory)
+            for scenario, requirement in cases
+            for seed in seeds
+            for method in (optimizer, *PEERS)
+        ]
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            trajectories = list(pool.map(run_case, jobs))
+    rows = []
+    for index in range(0, len(jobs), 1 + len(PEERS)):
+        scenario, requirement, seed = jobs[index][:3]
+        ours, *peers = trajectories[index : index + 1 + len(PEERS)]
+        best_peer = min(p.worst for p in peers)
+        falsifiable = any(any(t.falsified) for t in (ours, *peers))
+        rows.append(
+            {
+                "scenario": scenario,
+                "requirement": requirement,
+                "seed": seed,
+                "worst": {t.method: t.worst for t in (ours, *peers)},
+                "first_falsified": {t.method: t.first_falsified(budget) for t in (ours, *peers)},
+                "as_bad_as_best_peer": ours.worst <= best_peer,
+                "falsifiable": falsifiable,
+                "ours_first": ours.first_falsified(budget),
+                "peer_first": min(p.first_falsified(budget) for p in peers),
+                "wall_s": {t.method: t.wall_s for t in (ours, *peers)},
+            }
+        )
+    return _verdict(rows, budget, optimizer)
+
+
+def _verdict(rows: list[dict[str, Any]], budget: int, optimizer: str) -> dict[str, Any]:
+    share = sum(r["as_bad_as_best_peer"] for r in rows) / len(rows)
+    falsifiable = [r for r in rows if r["falsifiable"]]
+    ours_mean = float(np.mean([r["ours_first"] for r in falsifiable])) if falsifiable else None
+    peer_mean = float(np.mean([r["peer_first"] for r in falsifiable])) if falsifiable else None
+    first_ok = ours_mean is not None and ours_mean <= FIRST_FALSIFICATION_RATIO * peer_mean
+    return {
+        "budget": budget,
+        "optimizer": optimizer,
+        "cases": rows,
+        "as_bad_share": share,
+        "falsifiable_cases": len(falsifiable),
+        "mean_first_falsified_search": ours_mean,
+        "mean_first_falsified_best_peer": peer_mean,
+        "bar": {
+            "as_bad_share_at_least": AS_BAD_SHARE,
+            "first_falsification_ratio_at_most": FIRST_FALSIFICATION_RATIO,
+        },
+        "passed": share >= AS_BAD_SHARE and first_ok,
+    }
+
+
+def _print(result: dict[str, Any]) -> None:
+    budget = result["budget"]
+    print(f"falsification at a budget of {budget} runs (robustness: lower is worse)")
+    header = f"{'scenario':<26}{'requirement':<13}{'seed':>5}"
+    methods = list(result["cases"][0]["worst"])
+    print(header + "".join(f"{m:>22}" for m in methods) + "  as bad")
+    for row in result["cases"]:
+        cells = "".join(
+            f"{row['worst'][m]:>13.4g} ({_first(row['first_falsified'][m], budget):>5})"
+            for m in methods
+        )
+        print(
+            f"{row['scenario']:<26}{row['requirement']:<13}{row['seed']:>5}{cells}  "
+            f"{'yes' if row['as_bad_as_best_peer'] else 'NO'}"
+        )
+    print("(in brackets: runs to first falsification; '-': none in the budget)")
+    print(
+        f"as bad as the best peer in {result['as_bad_share']:.0%} of {len(result['cases'])} "
+        f"cases (bar {AS_BAD_SHARE:.0%})"
+    )
+    if result["falsifiable_cases"]:
+        print(
+            f"first falsification, mean over the {result['falsifiable_cases']} cases any method "
+            f"falsified: search {result['mean_first_falsified_search']:.1f} runs, best peer "
+            f"{result['mean_first_falsified_best_peer']:.1f} (bar: at most "
+            f"{FIRST_FALSIFICATION_RATIO:.0%} of the peer's)"
+        )
+    print("PASS" if result["passed"] else "FAIL: the bar is missed")
+
+
+def _first(value: int, budget: int) -> str:
+    return "-" if value > budget else str(value)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--budget", type=int, default=40)
+    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--optimizer", default="tpe", choices=("tpe", "cross-entropy"))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    result = compare(args.budget, seeds, args.workers, args.optimizer)
+    if args.json:
+        print(json.dumps(result, indent=2, sort_keys=True))
+    else:
+        _print(result)
+    return 0 if result["passed"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
