@@ -8,7 +8,7 @@ an interval ``[0, n)`` read by its integer part for the peer), on the same plant
 deterministic function), minimising the requirement's STL robustness:
 
 - ``search``: ``rcm-bench search`` (:func:`~fault_scenarios.campaigns.worst_case_search.
-  run_search`, ``--optimizer`` ``tpe`` by default);
+  run_search`, ``--optimizer`` ``tpe-cma`` by default);
 - ``uniform-random`` and ``dual-annealing``: PSY-TaLiRo 3.2's optimizers through its own driver
   (benchmarks/psytaliro_peer.py), the bench's run as their black-box cost.
 
@@ -25,6 +25,7 @@ Exit 1 when either is missed. ``--json``: one JSON object. PSY-TaLiRo is a bench
 (``pip install -e '.[peer]'``), not a dependency of the bench.
 
     python benchmarks/falsification.py [--budget 40] [--seeds 0,1,2,3,4] [--workers 2]
+        [--optimizer tpe-cma|tpe|cross-entropy] [--cases SCENARIO/REQUIREMENT,...] [--json]
 """
 
 from __future__ import annotations
@@ -55,13 +56,16 @@ CASES = (
     ("eye-jerk-v1", "RCM-TRUE"),
     ("encoder-drift-window-v1", "RCM-TRUE"),
     ("registration-offset-v1", "RCM-TRUE"),
-    ("encoder-drift-v1", "FAULT-ESTOP"),
-    ("motor-runaway-v1", "ESTOP-STOPS"),
+    ("encoder-drift-v1", "RCM-TRUE"),
+    ("loop-overrun-v1", "FAULT-ESTOP"),
+    ("master-spike-v1", "RCM-TRUE"),
 )
 """Scenario and requirement: the residual-risk scenarios in which RCM-TRUE can be falsified
-(a slip burst, an eye jerk), the narrow window of an unseen drift, a registration error, and
-two requirements other than the deviation (how near an encoder drift comes to missing its
-e-stop deadline; how far a runaway motor moves after the e-stop)."""
+(slip bursts, an eye jerk), the narrow window of an unseen drift, a registration error, a drift
+on any of four motors, a master spike on any axis, and a requirement other than the deviation
+(how near a loop overrun comes to missing its e-stop deadline). Every case's robustness varies
+over its box: a case in which every method scores the same (a vacuous requirement) would count
+as a tie, not as evidence."""
 PEERS = ("uniform-random", "dual-annealing")
 AS_BAD_SHARE = 0.9
 FIRST_FALSIFICATION_RATIO = 0.5
@@ -232,13 +236,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget", type=int, default=40)
     parser.add_argument("--seeds", default="0,1,2,3,4")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--optimizer", default="tpe", choices=("tpe", "cross-entropy"))
-    parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--optimizer", default="tpe-cma", choices=("tpe-cma", "tpe", "cross-entropy")
+    )
+    parser.add_argument(
+        "--cases",
+        default=",".join(f"{s}/{r}" for s, r in CASES),
+        help="SCENARIO/REQUIREMENT,... (default: the cases above)",
+    )
+    parser.add_argument("--json", action="store_true", help="one JSON object")
     args = parser.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
-    result = compare(args.budget, seeds, args.workers, args.optimizer)
+    cases = tuple(tuple(c.split("/", 1)) for c in args.cases.split(","))
+    result = compare(args.budget, seeds, args.workers, args.optimizer, cases)
     if args.json:
-        print(json.dumps(result, indent=2, sort_keys=True))
+        print(json.dumps(result, sort_keys=True))
     else:
         _print(result)
     return 0 if result["passed"] else 1

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+CASE = "eye-jerk-v1/RCM-TRUE"
 
 
 @pytest.mark.parametrize(
@@ -26,6 +27,11 @@ BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
             {"comparisons", "bar_met"},
         ),
         ("paper_reproduction.py", ["--quick"], set()),
+        (
+            "falsification.py",
+            ["--json", "--budget", "4", "--seeds", "0", "--workers", "1", "--cases", CASE],
+            {"cases", "as_bad_share", "mean_first_falsified_search", "passed"},
+        ),
     ],
 )
 def test_benchmark_script_runs_and_prints_its_figures(

@@ -184,3 +184,15 @@ def test_a_files_own_requirement_is_checked_reported_and_searched(
     assert main([*args, "--out", str(search), "-q"]) == 1
     worst_case = json.loads(capsys.readouterr().out)["worst_case"]
     assert worst_case["robustness"] < 0.0 and worst_case["first_falsified_run"] is not None
+
+
+def test_a_fault_that_begins_as_the_run_ends_is_judged_on_the_time_it_had() -> None:
+    """A loop overrun 2 ms before the end of the run: no e-stop, but its 125 ms bound never
+    passed. The run shows nothing about FAULT-ESTOP (the Python check used to fail it as never
+    stopped; the formula, on the finite run, left it 0.123 s from violation)."""
+    ref = resolve_scenario("loop-overrun-v1", {})
+    record = execute_run(RunSpec(0, ref, 0, 5, {"0.trigger": 0.999, "0.factor": 5.0}))
+    verdict = next(v for v in record.verdicts if v["requirement"] == "FAULT-ESTOP")
+    assert verdict["passed"] and verdict["stl_passed"] and not verdict["applicable"], verdict
+    assert "the run ended before the bound" in verdict["detail"]
+    assert 0.0 < verdict["robustness"] < 0.125

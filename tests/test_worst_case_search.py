@@ -118,3 +118,39 @@ def test_the_search_can_maximise_a_requirements_worst_value(
 
 def _verdict(record: object, requirement: str) -> dict:
     return next(v for v in record.verdicts if v["requirement"] == requirement)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("optimizer", ["tpe", "cross-entropy"])
+def test_every_optimizer_is_seeded_and_worker_independent(tmp_path: Path, optimizer: str) -> None:
+    """(The default, tpe-cma, is held to the same by the test above.)"""
+    ref = resolve_scenario("eye-jerk-v1", {})
+    run_search(ref, 8, 3, tmp_path / "one", workers=1, optimizer=optimizer, objective="RCM-TRUE")
+    run_search(ref, 8, 3, tmp_path / "two", workers=2, optimizer=optimizer, objective="RCM-TRUE")
+    assert _points(tmp_path / "one") == _points(tmp_path / "two")
+
+
+def test_the_falsifier_refines_its_best_point_without_numpys_global_generator() -> None:
+    """TPE for the global share of the budget, then CMA-ES: its points keep the incumbent's
+    choice (the motor) and stay in the box, and nothing touches numpy's global generator."""
+    import numpy as np
+
+    from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams
+
+    dimensions = search_space(resolve_scenario("motor-slip-burst-v1", {}).build())
+    before = np.random.get_state()[1].copy()
+    falsifier = Falsifier(dimensions, FalsifierParams(), 24, seed=11)
+    assert falsifier.global_runs == 16
+    asked = []
+    while len(asked) < 24:
+        points = falsifier.ask(4)
+        # A made-up objective: worst on motor 2 at the fastest slip.
+        scores = [(p["0.motor"] == 2) + p["0.speed_m_s"] for p in points]
+        falsifier.tell(points, scores)
+        asked += points
+    best_global = max(asked[:16], key=lambda p: (p["0.motor"] == 2) + p["0.speed_m_s"])
+    for point in asked[16:]:
+        assert point["0.motor"] == best_global["0.motor"]
+        for dimension in dimensions:
+            if not dimension.categorical:
+                assert dimension.low <= point[dimension.key] <= dimension.high
+    assert np.array_equal(np.random.get_state()[1], before), "numpy's global generator untouched"

@@ -1,4 +1,5 @@
-"""Regenerate the generated parts of docs/state_machine.md and docs/scenarios.md from the code.
+"""Regenerate the generated parts of docs/state_machine.md, docs/scenarios.md and
+docs/requirements_stl.md from the code.
 
     python tools/update_docs.py          # rewrite the generated sections in place
     python tools/update_docs.py --check  # exit 1 if they are out of date
@@ -17,6 +18,7 @@ from pathlib import Path
 from fault_scenarios.faults.taxonomy import fault_taxonomy_markdown
 from fault_scenarios.scenarios.builtin_scenarios import builtin_scenarios_markdown
 from fault_scenarios.scenarios.requirements import requirements_markdown
+from fault_scenarios.scenarios.stl_requirements import formulas_markdown, signals_markdown
 from safety_core.cause_clearing import clearing_conditions_markdown
 from safety_core.command_table import command_table_markdown
 from safety_core.safety_machine import state_machine_mermaid
@@ -36,6 +38,10 @@ def generated_sections() -> dict[Path, dict[str, str]]:
             "fault-taxonomy": fault_taxonomy_markdown(),
             "requirements": requirements_markdown(),
             "scenarios": builtin_scenarios_markdown(),
+        },
+        DOCS / "requirements_stl.md": {
+            "stl-signals": signals_markdown(),
+            "stl-formulas": formulas_markdown(),
         },
     }
 

@@ -5,9 +5,10 @@ a box to explore (:mod:`fault_scenarios.campaigns.search_space`) and looks for t
 for the robot: by default the largest worst true RCM deviation (``deviation``), or, with a
 requirement's id, the lowest robustness of its STL formula
 (:mod:`fault_scenarios.scenarios.stl_requirements`): a negative robustness is a falsifying
-run. The optimiser is optuna's TPE (:mod:`fault_scenarios.campaigns.tpe_optimizer`) or the
-cross-entropy method (:mod:`fault_scenarios.campaigns.cross_entropy`); benchmarks/falsification.py
-measures both against PSY-TaLiRo's.
+run. The optimiser (:data:`OPTIMIZERS`) is optuna's TPE over the box followed by CMA-ES from
+its best point (:mod:`fault_scenarios.campaigns.falsifier`), TPE alone, or the cross-entropy
+method (:mod:`fault_scenarios.campaigns.cross_entropy`); benchmarks/falsification.py measures
+them against PSY-TaLiRo's.
 
 Everything is seeded: the optimiser's draws come from ``SeedSequence([seed, 0])``, and every
 run simulates with the one seed ``run_seed(seed, scenario, 0)`` (common random numbers: the
@@ -35,6 +36,7 @@ from fault_scenarios.campaigns.campaign import (
     run_seed,
 )
 from fault_scenarios.campaigns.cross_entropy import CrossEntropyMethod, CrossEntropyParams
+from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams
 from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     Progress,
@@ -49,9 +51,11 @@ from fault_scenarios.campaigns.tpe_optimizer import TpeOptimizer, TpeParams
 from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from safety_core.validation import ConfigError
 
-OPTIMIZERS = ("tpe", "cross-entropy")
-"""``tpe``: optuna's TPE (the default); ``cross-entropy``: the bench's own cross-entropy
-method (before issue 24 the only one; kept for comparison and for the rare-event estimator)."""
+OPTIMIZERS = ("tpe-cma", "tpe", "cross-entropy")
+"""``tpe-cma``: optuna's TPE over the box, then CMA-ES from its best point (the default,
+:mod:`fault_scenarios.campaigns.falsifier`); ``tpe``: TPE alone; ``cross-entropy``: the bench's
+own cross-entropy method (before issue 24 the only one; kept for comparison, and for the
+rare-event estimator)."""
 VACUOUS_ROBUSTNESS = 1.0e3
 """What a run in which the objective's formula held vacuously (robustness inf: stored as None)
 scores as: above any real robustness. The optimisers rank scores, so its size does not matter."""
@@ -68,11 +72,21 @@ def make_optimizer(
 ) -> tuple[Optimizer, int, dict[str, Any]]:
     """The optimiser ``name`` over ``dimensions``, the batch it asks at a time, and its
     settings (for the search's record)."""
+    state = int(np.random.SeedSequence([seed, 0]).generate_state(1)[0])
+    # A fifth of the budget, at most 8, as a power of two (a Sobol sequence's balance).
+    tpe = TpeParams(startup=2 ** int(math.log2(max(1, min(8, budget // 5)))))
+    if name == "tpe-cma":
+        params = FalsifierParams(tpe=tpe)
+        settings = {
+            "batch": tpe.batch,
+            "startup": tpe.startup,
+            "tpe_runs": min(budget, params.global_runs(budget)),
+            "cma_sigma_fraction": params.sigma_fraction,
+        }
+        return Falsifier(dimensions, params, budget, state), tpe.batch, settings
     if name == "tpe":
-        params = TpeParams(startup=max(1, min(8, budget // 5)))
-        state = int(np.random.SeedSequence([seed, 0]).generate_state(1)[0])
-        settings = {"batch": params.batch, "startup": params.startup}
-        return TpeOptimizer(dimensions, params, state), params.batch, settings
+        settings = {"batch": tpe.batch, "startup": tpe.startup}
+        return TpeOptimizer(dimensions, tpe, state), tpe.batch, settings
     if name == "cross-entropy":
         ce = CrossEntropyParams(population=max(4, min(20, budget // 4)))
         method = CrossEntropyMethod(dimensions, ce, np.random.default_rng([seed, 0]))
@@ -104,7 +118,7 @@ def run_search(
     workers: int = 1,
     progress: Progress | None = None,
     objective: str = DEVIATION,
-    optimizer: str = "tpe",
+    optimizer: str = "tpe-cma",
 ) -> SearchOutcome:
     """Spend ``budget`` runs on the worst case of ``scenario``: the largest worst true RCM
     deviation (``deviation``), or the lowest STL robustness of a requirement the scenario

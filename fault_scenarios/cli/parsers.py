@@ -212,9 +212,9 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         "rcm-bench search encoder-drift-window-v1 --budget 40 --out runs/worst",
         help="search a scenario's fault distributions for its worst case",
         description="Explore the supports of SCENARIO's fault distributions with a seeded "
-        "optimiser (optuna's TPE by default), maximising the worst true RCM deviation or "
-        "minimising a requirement's STL robustness, for --budget runs stored in --out like a "
-        "campaign's (same seed: the same runs with any --workers). Exit 0 when every "
+        "optimiser (optuna's TPE, then CMA-ES, by default), maximising the worst true RCM "
+        "deviation or minimising a requirement's STL robustness, for --budget runs stored in "
+        "--out like a campaign's (same seed: the same runs with any --workers). Exit 0 when every "
         "requirement held in every run, 1 when the search found a violation, 2 on bad input.",
     )
     search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
@@ -232,10 +232,11 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     )
     search.add_argument(
         "--optimizer",
-        default="tpe",
-        choices=("tpe", "cross-entropy"),
-        help="tpe (optuna's tree-structured Parzen estimator, default) or cross-entropy (the "
-        "bench's own cross-entropy method)",
+        default="tpe-cma",
+        choices=("tpe-cma", "tpe", "cross-entropy"),
+        help="tpe-cma (optuna's tree-structured Parzen estimator over the box, then CMA-ES from "
+        "its best point; the default), tpe (TPE alone) or cross-entropy (the bench's own "
+        "cross-entropy method)",
     )
     search.add_argument(
         "--json", action="store_true", help="print the summary and the worst case as JSON"

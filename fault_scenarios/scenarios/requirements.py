@@ -204,6 +204,8 @@ def _vmax_reset(result: SimulationResult, supervisor: SupervisorParams) -> Verdi
         if before <= params.floor_scale:
             continue
         lowered = [k for k in (i, i + 1) if k < len(scale) and scale[k] < before]
+        if not lowered and i + 1 == len(scale):
+            continue  # the run ended before the loop that had to lower it: nothing shown
         delay = 0.0 if i in lowered else (1.0 if lowered else math.inf)
         if delay > worst_delay:
             worst_delay, when = delay, float(trace.time_s[i])
@@ -221,7 +223,8 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
     estop_times = trace.time_s[np.array([lv == SafetyLevel.ESTOP.value for lv in trace.level])]
     worst_margin, worst_latency, when, detail = math.inf, None, None, ""
     applicable = False
-    unseen = []
+    unseen: list[str] = []
+    ended: list[str] = []
     for fault in result.applied_faults:
         start = fault.detection_start_s
         if not fault.detectable or start is None:
@@ -234,12 +237,20 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
             end = fault.end_s if fault.end_s is not None else math.inf
             if stray_m(trace, int(fault.values["motor"]), start, end) < STRAY_M:
                 continue  # it moved its motor as commanded: nothing to tell it from health
-        applicable = True
         if FAULT_TYPES[fault.key].acts_on_motion:
             latency, text = _visible_motion_latency(trace, fault, after, supervisor)
-        else:
-            latency = max(float(after[0] - start), 0.0) if len(after) else math.inf
+        elif len(after):
+            latency = max(float(after[0] - start), 0.0)
             text = f"e-stop {latency:.3f} s after onset"
+        else:
+            # No e-stop: held to the time the run gave it. A run that ended before the bound
+            # passed shows nothing about it (before issue 24 this failed, as if never stopped).
+            latency = max(float(trace.time_s[-1]) - start, 0.0)
+            if latency <= fault.detection_bound_s:  # type: ignore[operator]
+                ended.append(f"{fault.label} (it began {latency:.3f} s before)")
+                continue
+            text = f"no e-stop in the {latency:.3f} s from onset to the end of the run"
+        applicable = True
         margin = fault.detection_bound_s - latency  # type: ignore[operator]
         if margin < worst_margin:
             worst_margin, worst_latency, when = margin, latency, start
@@ -248,6 +259,9 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
         if unseen:
             never = f"tested nothing: {', '.join(unseen)} never became visible to the monitors"
             return Verdict("FAULT-ESTOP", True, False, None, None, None, never)
+        if ended:
+            late = f"tested nothing: the run ended before the bound of {', '.join(ended)}"
+            return Verdict("FAULT-ESTOP", True, False, None, None, None, late)
         return Verdict("FAULT-ESTOP", True, False, None, None, None, "no detectable fault applied")
     return Verdict(
         "FAULT-ESTOP", worst_margin >= 0.0, True, worst_latency, worst_margin, when, detail
