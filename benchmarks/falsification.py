@@ -58,14 +58,14 @@ CASES = (
     ("registration-offset-v1", "RCM-TRUE"),
     ("encoder-drift-v1", "RCM-TRUE"),
     ("loop-overrun-v1", "FAULT-ESTOP"),
-    ("master-spike-v1", "RCM-TRUE"),
 )
 """Scenario and requirement: the residual-risk scenarios in which RCM-TRUE can be falsified
 (slip bursts, an eye jerk), the narrow window of an unseen drift, a registration error, a drift
-on any of four motors, a master spike on any axis, and a requirement other than the deviation
-(how near a loop overrun comes to missing its e-stop deadline). Every case's robustness varies
-over its box: a case in which every method scores the same (a vacuous requirement) would count
-as a tie, not as evidence."""
+on any of four motors, and a requirement other than the deviation (how near a loop overrun
+comes to missing its e-stop deadline). Every case's robustness varies over its box: a case in
+which it hardly does would count ties, not evidence (left out: master-spike-v1, 0.58-0.59 mm
+wherever the spike, since input shaping absorbs it; FAULT-ESTOP of encoder-drift-v1 and
+ESTOP-STOPS of motor-runaway-v1, vacuous or constant in every run)."""
 PEERS = ("uniform-random", "dual-annealing")
 AS_BAD_SHARE = 0.9
 FIRST_FALSIFICATION_RATIO = 0.5

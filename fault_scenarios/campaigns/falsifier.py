@@ -35,7 +35,7 @@ class FalsifierParams:
     global_share: float = 0.6
     """The share of the budget TPE spends before CMA-ES refines its best point (rounded up to
     whole batches, and never less than TPE's start-up design and one modelled batch)."""
-    sigma_fraction: float = 0.1
+    sigma_fraction: float = 0.05
     """CMA-ES's initial step, as a fraction of each continuous dimension's range."""
 
     def __post_init__(self) -> None:

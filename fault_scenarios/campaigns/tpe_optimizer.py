@@ -20,21 +20,21 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from fault_scenarios.campaigns.search_space import Dimension
 from safety_core.validation import ConfigError
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class TpeParams:
-    batch: int = 4
-    """Points asked before any of their scores is told: the search's parallelism. Fixed (not
-    the number of workers) so that the path is the same with any number of workers."""
+    batch: int = 2
+    """Points asked before any of their scores is told: the search's parallelism (two, a
+    two-core machine's). Fixed, not the number of workers, so that the path is the same with
+    any number of workers; a smaller batch tells TPE more often (on the falsification
+    benchmark's tuning seeds, 2 beat 4)."""
     startup: int = 8
-    """Points laid out before TPE models the scores: a scrambled Sobol sequence over the box
-    in the search coordinates (a choice by its index), which covers the box more evenly than as
-    many uniform draws (a power of two keeps the sequence's balance)."""
+    """Points drawn uniformly (in the search coordinates) before TPE models the scores. (A
+    scrambled Sobol design instead measured no better on the falsification benchmark's tuning
+    seeds, so optuna's own draws are kept.)"""
 
     def __post_init__(self) -> None:
         if self.batch < 1:
@@ -61,29 +61,6 @@ class TpeOptimizer:
         )
         self.study = optuna.create_study(direction="maximize", sampler=sampler)
         self._pending: list[Any] = []
-        for params in self._startup_design(seed):
-            self.study.enqueue_trial(params)
-
-    def _startup_design(self, seed: int) -> list[dict[str, Any]]:
-        from scipy.stats import qmc
-
-        if not self.dimensions:
-            return []
-        rng = np.random.default_rng([seed, 1])
-        unit = qmc.Sobol(len(self.dimensions), scramble=True, rng=rng).random(self.params.startup)
-        design = []
-        for row in unit:
-            params: dict[str, Any] = {}
-            for dimension, u in zip(self.dimensions, row, strict=True):
-                if dimension.categorical:
-                    params[dimension.key] = min(
-                        int(u * len(dimension.choices)), len(dimension.choices) - 1
-                    )
-                else:
-                    low, high = dimension.search_bounds
-                    params[dimension.key] = float(low + u * (high - low))
-            design.append(params)
-        return design
 
     def ask(self, count: int) -> list[dict[str, Any]]:
         import optuna

@@ -73,8 +73,7 @@ def make_optimizer(
     """The optimiser ``name`` over ``dimensions``, the batch it asks at a time, and its
     settings (for the search's record)."""
     state = int(np.random.SeedSequence([seed, 0]).generate_state(1)[0])
-    # A fifth of the budget, at most 8, as a power of two (a Sobol sequence's balance).
-    tpe = TpeParams(startup=2 ** int(math.log2(max(1, min(8, budget // 5)))))
+    tpe = TpeParams(startup=max(1, min(8, budget // 5)))
     if name == "tpe-cma":
         params = FalsifierParams(tpe=tpe)
         settings = {
