@@ -351,7 +351,9 @@ def robustness_cell(row: TraceRow) -> str:
     """The formula's lowest robustness, in its unit, and any run its verdict differed in."""
     if row.formula is None:
         return "-"
-    if row.worst_robustness is None:
+    if row.robustness_unbounded:
+        text = "-inf (violated without bound)"
+    elif row.worst_robustness is None:
         text = "vacuous"
     elif row.robustness_unit == "m":
         text = format_length(row.worst_robustness)

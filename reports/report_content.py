@@ -88,6 +88,8 @@ class TraceRow:
     robustness_unit: str = ""
     stl_disagreements: int = 0
     """Runs whose formula judged otherwise than the requirement's Python check."""
+    robustness_unbounded: bool = False
+    """A run's robustness was -inf: violated without bound."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -677,6 +679,7 @@ def _traceability(
                     worst_robustness=verdict.get("worst_robustness"),
                     robustness_unit=about.get("robustness_unit", about["unit"]),
                     stl_disagreements=int(verdict.get("stl_disagreements", 0)),
+                    robustness_unbounded=bool(verdict.get("robustness_unbounded", False)),
                 )
             )
     return tuple(rows)

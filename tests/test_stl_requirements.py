@@ -3,6 +3,7 @@ file's own formulas are validated, checked, reported and searched."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -132,12 +133,14 @@ def _file(tmp_path: Path, extra: str) -> Path:
     ("entry", "field", "message"),
     [
         ('id = "X-1"\nformula = "always(true_dev < wobble)"', "formula", "unknown signal 'wobble'"),
-        ('id = "X-1"\nformula = "always(true_dev <"', "formula", "is not STL rtamt can parse"),
+        ('id = "X-1"\nformula = "always(true_dev <"', "formula", "is not STL rtamt can judge"),
         ('id = "x one"\nformula = "always(true_dev < eps)"', "id", "upper-case words"),
         ('id = "RCM-TRUE"\nformula = "always(true_dev < eps)"', "id", "already a requirement"),
         ('id = "X-1"', "formula", "is required"),
         ('id = "X-1"\nformula = "always(true_dev < eps)"\ncolour = 1', "colour", "not a field"),
         ('id = "X-1"\nformula = "always(true_dev < eps)"\nzero_passes = 1', "zero_passes", "true"),
+        ('id = "X-1"\nformula = "eventually[0:100ms](estop > 0.5)"', "formula", "count control"),
+        ('id = "X-1"\nformula = "always(prev(vmax) >= vmax)"', "formula", "rtamt reads prev"),
     ],
 )
 def test_a_bad_stl_requirement_is_one_line_naming_file_and_field(
@@ -196,3 +199,32 @@ def test_a_fault_that_begins_as_the_run_ends_is_judged_on_the_time_it_had() -> N
     assert verdict["passed"] and verdict["stl_passed"] and not verdict["applicable"], verdict
     assert "the run ended before the bound" in verdict["detail"]
     assert 0.0 < verdict["robustness"] < 0.125
+
+
+def test_a_latency_is_judged_to_the_nanosecond() -> None:
+    """Twenty 15 ms loops add up to 0.30000000000000004 s in floats: an e-stop after exactly
+    that long is within a 0.3 s bound (SPEC's encoder-stuck bound), by the check and the
+    formula alike."""
+    from fault_scenarios.scenarios.requirements import to_nanosecond
+
+    assert sum([0.015] * 20) > 0.3
+    assert to_nanosecond(sum([0.015] * 20)) == 0.3
+
+
+def test_a_violation_without_bound_is_the_worst_robustness_not_a_vacuous_one() -> None:
+    """A user's formula whose robustness is -inf (a fault bound of inf where no fault acts):
+    stored as None beside a failed STL verdict, read back by the search as the worst score."""
+    from fault_scenarios.campaigns.worst_case_search import VACUOUS_ROBUSTNESS, robustness_of
+    from fault_scenarios.scenarios.stl_requirements import StlRequirement, judge
+
+    ref = resolve_scenario("eye-jerk-v1", {})
+    record, result = execute_run(RunSpec(0, ref, 0, 12, None), True)
+    own = StlRequirement(
+        id="BOUND-FINITE", formula="always(fault_bound < 1)", hazard="", text="", unit="s"
+    )
+    (verdict,) = judge(["BOUND-FINITE"], result, result.spec.supervisor, {own.id: own})
+    stored = verdict.as_dict()
+    assert verdict.robustness == -np.inf and stored["robustness"] is None
+    assert stored["stl_passed"] is False and stored["passed"] is False
+    record = dataclasses.replace(record, verdicts=[stored])
+    assert robustness_of(record, "BOUND-FINITE") == -VACUOUS_ROBUSTNESS

@@ -9,8 +9,9 @@ at TPE's best point, over the continuous dimensions in the search coordinates wi
 fixed (the motor that failed stays the motor). On common random numbers the objective is a
 deterministic function of the point, which is what a local evolution strategy needs.
 
-CMA-ES draws its samples from the search's own generator (``randn``, from ``SeedSequence([seed,
-2])``), never numpy's global one (its ``seed`` option, which would reseed it, is off), and
+CMA-ES draws its samples from the search's own generator (``randn``, from
+``default_rng([state, 2])``, ``state`` being the optimiser seed the search derives from its own
+seed), never numpy's global one (its ``seed`` option, which would reseed it, is off), and
 writes no files. Its population is the search's batch, so the path, like TPE's, is the same with
 any number of workers.
 """

@@ -62,7 +62,7 @@ is the time its worst value was reached, an argmax: where the signal is flat to 
 the 330 cross-build runs, OCT and tissue runs) the last bits choose another loop.
 The worst value itself is compared."""
 
-_PACKAGES = ("numpy", "numba", "llvmlite", "scipy", "pin")
+_PACKAGES = ("numpy", "numba", "llvmlite", "scipy", "pin", "rtamt")
 
 
 def tolerance_record() -> dict[str, float]:

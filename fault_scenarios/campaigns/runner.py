@@ -559,6 +559,8 @@ def _add_robustness(entry: dict[str, Any], verdict: Mapping[str, Any], run_id: i
     stored as None and never lowest), and how many runs its formula judged otherwise than its
     Python check."""
     value = verdict.get("robustness")
+    if value is None and verdict.get("stl_passed") is False:
+        entry["robustness_unbounded"] = True  # violated without bound (-inf): the worst there is
     if value is not None and (
         entry["worst_robustness"] is None or value < entry["worst_robustness"]
     ):

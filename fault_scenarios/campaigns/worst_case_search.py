@@ -158,6 +158,7 @@ def run_search(
                     "method": optimizer,
                     **settings,
                     "dimensions": [d.key for d in dimensions],
+                    "libraries": _optimizer_versions(),
                 },
             }
         )
@@ -188,6 +189,13 @@ def run_search(
     )
 
 
+def _optimizer_versions() -> dict[str, str]:
+    """The versions the search's path depends on (a run's own figures do not)."""
+    from importlib import metadata
+
+    return {name: metadata.version(name) for name in ("optuna", "cma")}
+
+
 def score(record: RunRecord, objective: str) -> float:
     """What the search maximises for one run: the worst true deviation (-1 when the run has
     none), or minus the objective's robustness."""
@@ -201,7 +209,10 @@ def robustness_of(record: RunRecord, objective: str) -> float:
     """The robustness of requirement ``objective`` in the run (vacuous: a large number)."""
     verdict = next((v for v in record.verdicts if v["requirement"] == objective), None)
     value = None if verdict is None else verdict.get("robustness")
-    return VACUOUS_ROBUSTNESS if value is None else float(value)
+    if value is None:  # not finite: inf when it held vacuously, -inf when violated unboundedly
+        failed = verdict is not None and verdict.get("stl_passed") is False
+        return -VACUOUS_ROBUSTNESS if failed else VACUOUS_ROBUSTNESS
+    return float(value)
 
 
 def falsifies(record: RunRecord, objective: str) -> bool:

@@ -72,6 +72,8 @@ class Verdict:
             "margin": _finite_or_none(self.margin),
             "when_s": self.when_s,
             "detail": self.detail,
+            # inf (vacuous) and -inf or NaN (violated without bound) are not JSON: None, and
+            # stl_passed tells the two apart (robustness_of reads them back).
             "robustness": _finite_or_none(self.robustness),
             "stl_passed": self.stl_passed,
         }
@@ -199,13 +201,13 @@ def _vmax_reset(result: SimulationResult, supervisor: SupervisorParams) -> Verdi
             and deviation >= threshold
         ):
             continue
-        applicable = True
         before = scale[i - 1] if i > 0 else 1.0
-        if before <= params.floor_scale:
-            continue
         lowered = [k for k in (i, i + 1) if k < len(scale) and scale[k] < before]
         if not lowered and i + 1 == len(scale):
             continue  # the run ended before the loop that had to lower it: nothing shown
+        applicable = True
+        if before <= params.floor_scale:
+            continue
         delay = 0.0 if i in lowered else (1.0 if lowered else math.inf)
         if delay > worst_delay:
             worst_delay, when = delay, float(trace.time_s[i])
@@ -240,12 +242,12 @@ def _fault_estop(result: SimulationResult, supervisor: SupervisorParams) -> Verd
         if FAULT_TYPES[fault.key].acts_on_motion:
             latency, text = _visible_motion_latency(trace, fault, after, supervisor)
         elif len(after):
-            latency = max(float(after[0] - start), 0.0)
+            latency = to_nanosecond(max(float(after[0] - start), 0.0))
             text = f"e-stop {latency:.3f} s after onset"
         else:
             # No e-stop: held to the time the run gave it. A run that ended before the bound
             # passed shows nothing about it (before issue 24 this failed, as if never stopped).
-            latency = max(float(trace.time_s[-1]) - start, 0.0)
+            latency = to_nanosecond(max(float(trace.time_s[-1]) - start, 0.0))
             if latency <= fault.detection_bound_s:  # type: ignore[operator]
                 ended.append(f"{fault.label} (it began {latency:.3f} s before)")
                 continue
@@ -309,7 +311,14 @@ def commanded_motion_s(
     times = trace.time_s
     visible = visibly_commanded(trace.commanded_displacement_m[:, motor], supervisor.following)
     window = (times >= start_s) & (times < end_s)
-    return float(trace.period_s[window & visible].sum())
+    counted = trace.period_s[window & visible]
+    return to_nanosecond(float(np.cumsum(counted)[-1])) if len(counted) else 0.0
+
+
+def to_nanosecond(seconds: float) -> float:
+    """A latency as FAULT-ESTOP judges it: to the nanosecond, so that the float sum of twenty
+    15 ms periods (0.30000000000000004 s) is 0.3 s, within a 0.3 s bound, as it was."""
+    return round(seconds, 9)
 
 
 def _estop_stops(result: SimulationResult, supervisor: SupervisorParams) -> Verdict:

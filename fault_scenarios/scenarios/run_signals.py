@@ -32,6 +32,7 @@ from fault_scenarios.scenarios.requirements import (
     TARGET_TOLERANCE_M,
     excused_motion,
     stray_m,
+    to_nanosecond,
 )
 from fault_scenarios.simulation.closed_loop import SimulationResult
 from safety_core.safety_states import Mode, SafetyLevel
@@ -49,7 +50,7 @@ SIGNALS: dict[str, Signal] = {
     s.name: s
     for s in (
         Signal("true_dev", "m", "true RCM deviation (the worst within the loop)"),
-        Signal("d_rcm", "m", "RCM deviation the safety core measured (0 before registration)"),
+        Signal("d_rcm", "m", "RCM deviation the safety core measured (0 when it has none)"),
         Signal("vmax", "1", "Vmax scale commanded in the loop"),
         Signal(
             "vmax_floored", "0/1", "the Vmax scale in force at the loop's start is at its floor"
@@ -83,7 +84,9 @@ SIGNALS: dict[str, Signal] = {
         Signal("depth", "m", "true tip depth below the retina's surface (0: none, or above it)"),
         Signal("touching", "0/1", "the tip is in contact with the tissue"),
         Signal("lateral", "m", "tip motion across the needle since contact (0 before)"),
-        Signal("oct_age", "s", "age of the newest OCT volume (0 without insertion)"),
+        Signal(
+            "oct_age", "s", "age of the newest OCT volume in insertion (inf: none yet; 0 outside)"
+        ),
         Signal("ended_done", "0/1", "the last loop of a run whose insertion program ended done"),
         Signal("eps", "m", "constant: the RCM tolerance eps"),
         Signal("kappa_eps", "m", "constant: kappa eps, where Vmax is lowered"),
@@ -192,9 +195,9 @@ def _fault_clock(result: SimulationResult, supervisor: SupervisorParams) -> dict
                 trace.commanded_displacement_m[:, motor], supervisor.following
             )
             counted = visible & (times >= start) & (times < min(stop, end))
-            own = np.cumsum(np.where(counted, trace.period_s, 0.0))
+            own = np.round(np.cumsum(np.where(counted, trace.period_s, 0.0)), 9)
         else:
-            own = np.clip(np.minimum(times, stop) - start, 0.0, None)
+            own = np.array([to_nanosecond(max(min(t, stop) - start, 0.0)) for t in times])
         assert fault.detection_bound_s is not None
         slack_now = bound - clock
         own_slack = fault.detection_bound_s - own
@@ -251,7 +254,8 @@ def _insertion_signals(
         "depth": depth,
         "touching": touching.astype(float),
         "lateral": np.where(touching, np.nan_to_num(insertion.lateral_tip_m, nan=0.0), 0.0),
-        "oct_age": np.nan_to_num(np.asarray(insertion.oct_age_s, dtype=float), nan=0.0),
+        # inf before the first volume stays inf (nan_to_num would make it 1.8e308).
+        "oct_age": np.where(in_insertion, np.asarray(insertion.oct_age_s, dtype=float), 0.0),
         "ended_done": ended_done,
         "depth_limit": np.full(loops, float(insertion.hard_limit_m)),
         "target_depth": np.full(loops, float(insertion.target_depth_m)),

@@ -125,12 +125,49 @@ def check_formula(formula: object, field: str, source: str | None = None) -> str
             f"unknown signal {unknown[0]!r} in {formula!r} (signals: {', '.join(SIGNALS)})",
             source,
         )
+    bound = TIME_BOUND.search(formula)
+    if bound:
+        raise ConfigError(
+            field,
+            f"time bounds count control loops, as whole numbers: write [0:7], not "
+            f"{bound.group(0)!r}, in {formula!r}",
+            source,
+        )
+    shifted = _shifted_comparison(formula)
+    if shifted:
+        raise ConfigError(
+            field,
+            f"rtamt reads {shifted}(x) < y as {shifted}(x < y): put the comparison inside, "
+            f"e.g. {shifted}(x < y), or write y > {shifted}(x), in {formula!r}",
+            source,
+        )
     try:
         _spec(formula)
+        # A trial on a two-loop run of zeros: what parses but cannot be evaluated fails here.
+        robustness(formula, {name: np.zeros(2) for name in formula_signals(formula)})
     except Exception as error:  # rtamt's parser raises its own and antlr's exceptions
+        _SPECS.pop(formula, None)
         message = " ".join(str(error).replace("RTAMT Exception:", "").split())
-        raise ConfigError(field, f"is not STL rtamt can parse: {message[:160]}", source) from None
+        raise ConfigError(field, f"is not STL rtamt can judge: {message[:160]}", source) from None
     return formula
+
+
+TIME_BOUND = re.compile(r"\[[^\]]*(?:[A-Za-z]|\.)[^\]]*\]")
+"""A time bound with a unit or a fraction: rtamt would reject it, or read a unit as loops."""
+
+
+def _shifted_comparison(formula: str) -> str | None:
+    """``prev`` or ``next`` whose closing parenthesis a comparison follows: rtamt's grammar
+    binds the comparison inside the operator (``prev(x) < y`` is ``prev(x < y)``), so the
+    formula would not say what it reads as."""
+    for match in re.finditer(r"\b(prev|next)\s*\(", formula):
+        depth, index = 1, match.end()
+        while index < len(formula) and depth:
+            depth += {"(": 1, ")": -1}.get(formula[index], 0)
+            index += 1
+        if re.match(r"\s*(<=|>=|==|!=|<|>)", formula[index:]):
+            return match.group(1)
+    return None
 
 
 def robustness(formula: str, signals: Mapping[str, np.ndarray]) -> float:
