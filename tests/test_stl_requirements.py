@@ -228,3 +228,28 @@ def test_a_violation_without_bound_is_the_worst_robustness_not_a_vacuous_one() -
     assert stored["stl_passed"] is False and stored["passed"] is False
     record = dataclasses.replace(record, verdicts=[stored])
     assert robustness_of(record, "BOUND-FINITE") == -VACUOUS_ROBUSTNESS
+
+
+def test_a_target_may_name_a_files_own_requirement_and_one_id_has_one_formula(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = _file(tmp_path, HALF_EPS)
+    out = tmp_path / "target"
+    args = ["run", str(path), "--runs", "1", "--out", str(out), "-q"]
+    assert main([*args, "--target", "RCM-HALF-EPS=1e-3"]) == 1
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    own = summary["scenarios"]["stuck-with-own-requirements-v1"]["requirements"]["RCM-HALF-EPS"]
+    assert own["evidence"]["target"] == 1e-3
+    capsys.readouterr()
+    other = tmp_path / "other.toml"
+    other.write_text(
+        SCENARIO.format(extra=HALF_EPS.replace("0.5 * eps", "0.4 * eps")).replace(
+            "stuck-with-own-requirements-v1", "stuck-other-v1"
+        ),
+        encoding="utf-8",
+    )
+    both = ["run", str(path), str(other), "--runs", "1", "--out", str(tmp_path / "both"), "-q"]
+    assert main(both) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1 and "requirements.stl: RCM-HALF-EPS is stated as" in error
+    assert not (tmp_path / "both").exists()

@@ -253,6 +253,22 @@ def user_requirements_of(scenario: Any) -> Mapping[str, StlRequirement]:
     return dict(getattr(getattr(scenario, "file", None), "stl_requirements", {}) or {})
 
 
+def check_stated_alike(scenarios: Sequence[Any]) -> None:
+    """Scenario files of one campaign that state an STL requirement of one id must state the
+    same formula (a report names a requirement once): bad input otherwise."""
+    stated: dict[str, tuple[str, str]] = {}
+    for scenario in scenarios:
+        label = getattr(scenario, "id", None) or getattr(getattr(scenario, "file", None), "id", "")
+        for requirement in user_requirements_of(scenario).values():
+            first = stated.setdefault(requirement.id, (requirement.formula, str(label)))
+            if first[0] != requirement.formula:
+                raise ConfigError(
+                    "requirements.stl",
+                    f"{requirement.id} is stated as {first[0]!r} by {first[1]} and as "
+                    f"{requirement.formula!r} by {label}: give one of them another id",
+                )
+
+
 def requirements_of(scenario: Any) -> tuple[str, ...]:
     """The requirements a built scenario's runs are judged by (a paper scenario that names
     none: the paper's)."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fault_scenarios.scenarios.requirements import REQUIREMENTS
+from fault_scenarios.scenarios.stl_requirements import USER_ID
 from reports.evidence import DEFAULT_CONFIDENCE, check_confidence, check_target
 from safety_core.validation import ConfigError
 
@@ -39,10 +40,15 @@ class CampaignClaims:
 
     def __post_init__(self) -> None:
         for requirement, target in self.targets.items():
-            if requirement != EVERY_REQUIREMENT and requirement not in REQUIREMENTS:
+            # A scenario file's own STL requirement is any id of that form: whether a scenario
+            # of the campaign checks it is decided by check_targets_checked.
+            if requirement != EVERY_REQUIREMENT and not (
+                requirement in REQUIREMENTS or USER_ID.match(requirement)
+            ):
                 raise ConfigError(
                     "--target",
-                    f"unknown requirement {requirement!r} (known: {', '.join(REQUIREMENTS)})",
+                    f"unknown requirement {requirement!r} (known: {', '.join(REQUIREMENTS)}, "
+                    "or a scenario file's own)",
                 )
             try:
                 check_target(target, "--target")

@@ -26,6 +26,7 @@ from fault_scenarios.campaigns.campaign import (
     RunRecord,
     RunSpec,
     ScenarioRef,
+    check_stated_alike,
     execute_run,
     plan,
     requirements_of,
@@ -207,8 +208,10 @@ def _run(args: argparse.Namespace) -> int:
     names = args.scenarios or [DEFAULT_SUITE]
     refs = resolve_scenarios(names, overrides)
     claims = parse_claims(args.targets, args.confidence)
+    built = [ref.build() for ref in refs]
+    check_stated_alike(built)
     if claims.targets:
-        check_targets_checked(claims, [requirements_of(ref.build()) for ref in refs])
+        check_targets_checked(claims, [requirements_of(scenario) for scenario in built])
     config = CampaignConfig(
         refs,
         args.runs,
