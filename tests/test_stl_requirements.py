@@ -27,18 +27,10 @@ from safety_core.validation import ConfigError
 
 EPS_M = 1.0e-3
 """SPEC: the RCM tolerance eps, 1 mm."""
-MARGIN_IS_ROBUSTNESS = (
-    "RCM-TRUE",
-    "FAULT-ESTOP",
-    "ESTOP-STOPS",
-    "INSERTION-Q5",
-    "DEPTH-LIMIT",
-    "INSERTION-LATERAL",
-    "INSERTION-TARGET",
-    "OCT-STALE-ESTOP",
-)
+MARGIN_IS_ROBUSTNESS = tuple(r for r in REQUIREMENTS if r != "VMAX-RESET")
 """Requirements whose formula's robustness is, where it applied, the Python check's margin
-(limit minus worst) whenever that margin is below the indicators' 0.5."""
+(limit minus worst) whenever that margin is below the indicators' 0.5: all but VMAX-RESET, whose
+check counts loops of delay and whose formula measures the Vmax drop."""
 
 
 def test_every_builtin_requirement_has_a_formula_over_known_signals() -> None:
