@@ -132,16 +132,12 @@ def paired_effect(baselines: list[dict], candidates: list[dict], requirement: st
     its 95 % t interval; runs where it did not apply on either side left out."""
     differences = []
     for before, after in zip(baselines, candidates, strict=True):
-        for b, a in zip(
-            before["scenarios"][STALL]["runs"], after["scenarios"][STALL]["runs"], strict=True
-        ):
-            vb, va = b["verdicts"].get(requirement), a["verdicts"].get(requirement)
-            if not (vb and va and vb["applicable"] and va["applicable"]):
-                continue
-            if vb["worst"] is None or va["worst"] is None:
-                continue
-            differences.append(va["worst"] - vb["worst"])
-    values = np.asarray(differences)
+        b, a = before["scenarios"][STALL]["runs"], after["scenarios"][STALL]["runs"]
+        both = b.applicable(requirement) & a.applicable(requirement)
+        worst_b, worst_a = b.requirements[requirement].worst, a.requirements[requirement].worst
+        both &= ~np.isnan(worst_b) & ~np.isnan(worst_a)
+        differences.append(worst_a[both] - worst_b[both])
+    values = np.concatenate(differences)
     mean = float(values.mean())
     half = float(stats.t.ppf(0.975, len(values) - 1) * values.std(ddof=1) / math.sqrt(len(values)))
     return {"runs": len(values), "mean": mean, "ci95": [mean - half, mean + half]}

@@ -21,6 +21,8 @@ import sqlite3
 import sys
 from pathlib import Path
 
+from reports.campaign_results import stored_rows
+
 FIGURES = ("worst_true_deviation_m", "worst_measured_deviation_m", "estop_time_s")
 
 
@@ -30,9 +32,8 @@ def read_runs(directory: str | Path) -> dict[tuple[str, int], dict]:
     if not path.is_file():
         raise SystemExit(f"same_results: error: {path} is not a campaign store")
     with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as connection:
-        connection.row_factory = sqlite3.Row
-        rows = connection.execute("SELECT * FROM runs").fetchall()
-    return {(row["scenario"], row["run_index"]): dict(row) for row in rows}
+        rows = stored_rows(connection)
+    return {(row["scenario"], row["run_index"]): row for row in rows}
 
 
 def _difference(a: float | None, b: float | None) -> float:

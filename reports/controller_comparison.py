@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from reports.campaign_results import CampaignResults, StoredRun, scenario_configuration
+from reports.campaign_results import CampaignResults, scenario_configuration
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +72,7 @@ def compare_controllers(results: CampaignResults) -> ControllerComparison | None
     rows, paired = [], True
     for base, labels in compared.items():
         seeds = {
-            method: tuple(r.seed for r in results.runs_of(label))
+            method: tuple(results.table.seed[results.table.of(label)].tolist())
             for method, label in labels.items()
         }
         paired = paired and len(set(seeds.values())) == 1
@@ -106,36 +106,37 @@ def _without_method(label: str) -> str:
 
 def _cell(results: CampaignResults, label: str) -> ControllerCell:
     entry = results.scenarios[label]
-    runs = results.runs_of(label)
+    rows = results.table.of(label)
     failed = sorted(
         name
         for name, judged in (entry.get("requirements") or {}).items()
         if judged.get("outcome") == "fail" and judged.get("residual_risk") is None
     )
-    latencies = [x for x in (_latency(run) for run in runs) if x is not None]
+    estops = results.table.estop_time_s[rows]
+    latencies = estop_latencies(results)[rows]
+    latencies = latencies[~np.isnan(latencies)]
     outcome = str(entry.get("outcome") or ("pass" if entry.get("passed") else "fail"))
     return ControllerCell(
-        runs=len(runs),
+        runs=len(rows),
         outcome=outcome,
         failed_requirements=tuple(failed),
         worst_true_deviation_mm=entry.get("worst_true_deviation_mm"),
-        estop_runs=sum(1 for run in runs if run.estop_time_s is not None),
-        median_estop_latency_s=float(np.median(latencies)) if latencies else None,
+        estop_runs=int(np.count_nonzero(~np.isnan(estops))),
+        median_estop_latency_s=float(np.median(latencies)) if len(latencies) else None,
     )
 
 
-def _latency(run: StoredRun) -> float | None:
-    if run.estop_time_s is None:
-        return None
-    onsets = [
-        float(f["start_s"] if f.get("effective_start_s") is None else f["effective_start_s"])
-        for f in run.faults
-        if f.get("seen", True) and f.get("start_s") is not None
-    ]
-    if not onsets:
-        return None
-    onset = min(onsets)
-    return max(0.0, run.estop_time_s - onset) if run.estop_time_s >= onset - 0.015 else None
+def estop_latencies(results: CampaignResults) -> np.ndarray:
+    """Each run's e-stop latency after its first visible fault's (effective) onset, NaN where
+    it did not e-stop, had no visible fault, or e-stopped more than a loop before the onset."""
+    faults, table = results.faults, results.table
+    visible = faults.seen & ~np.isnan(faults.start_s)
+    onset = np.full(len(table), np.inf)
+    np.minimum.at(onset, faults.row[visible], faults.detection_start_s[visible])
+    estop = table.estop_time_s
+    with np.errstate(invalid="ignore"):
+        counted = np.isfinite(onset) & ~np.isnan(estop) & (estop >= onset - 0.015)
+    return np.where(counted, np.maximum(0.0, estop - onset), np.nan)
 
 
 def comparison_table(comparison: ControllerComparison) -> tuple[list[str], list[list[str]]]:

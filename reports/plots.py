@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import re
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import matplotlib
 
@@ -49,10 +50,11 @@ def _variant(label: str) -> dict[str, str]:
     return dict(item.split("=", 1) for item in match.group(1).split(","))
 
 
-def deviation_boxplots(per_scenario_deviation_mm: Mapping[str, np.ndarray]) -> list[str]:
-    """Box plots of per-loop true deviation: the lambda x speed x method sweeps laid out as the
-    paper's Figs. 9-10 (one panel per method and lambda, one box per pivot rate), every other
-    scenario one box each."""
+def deviation_boxplots(per_scenario_deviation_mm: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Box plots of per-loop true deviation, each box given by its statistics (matplotlib's
+    ``bxp``: quartiles, whiskers and fliers, in mm; :func:`reports.run_sketch.box_statistics`):
+    the lambda x speed x method sweeps laid out as the paper's Figs. 9-10 (one panel per method
+    and lambda, one box per pivot rate), every other scenario one box each."""
     variants = {label: _variant(label) for label in per_scenario_deviation_mm}
     swept = {
         label: v for label, v in variants.items() if {"lambda", "speed_deg_s", "method"} <= set(v)
@@ -63,7 +65,7 @@ def deviation_boxplots(per_scenario_deviation_mm: Mapping[str, np.ndarray]) -> l
         figures.append(_sweep_boxplots(per_scenario_deviation_mm, swept))
     if others:
         figure, axis = plt.subplots(figsize=(min(12.0, max(5.0, 0.7 * len(others))), 3.6))
-        axis.boxplot([per_scenario_deviation_mm[k] for k in others], showfliers=True)
+        axis.bxp([per_scenario_deviation_mm[k] for k in others], showfliers=True)
         axis.set_xticks(range(1, len(others) + 1), others, rotation=35, ha="right")
         axis.set_ylabel("true RCM deviation per loop (mm)")
         figures.append(_svg(figure))
@@ -71,7 +73,7 @@ def deviation_boxplots(per_scenario_deviation_mm: Mapping[str, np.ndarray]) -> l
 
 
 def _sweep_boxplots(
-    data: Mapping[str, np.ndarray], variants: Mapping[str, Mapping[str, str]]
+    data: Mapping[str, Mapping[str, Any]], variants: Mapping[str, Mapping[str, str]]
 ) -> str:
     methods = sorted({v["method"] for v in variants.values()})
     lambdas = sorted({float(v["lambda"]) for v in variants.values()}, reverse=True)
@@ -94,7 +96,7 @@ def _sweep_boxplots(
                         boxes.append(data[label])
                         ticks.append(f"{speed:g}")
             if boxes:
-                axis.boxplot(boxes, showfliers=True)
+                axis.bxp(boxes, showfliers=True)
                 axis.set_xticks(range(1, len(ticks) + 1), ticks)
             axis.set_title(f"{method}, λ = {lam:g}")
             axis.set_xlabel("pivot rate (°/s)")
@@ -140,13 +142,17 @@ def _bands(axis: plt.Axes, time: np.ndarray, states: Sequence[str], colours: Map
             start = i
 
 
-def loop_time_histograms(series_ms: Mapping[str, np.ndarray], limit_ms: float = 14.0) -> str:
-    """Histograms of loop times (ms), one per series, with the paper's 14 ms line (Fig. 8)."""
+def loop_time_histograms(
+    series_ms: Mapping[str, tuple[np.ndarray, np.ndarray]], limit_ms: float = 14.0
+) -> str:
+    """Histograms of loop times (ms), one per series of (values, counts), with the paper's
+    14 ms line (Fig. 8)."""
     figure, axis = plt.subplots(figsize=(7.0, 3.2))
-    top = max(limit_ms * 1.1, max(float(np.max(v)) for v in series_ms.values()) * 1.05)
+    top = max(limit_ms * 1.1, max(float(np.max(v)) for v, _ in series_ms.values()) * 1.05)
     bins = np.linspace(0.0, top, 80)
-    for label, values in series_ms.items():
-        axis.hist(values, bins=bins, alpha=0.6, label=f"{label} ({len(values)} loops)")
+    for label, (values, counts) in series_ms.items():
+        loops = int(np.sum(counts))
+        axis.hist(values, bins=bins, weights=counts, alpha=0.6, label=f"{label} ({loops} loops)")
     axis.axvline(limit_ms, color="#c0392b", linestyle="--", label=f"{limit_ms:g} ms (paper)")
     axis.set_yscale("log")
     axis.set_xlabel("loop time (ms)")

@@ -1,10 +1,10 @@
 """The regression gate: did safety get worse, told apart from noise at a stated error rate.
 
-A baseline (:func:`campaign_sample`, schema ``rcm-bench-baseline/2``) keeps what the tests need:
-per scenario, every run's seed, its worst true deviation and, per requirement, whether it
-applied, whether it held and its worst value; the requirements' limits; the declared residual
-risks; and the configuration (scenarios, ``--set`` overrides, the robot's fingerprint, seed,
-runs, git revision).
+A baseline (:mod:`reports.baseline_file`, schema ``rcm-bench-baseline/3``) keeps what the tests
+need: per scenario, every run's seed, its worst true deviation and, per requirement, whether it
+applied, whether it held and its worst value (as columns: :mod:`reports.run_sample`); the
+requirements' limits; the declared residual risks; and the configuration (scenarios, ``--set``
+overrides, the robot's fingerprint, seed, runs, git revision).
 
 :func:`compare` judges a candidate campaign against it, scenario by requirement, on two
 measures: does the requirement **fail** in more runs, and are its per-run worst **values**
@@ -42,18 +42,24 @@ Campaigns of different scenarios, overrides or robots are not compared unless as
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from reports import gate_sizing
-from reports.campaign_results import CampaignResults
+from reports.baseline_file import (  # noqa: F401 - the gate's public names, as before
+    OLDER_SCHEMAS,
+    READABLE_SCHEMAS,
+    SCHEMA,
+    campaign_sample,
+    load_baseline,
+    write_baseline,
+)
 from reports.errors import ReportError
+from reports.run_sample import ScenarioRuns
 from reports.statistics import (
     TestResult,
     failure_rate_difference_upper,
@@ -64,9 +70,6 @@ from reports.statistics import (
     values_within,
 )
 from reports.units import format_value
-
-SCHEMA = "rcm-bench-baseline/2"
-OLDER_SCHEMAS = ("rcm-bench-baseline/1",)
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -114,114 +117,6 @@ def parse_fraction(text: str, option: str) -> float:
         return float(text[:-1]) / 100.0 if text.endswith("%") else float(text)
     except ValueError:
         raise ReportError(option, f"must be like 5% or 0.05, got {text!r}") from None
-
-
-# -- the baseline -----------------------------------------------------------------------------
-
-
-def _limit(verdicts: Sequence[Mapping[str, Any]]) -> float | None:
-    """A requirement's limit, read back from a verdict as worst + margin."""
-    for verdict in verdicts:
-        worst, margin = verdict.get("worst"), verdict.get("margin")
-        if worst is not None and margin is not None:
-            return float(worst) + float(margin)
-    return None
-
-
-def campaign_sample(results: CampaignResults) -> dict[str, Any]:
-    """A campaign as the gate needs it: its configuration and every run's figures."""
-    summary = results.summary
-    configuration = summary.get("configuration") or {}
-    scenarios: dict[str, Any] = {}
-    for name, entry in results.scenarios.items():
-        runs = results.runs_of(name)
-        requirements = entry["requirements"]
-        scenarios[name] = {
-            "residual_risks": sorted(
-                r for r, v in requirements.items() if v.get("residual_risk") is not None
-            ),
-            "limits": {
-                requirement: _limit(
-                    [v for run in runs for v in run.verdicts if v["requirement"] == requirement]
-                )
-                for requirement in requirements
-            },
-            "runs": [
-                {
-                    "index": run.index,
-                    "seed": run.seed,
-                    "worst_true_deviation_m": run.worst_true_deviation_m,
-                    "verdicts": {
-                        v["requirement"]: {
-                            "applicable": bool(v["applicable"]),
-                            "passed": bool(v["passed"]),
-                            "worst": v["worst"],
-                        }
-                        for v in run.verdicts
-                    },
-                }
-                for run in runs
-            ],
-        }
-    return {
-        "schema": SCHEMA,
-        "campaign": {
-            key: summary.get(key)
-            for key in (
-                "seed",
-                "config_hash",
-                "package_version",
-                "git_revision",
-                "created_utc",
-                "runs",
-                "runs_per_scenario",
-            )
-        },
-        "configuration": {
-            "scenarios": sorted(results.scenarios),
-            "overrides": configuration.get("overrides"),
-            "robot": configuration.get("robot"),
-        },
-        "scenarios": scenarios,
-    }
-
-
-def write_baseline(results: CampaignResults, path: str | Path) -> Path:
-    path = Path(path)
-    temporary = path.with_name(path.name + ".tmp")
-    try:
-        temporary.write_text(json.dumps(campaign_sample(results), indent=1) + "\n", "utf-8")
-        temporary.replace(path)
-    except OSError as error:
-        raise ReportError("--write", f"cannot be written ({error.strerror})", str(path)) from None
-    return path
-
-
-def load_baseline(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        baseline = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ReportError("--baseline", "no such file", str(path)) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise ReportError("--baseline", f"cannot be read ({error})", str(path)) from None
-    schema = baseline.get("schema") if isinstance(baseline, Mapping) else None
-    if schema in OLDER_SCHEMAS:
-        raise ReportError(
-            "schema",
-            f"{schema} keeps no per-run values for the gate's tests: write the baseline again "
-            "with rcm-bench baseline DIR --write FILE",
-            str(path),
-        )
-    if schema != SCHEMA:
-        raise ReportError("schema", f"not an rcm-bench baseline (expected {SCHEMA})", str(path))
-    for key in ("campaign", "configuration", "scenarios"):
-        if not isinstance(baseline.get(key), Mapping):
-            raise ReportError(key, "missing or not a table in the baseline", str(path))
-    for name, entry in baseline["scenarios"].items():
-        if not isinstance(entry, Mapping) or not isinstance(entry.get("runs"), list):
-            raise ReportError(f"scenarios.{name}.runs", "missing or not a list", str(path))
-    return dict(baseline)
 
 
 # -- the comparison ---------------------------------------------------------------------------
@@ -425,32 +320,19 @@ def _settings(overrides: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in overrides.items()) or "none"
 
 
-def _pairing(before: Sequence[Mapping], after: Sequence[Mapping]) -> tuple[list, list, int]:
-    """The runs of both sides that share a seed, in order, and how many runs had no twin."""
-    by_seed = {run["seed"]: run for run in before}
-    pairs_before, pairs_after = [], []
-    for run in after:
-        twin = by_seed.get(run["seed"])
-        if twin is not None:
-            pairs_before.append(twin)
-            pairs_after.append(run)
-    return pairs_before, pairs_after, len(before) + len(after) - 2 * len(pairs_after)
-
-
-def _failed(run: Mapping[str, Any], requirement: str) -> bool:
-    verdict = run["verdicts"].get(requirement)
-    return verdict is not None and verdict["applicable"] and not verdict["passed"]
-
-
-def _value(run: Mapping[str, Any], requirement: str) -> float | None:
-    """The run's worst value of the requirement; a failure without a bound (a fault never
-    detected) is +inf; None when it did not apply."""
-    verdict = run["verdicts"].get(requirement)
-    if verdict is None or not verdict["applicable"]:
-        return None
-    if verdict["worst"] is None:
-        return math.inf if not verdict["passed"] else None
-    return float(verdict["worst"])
+def _pairing(before: ScenarioRuns, after: ScenarioRuns) -> tuple[ScenarioRuns, ScenarioRuns, int]:
+    """The runs of both sides that share a seed, in the candidate's order, and how many runs
+    had no twin."""
+    by_seed: dict[int, int] = {}
+    for position, seed in enumerate(before.seed.tolist()):
+        by_seed[seed] = position  # the last of a seed, as a dictionary by seed kept it
+    twins = [(by_seed.get(seed), position) for position, seed in enumerate(after.seed.tolist())]
+    pairs = np.array([(b, a) for b, a in twins if b is not None], dtype=np.int64).reshape(-1, 2)
+    return (
+        before.take(pairs[:, 0]),
+        after.take(pairs[:, 1]),
+        len(before) + len(after) - 2 * len(pairs),
+    )
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -459,9 +341,9 @@ class _Side:
 
     scenario: str
     requirement: str
-    before_runs: Sequence[Mapping[str, Any]]
-    after_runs: Sequence[Mapping[str, Any]]
-    all_after_runs: Sequence[Mapping[str, Any]]
+    before_runs: ScenarioRuns
+    after_runs: ScenarioRuns
+    all_after_runs: ScenarioRuns
     """Every candidate run of the scenario, twinned or not (the finding rule reads them all)."""
     residual_risk: bool
     limit: float | None
@@ -478,6 +360,7 @@ def compare(
     the finding rule first, then what each test can detect at this size, then the tests."""
     settings = settings or GateSettings()
     units = units or {}
+    baseline, candidate = _by_column(baseline), _by_column(candidate)
     differences = configuration_differences(baseline, candidate)
     if differences and not settings.allow_different:
         raise ReportError(
@@ -516,10 +399,7 @@ def compare(
             before_runs, after_runs, _ = pairings[name]
         else:
             before_runs, after_runs = before_entry["runs"], after_entry["runs"]
-        requirements = sorted(
-            {r for run in before_runs for r in run["verdicts"]}
-            & {r for run in after_runs for r in run["verdicts"]}
-        )
+        requirements = sorted(before_runs.judged_by() & after_runs.judged_by())
         if not requirements:
             notes.append(f"{name}: no requirement judged on both sides, not gated")
         risks_before = set(before_entry.get("residual_risks") or [])
@@ -532,9 +412,9 @@ def compare(
                 "treated as residual risks"
             )
         for requirement in requirements:
-            applied = any(
-                (run["verdicts"].get(requirement) or {}).get("applicable")
-                for run in (*before_runs, *after_runs)
+            applied = bool(
+                before_runs.applicable(requirement).any()
+                or after_runs.applicable(requirement).any()
             )
             if applied:
                 sides.append(
@@ -580,6 +460,26 @@ def compare(
     )
 
 
+def _by_column(sample: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The sample with each scenario's runs as :class:`~reports.run_sample.ScenarioRuns`
+    (a sample whose runs are dictionaries, as schema 2 kept them, is read into columns)."""
+    scenarios = sample["scenarios"]
+    if all(isinstance(entry["runs"], ScenarioRuns) for entry in scenarios.values()):
+        return sample
+    return {
+        **sample,
+        "scenarios": {
+            name: {
+                **entry,
+                "runs": entry["runs"]
+                if isinstance(entry["runs"], ScenarioRuns)
+                else ScenarioRuns.of_dicts(entry["runs"]),
+            }
+            for name, entry in scenarios.items()
+        },
+    }
+
+
 def _uncompared_findings(
     baseline: Mapping[str, Any], candidate: Mapping[str, Any], sides: Sequence[_Side]
 ) -> list[Check]:
@@ -594,11 +494,11 @@ def _uncompared_findings(
         if name in baseline["scenarios"]:
             risks &= set(baseline["scenarios"][name].get("residual_risks") or [])
         runs = entry["runs"]
-        for requirement in sorted({r for run in runs for r in run["verdicts"]}):
+        for requirement in sorted(runs.judged_by()):
             if (name, requirement) in covered or requirement in risks:
                 continue
-            failed = [run for run in runs if _failed(run, requirement)]
-            if not failed:
+            failed = runs.failed(requirement)
+            if not failed.any():
                 continue
             found.append(
                 Check(
@@ -606,15 +506,16 @@ def _uncompared_findings(
                     requirement=requirement,
                     measure="failures",
                     result=TestResult(
-                        "finding rule", float(len(failed)), math.nan, 1.0, f"{len(runs)} runs"
+                        "finding rule", float(failed.sum()), math.nan, 1.0, f"{len(runs)} runs"
                     ),
                     baseline="not judged",
-                    candidate=f"{len(failed)}/{len(runs)}",
+                    candidate=f"{failed.sum()}/{len(runs)}",
                     threshold=0.0,
                     unit="fraction of runs",
                     in_family=False,
-                    finding=f"fails in {len(failed)} of {len(runs)} runs ({_runs(failed)}), is "
-                    "no declared residual risk, and the baseline did not judge it",
+                    finding=f"fails in {failed.sum()} of {len(runs)} runs "
+                    f"({_runs(runs.index[failed])}), is no declared residual risk, and the "
+                    "baseline did not judge it",
                     power=1.0,
                     regression=True,
                 )
@@ -628,44 +529,40 @@ def _failures_finding(side: _Side, paired: bool) -> str:
     passed."""
     requirement = side.requirement
     if not side.residual_risk:
-        failed = [r for r in side.all_after_runs if _failed(r, requirement)]
-        if failed:
+        failed = side.all_after_runs.failed(requirement)
+        if failed.any():
             return (
-                f"fails in {len(failed)} of {len(side.all_after_runs)} runs ({_runs(failed)}) "
-                "and is no declared residual risk"
+                f"fails in {failed.sum()} of {len(side.all_after_runs)} runs "
+                f"({_runs(side.all_after_runs.index[failed])}) and is no declared residual risk"
             )
     if paired:
-        anew = [
-            after
-            for before, after in zip(side.before_runs, side.after_runs, strict=True)
-            if _failed(after, requirement) and not _failed(before, requirement)
-        ]
-        if anew:
+        anew = side.after_runs.failed(requirement) & ~side.before_runs.failed(requirement)
+        if anew.any():
             return (
-                f"fails in {len(anew)} of {len(side.after_runs)} runs whose twin of the same "
-                f"seed passed it ({_runs(anew)})"
+                f"fails in {anew.sum()} of {len(side.after_runs)} runs whose twin of the same "
+                f"seed passed it ({_runs(side.after_runs.index[anew])})"
             )
     return ""
 
 
-def _runs(runs: Sequence[Mapping[str, Any]]) -> str:
-    shown = ", ".join(str(r["index"]) for r in runs[:5])
-    return f"run{'s' if len(runs) > 1 else ''} {shown}" + (", ..." if len(runs) > 5 else "")
+def _runs(indices: np.ndarray) -> str:
+    shown = ", ".join(str(i) for i in indices[:5].tolist())
+    return f"run{'s' if len(indices) > 1 else ''} {shown}" + (", ..." if len(indices) > 5 else "")
 
 
 def _checks(side: _Side, paired: bool, settings: GateSettings) -> list[Check]:
     """The draft checks of one scenario x requirement: tests run, not yet sized or judged."""
     requirement = side.requirement
-    failed_before = [_failed(r, requirement) for r in side.before_runs]
-    failed_after = [_failed(r, requirement) for r in side.after_runs]
+    failed_before = side.before_runs.failed(requirement)
+    failed_after = side.after_runs.failed(requirement)
     checks = [
         Check(
             scenario=side.scenario,
             requirement=requirement,
             measure="failures",
             result=failures_increased(failed_before, failed_after, paired),
-            baseline=f"{sum(failed_before)}/{len(failed_before)}",
-            candidate=f"{sum(failed_after)}/{len(failed_after)}",
+            baseline=f"{failed_before.sum()}/{len(failed_before)}",
+            candidate=f"{failed_after.sum()}/{len(failed_after)}",
             threshold=settings.min_failure_increase,
             unit="fraction of runs",
             in_family=side.residual_risk and not paired,
@@ -673,7 +570,7 @@ def _checks(side: _Side, paired: bool, settings: GateSettings) -> list[Check]:
         )
     ]
     before_values, after_values = _values(side, paired)
-    if before_values and after_values:
+    if len(before_values) and len(after_values):
         threshold = settings.min_effect * abs(side.limit) if side.limit else 0.0
         checks.append(
             Check(
@@ -691,36 +588,27 @@ def _checks(side: _Side, paired: bool, settings: GateSettings) -> list[Check]:
     return checks
 
 
-def _values(side: _Side, paired: bool) -> tuple[list[float], list[float]]:
-    requirement = side.requirement
+def _values(side: _Side, paired: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The worst values the values test compares: paired, of the pairs where both have one."""
+    before = side.before_runs.values(side.requirement)
+    after = side.after_runs.values(side.requirement)
     if paired:
-        values = [
-            (a, b)
-            for a, b in (
-                (_value(x, requirement), _value(y, requirement))
-                for x, y in zip(side.before_runs, side.after_runs, strict=True)
-            )
-            if a is not None and b is not None
-        ]
-        return [a for a, _ in values], [b for _, b in values]
-    return (
-        [v for r in side.before_runs if (v := _value(r, requirement)) is not None],
-        [v for r in side.after_runs if (v := _value(r, requirement)) is not None],
-    )
+        both = ~np.isnan(before) & ~np.isnan(after)
+        return before[both], after[both]
+    return before[~np.isnan(before)], after[~np.isnan(after)]
 
 
 def _spread(before: Sequence[float], after: Sequence[float], paired: bool) -> float:
     """The scatter a values test sees: paired, the standard deviation of the finite per-pair
     differences (both unbounded counts as no difference); unpaired, that of the baseline's
     finite values. Unbounded values are failures, which the failures measure judges."""
+    before, after = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
     if paired:
-        samples = [
-            0.0 if (math.isinf(a) and math.isinf(b) and a == b) else b - a
-            for a, b in zip(before, after, strict=True)
-        ]
+        with np.errstate(invalid="ignore"):
+            samples = np.where(np.isinf(before) & (before == after), 0.0, after - before)
     else:
-        samples = list(before)
-    finite = np.asarray([s for s in samples if math.isfinite(s)], dtype=float)
+        samples = before
+    finite = samples[np.isfinite(samples)]
     return float(finite.std(ddof=1)) if len(finite) > 1 else 0.0
 
 
@@ -730,7 +618,7 @@ def _sized(check: Check, side: _Side, paired: bool, settings: GateSettings, fami
     level = settings.alpha / max(family, 1)
     n_before, n_after = len(side.before_runs), len(side.after_runs)
     if check.measure == "failures":
-        failures_before = sum(_failed(r, side.requirement) for r in side.before_runs)
+        failures_before = int(side.before_runs.failed(side.requirement).sum())
         if check.in_family:  # a residual risk, unpaired: Fisher's exact test
             rate = failures_before / n_before if n_before else 0.0
             power = gate_sizing.fisher_power(
@@ -819,8 +707,8 @@ def _failures_within(check: Check, side: _Side, paired: bool, settings: GateSett
     margin = settings.min_failure_increase
     requirement = side.requirement
     if check.in_family:
-        failed_before = sum(_failed(r, requirement) for r in side.before_runs)
-        failed_after = sum(_failed(r, requirement) for r in side.after_runs)
+        failed_before = int(side.before_runs.failed(requirement).sum())
+        failed_after = int(side.after_runs.failed(requirement).sum())
         upper = failure_rate_difference_upper(
             failed_before,
             len(side.before_runs),
@@ -856,8 +744,8 @@ def _failures_within(check: Check, side: _Side, paired: bool, settings: GateSett
     )
 
 
-def _median(values: Sequence[float]) -> float:
-    ordered = sorted(values)
+def _median(values: Sequence[float] | np.ndarray) -> float:
+    ordered = sorted(np.asarray(values, dtype=float).tolist())
     middle = len(ordered) // 2
     if len(ordered) % 2:
         return ordered[middle]

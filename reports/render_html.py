@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import html
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -32,9 +33,9 @@ from reports.render_text import (
     worst_and_margin,
 )
 from reports.report_content import ACCEPTED, Report, insertion_traces
+from reports.run_sketch import box_statistics, merge
 from reports.units import format_length
 
-MAX_RUNS_PER_BOX = 50
 MAX_INSERTION_RUNS = 10
 """Runs drawn per insertion panel (the paper shows three)."""
 """Box plots pool at most this many runs per scenario (the first, in run order)."""
@@ -74,57 +75,68 @@ def _figure(svg: str | None, caption: str) -> str:
     return f"<figure>{svg}<figcaption>{_escape(caption)}</figcaption></figure>"
 
 
-def _box_data(results: CampaignResults) -> dict[str, np.ndarray]:
-    data: dict[str, np.ndarray] = {}
+def _box_data(results: CampaignResults) -> dict[str, dict[str, Any]]:
+    """Each scenario's box of per-loop true deviation (mm), pooled over all its runs from
+    their sketches (each quantile within 2 % of the exact one: :mod:`reports.run_sketch`)."""
+    data: dict[str, dict[str, Any]] = {}
     for scenario in results.scenarios:
-        pooled = []
-        for run in results.runs_of(scenario)[:MAX_RUNS_PER_BOX]:
-            trace = results.trace(run.run_id)
-            if trace is None or "true_deviation_m" not in trace:
-                continue
-            operating = trace["operating"] if "operating" in trace else slice(None)
-            pooled.append(np.asarray(trace["true_deviation_m"], dtype=float)[operating] * 1e3)
-        if pooled:
-            data[scenario] = np.concatenate(pooled)
+        box = box_statistics(results.pooled_sketch("deviation_sketch", scenario), scale=1e3)
+        if box is not None:
+            data[scenario] = box
     return data
 
 
 def _worst_timeline(results: CampaignResults) -> tuple[str | None, str]:
-    candidates = [r for r in results.runs if r.worst_true_deviation_m is not None]
-    for run in sorted(candidates, key=lambda r: -r.worst_true_deviation_m):  # type: ignore[operator]
-        trace = results.trace(run.run_id)
-        if trace is None or "true_deviation_m" not in trace:
-            continue
-        epsilon_mm = float(run.parameters.get("epsilon_m", 1.0e-3)) * 1e3
-        kappa = float(run.parameters.get("kappa", 0.8))
-        title = (
-            f"worst run {run.run_id} ({run.scenario}), true deviation "
-            f"{format_length(run.worst_true_deviation_m, limit_m=epsilon_mm * 1e-3)}"
+    """The campaign's worst run over time, from its stored trace (every trace policy but
+    ``none`` keeps it); without it, the caption names the command that replays and writes it."""
+    table = results.table
+    worst = np.where(np.isnan(table.worst_true_deviation_m), -np.inf, table.worst_true_deviation_m)
+    if not len(worst) or not np.isfinite(worst.max()):
+        return None, ""
+    run_id = int(table.run_id[int(np.argmax(worst))])
+    trace = results.trace(run_id)
+    if trace is None or "true_deviation_m" not in trace:
+        return None, (
+            f"The campaign's worst run, {run_id}, kept no trace (rcm-bench run --traces): "
+            f"{results.replay_command(run_id)} replays it bit-identically and writes it."
         )
-        caption = (
-            f"The campaign's worst run over time: true and measured RCM deviation, mode "
-            f"(unconstrained shaded) and safety level (speed-limited yellow, e-stop red) bands, "
-            f"the κε and ε lines. Replay: {results.replay_command(run.run_id)}"
-        )
-        return plots.deviation_timeline(trace, epsilon_mm, kappa, title), caption
-    return None, ""
+    run = results.run(run_id)
+    assert run is not None
+    epsilon_mm = float(run.parameters.get("epsilon_m", 1.0e-3)) * 1e3
+    kappa = float(run.parameters.get("kappa", 0.8))
+    title = (
+        f"worst run {run.run_id} ({run.scenario}), true deviation "
+        f"{format_length(run.worst_true_deviation_m, limit_m=epsilon_mm * 1e-3)}"
+    )
+    caption = (
+        f"The campaign's worst run over time: true and measured RCM deviation, mode "
+        f"(unconstrained shaded) and safety level (speed-limited yellow, e-stop red) bands, "
+        f"the κε and ε lines. Replay: {results.replay_command(run.run_id)}"
+    )
+    return plots.deviation_timeline(trace, epsilon_mm, kappa, title), caption
 
 
 def _loop_times(results: CampaignResults) -> str | None:
-    series: dict[str, np.ndarray] = {}
-    for run in results.runs:
-        trace = results.trace(run.run_id)
-        if trace is None or "modelled_compute_s" not in trace:
-            continue
-        load = run.parameters.get("load", run.scenario)
-        series[f"modelled, {load}"] = np.asarray(trace["modelled_compute_s"], float) * 1e3
-        series[f"our safety core, {load}"] = np.asarray(trace["measured_compute_s"], float) * 1e3
+    """Loop-time histograms per load, pooled over the runs' loop-time sketches."""
+    loads = results.loads()
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for column, label in (
+        ("modelled_loop_sketch", "modelled"),
+        ("measured_loop_sketch", "our safety core"),
+    ):
+        by_load: dict[str, list] = {}
+        for run_id, sketch in results.sketches(column):
+            by_load.setdefault(loads.get(run_id, ""), []).append(sketch)
+        for load, sketches in by_load.items():
+            pooled = merge(sketches)
+            if pooled.total:
+                series[f"{label}, {load}"] = (pooled.values() * 1e3, pooled.weights())
     return plots.loop_time_histograms(series) if series else None
 
 
 def _insertion_figure(report: Report, results: CampaignResults) -> str | None:
     per_scenario = {
-        i.scenario: insertion_traces(results, i.scenario)[:MAX_INSERTION_RUNS]
+        i.scenario: insertion_traces(results, i.scenario, MAX_INSERTION_RUNS)
         for i in report.insertion
     }
     return plots.insertion_depth(per_scenario) if per_scenario else None
@@ -360,7 +372,7 @@ def _deviation_section(
             )
             for svg in plots.deviation_boxplots(_box_data(results))
         ),
-        _figure(*timeline),
+        _figure(*timeline) if timeline[0] or not timeline[1] else f"<p>{_escape(timeline[1])}</p>",
         _figure(_loop_times(results), "Loop times as the paper's Fig. 8 (log scale)."),
         _table([*header, "e-stops", "P(> ε)", "95 % upper (Clopper-Pearson)"], rows),
     ]

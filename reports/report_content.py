@@ -569,11 +569,21 @@ def _residual_risks(
     return tuple(rows)
 
 
-def insertion_traces(results: CampaignResults, scenario: str) -> list[dict[str, np.ndarray]]:
-    """The depth channels of a scenario's runs (``insertion.<name>`` without the prefix)."""
+MAX_INSERTION_TRACES = 5
+"""Runs of a scenario whose depth traces the insertion figure draws."""
+
+
+def insertion_traces(
+    results: CampaignResults, scenario: str, limit: int = MAX_INSERTION_TRACES
+) -> list[dict[str, np.ndarray]]:
+    """The depth channels (``insertion.<name>`` without the prefix) of the first ``limit`` of
+    a scenario's insertion runs whose traces are stored: only those are decoded."""
+    stored = results.trace_ids()
     traces = []
-    for run in results.runs_of(scenario):
-        trace = results.trace(run.run_id)
+    for run_id, _ in results.insertions(scenario):
+        if len(traces) == limit:
+            break
+        trace = results.trace(run_id) if run_id in stored else None
         if trace is None or "insertion.tip_depth_m" not in trace:
             continue
         channels = {
@@ -581,7 +591,7 @@ def insertion_traces(results: CampaignResults, scenario: str) -> list[dict[str, 
             for key, value in trace.items()
             if key.startswith("insertion.")
         }
-        channels["run_id"] = np.array([run.run_id])  # the campaign's id, for the legend
+        channels["run_id"] = np.array([run_id])  # the campaign's id, for the legend
         traces.append(channels)
     return traces
 
@@ -591,30 +601,30 @@ def _mean_or_none(values: list[float]) -> float | None:
 
 
 def _insertion(results: CampaignResults, scenario: str) -> InsertionStatistics | None:
-    traces = insertion_traces(results, scenario)
-    if not traces:
+    """A scenario's insertion figures, from every run's stored insertion summary."""
+    runs = [figures for _, figures in results.insertions(scenario)]
+    if not runs:
         return None
-    target = float(traces[0]["target_depth_m"][0]) * 1e6
-    limit = float(traces[0]["hard_limit_m"][0]) * 1e6
+    target = float(runs[0]["target_depth_m"]) * 1e6
+    limit = float(runs[0]["hard_limit_m"]) * 1e6
     finals, overshoots, lags, deepest = [], [], [], 0.0
     completed = punctured = done_unpunctured = 0
-    for trace in traces:
-        depth = np.nan_to_num(trace["tip_depth_m"], nan=0.0) * 1e6
-        deepest = max(deepest, float(depth.max()))
-        done = bool(trace["done"][0]) if "done" in trace else False  # written before "done"
-        entered = depth.max() > 0.0
+    for figures in runs:
+        deepest = max(deepest, float(figures["max_depth_m"]) * 1e6)
+        done, entered = bool(figures["done"]), bool(figures["entered"])
         punctured += int(entered)
         completed += int(done)
         done_unpunctured += int(done and not entered)
         if done:
-            finals.append(float(depth[-1]))
-            overshoots.append(float(depth[-1]) - target)
-        lag = _puncture_lag_um(trace)
+            final = float(figures["final_depth_m"]) * 1e6
+            finals.append(final)
+            overshoots.append(final - target)
+        lag = _puncture_lag_um(figures)
         if lag is not None:
             lags.append(lag)
     return InsertionStatistics(
         scenario=scenario,
-        runs=len(traces),
+        runs=len(runs),
         target_depth_um=target,
         hard_limit_um=limit,
         completed_runs=completed,
@@ -629,15 +639,14 @@ def _insertion(results: CampaignResults, scenario: str) -> InsertionStatistics |
     )
 
 
-def _puncture_lag_um(trace: Mapping[str, np.ndarray]) -> float | None:
+def _puncture_lag_um(figures: Mapping[str, Any]) -> float | None:
     """Slider advance from where the program assumed puncture (its predicted distance below
     20 um) to where the tissue really was punctured: the surface deforms first, so the real
     puncture comes later."""
-    real = float(trace["punctured_advance_m"][0])
-    assumed = float(trace["assumed_puncture_advance_m"][0])
-    if not (np.isfinite(real) and np.isfinite(assumed)):
+    real, assumed = figures["punctured_advance_m"], figures["assumed_puncture_advance_m"]
+    if real is None or assumed is None:
         return None
-    return (real - assumed) * 1e6
+    return (float(real) - float(assumed)) * 1e6
 
 
 def _traceability(
@@ -794,17 +803,18 @@ def _percentile(values: np.ndarray, q: float) -> float | None:
 
 def _scenario(results: CampaignResults, name: str) -> ScenarioStatistics:
     entry = results.scenarios[name]
-    runs = results.runs_of(name)
-    true_mm = np.array(
-        [r.worst_true_deviation_m * 1e3 for r in runs if r.worst_true_deviation_m is not None]
-    )
-    estops = np.array([r.estop_time_s for r in runs if r.estop_time_s is not None])
-    judged = [r.verdict("RCM-TRUE") for r in runs]
-    applicable = [v for v in judged if v is not None and v["applicable"]]
-    exceeded = sum(1 for v in applicable if not v["passed"])
+    table = results.table
+    rows = table.of(name)
+    true_m = table.worst_true_deviation_m[rows]
+    true_mm = true_m[~np.isnan(true_m)] * 1e3
+    estops = table.estop_time_s[rows]
+    estops = estops[~np.isnan(estops)]
+    judged = results.verdicts("RCM-TRUE")
+    applicable = int(np.count_nonzero(judged.judged[rows] & judged.applicable[rows]))
+    exceeded = int(np.count_nonzero(judged.failed[rows]))
     return ScenarioStatistics(
         scenario=name,
-        runs=len(runs),
+        runs=len(rows),
         worst_true_deviation_mm=entry.get("worst_true_deviation_mm"),
         worst_run=entry.get("worst_run") if len(true_mm) else None,
         worst_measured_deviation_mm=entry.get("worst_measured_deviation_mm"),
@@ -814,49 +824,44 @@ def _scenario(results: CampaignResults, name: str) -> ScenarioStatistics:
         estop_runs=len(estops),
         median_estop_time_s=_percentile(estops, 50),
         exceed_epsilon_runs=exceeded,
-        exceed_epsilon_probability=exceeded / len(applicable) if applicable else None,
+        exceed_epsilon_probability=exceeded / applicable if applicable else None,
         exceed_epsilon_upper_95=(
-            clopper_pearson_upper(exceeded, len(applicable), CONFIDENCE) if applicable else None
+            clopper_pearson_upper(exceeded, applicable, CONFIDENCE) if applicable else None
         ),
         passed=bool(entry.get("passed")),
-        wall_s=float(sum(r.wall_s for r in runs)),
+        wall_s=float(table.wall_s[rows].sum()),
         epsilon_mm=scenario_epsilon_mm(results.summary, name),
     )
 
 
+DETECTION_SLACK_S = 0.015
+"""An e-stop this long before a fault's onset still counts as its detection (one loop)."""
+
+
 def _coverage(results: CampaignResults) -> tuple[FaultCoverage, ...]:
-    by_type: dict[str, list[tuple[Mapping[str, Any], float | None]]] = {}
-    for run in results.runs:
-        for fault in run.faults:
-            by_type.setdefault(fault["type"], []).append((fault, run.estop_time_s))
+    faults = results.faults
+    estop = results.table.estop_time_s[faults.row]
+    start = faults.detection_start_s
+    seen = faults.seen & ~np.isnan(faults.start_s)
+    detected = seen & ~np.isnan(estop) & (estop >= start - DETECTION_SLACK_S)
+    latency = np.maximum(0.0, estop - start)
+    types = np.array(faults.type, dtype=object)
     rows = []
-    for fault_type in sorted(by_type):
-        entries = by_type[fault_type]
-        seen = [(f, e) for f, e in entries if f.get("seen", True) and f["start_s"] is not None]
-        detectable = [(f, e) for f, e in seen if f["detectable"]]
-        latencies = [
-            max(0.0, e - _detection_start(f))
-            for f, e in seen
-            if e is not None and e >= _detection_start(f) - 0.015
-        ]
+    for fault_type in sorted(set(faults.type)):
+        of_type = types == fault_type
+        latencies = latency[of_type & detected]
         rows.append(
             FaultCoverage(
                 fault_type=fault_type,
-                runs=len(entries),
-                runs_seen=len(seen),
-                detectable_runs=len(detectable),
+                runs=int(np.count_nonzero(of_type)),
+                runs_seen=int(np.count_nonzero(of_type & seen)),
+                detectable_runs=int(np.count_nonzero(of_type & seen & faults.detectable)),
                 detected_runs=len(latencies),
-                median_detection_s=float(np.median(latencies)) if latencies else None,
-                worst_detection_s=float(np.max(latencies)) if latencies else None,
+                median_detection_s=float(np.median(latencies)) if len(latencies) else None,
+                worst_detection_s=float(np.max(latencies)) if len(latencies) else None,
             )
         )
     return tuple(rows)
-
-
-def _detection_start(fault: Mapping[str, Any]) -> float:
-    """When a fault's e-stop clock starts: its effective onset where it has one."""
-    effective = fault.get("effective_start_s")
-    return float(fault["start_s"] if effective is None else effective)
 
 
 METHOD_NOTES = {

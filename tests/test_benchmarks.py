@@ -146,13 +146,11 @@ def test_cross_build_compares_two_stores_run_by_run(tmp_path: Path) -> None:
         "WHERE run_id = 0"
     )
     edit("UPDATE runs SET estop_time_s = NULL WHERE run_id = 2")
-    with sqlite3.connect(directory / "fp-contract" / "campaign" / "campaign.sqlite") as db:
-        verdicts = json.loads(
-            db.execute("SELECT verdicts FROM runs WHERE run_id = 3").fetchone()[0]
-        )
-        rcm = next(v for v in verdicts if v["requirement"] == "RCM-TRUE")
-        rcm["when_s"] += 0.3 if rcm["when_s"] < 5.0 else -0.3  # 20 loops away: a near-tie
-        db.execute("UPDATE runs SET verdicts = ? WHERE run_id = 3", (json.dumps(verdicts),))
+    # 20 loops away: a near-tie (the verdicts table is the store's record of each verdict).
+    edit(
+        "UPDATE verdicts SET when_s = when_s + CASE WHEN when_s < 5.0 THEN 0.3 ELSE -0.3 END "
+        "WHERE run_id = 3 AND requirement = 'RCM-TRUE'"
+    )
     code, moved = compare()
     # The e-stop present in one build only is beyond any tolerance: replay's rule calls that run
     # different, the bar fails; a moved worst's time and a 3e-12 figure are within it.
@@ -168,10 +166,7 @@ def test_cross_build_compares_two_stores_run_by_run(tmp_path: Path) -> None:
     assert [m["run"] for m in moved["worst_moved"]] == ["run 3 encoder-stuck-v1 #1"]
     assert moved["figures"]["RCM-TRUE.when_s"]["all"]["differ"] == 1
 
-    edit(
-        "UPDATE runs SET verdicts = replace(verdicts, '\"passed\": true', '\"passed\": false') "
-        "WHERE run_id = 1"
-    )
+    edit("UPDATE verdicts SET passed = 0 WHERE run_id = 1")
     code, flipped = compare()
     assert code == 1
     assert flipped["verdict_flips"][0]["run"] == "run 1 paper-pivot-v1 #1"

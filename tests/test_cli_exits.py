@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from reports.campaign_results import STORE_VERSION
+from tests.store_versions import as_version_3
 
 CLI = [sys.executable, "-m", "fault_scenarios.cli"]
 
@@ -185,6 +186,7 @@ def test_the_store_is_versioned_and_readers_leave_no_side_files(
 
 def test_an_unversioned_store_is_migrated_on_resume(campaign: Path, tmp_path: Path) -> None:
     directory = _copy(campaign, tmp_path / "old")
+    as_version_3(directory / "campaign.sqlite")
     with sqlite3.connect(directory / "campaign.sqlite") as connection:
         connection.execute("PRAGMA user_version = 0")
     done = _cli("run", "paper-pivot-v1", "--runs", "2", "--out", str(directory), "--resume")

@@ -430,7 +430,8 @@ def test_the_gate_flags_the_reference_method_paired_and_passes_unchanged_code(
     baseline = tmp_path / "baseline.json"
     assert main(["baseline", str(pivots["proposed"]), "--write", str(baseline)]) == 0
     stored = json.loads(baseline.read_text())
-    assert stored["schema"] == SCHEMA and len(stored["scenarios"]["paper-pivot-v1"]["runs"]) == 10
+    assert stored["schema"] == SCHEMA
+    assert stored["scenarios"]["paper-pivot-v1"]["runs"]["count"] == 10
     capsys.readouterr()
     # Unchanged code, another seed: unpaired, no regression, but 10 runs detect a new failure
     # in 10 % of runs with power 1 - 0.9 ** 10 = 0.65 only: inconclusive, exit 4, naming 16.

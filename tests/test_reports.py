@@ -132,9 +132,7 @@ def test_an_insertion_campaign_reports_depth_against_advance_and_its_requirement
     assert "## Insertion depth" in (out / "report.md").read_text()
 
 
-def test_insertion_statistics_count_completed_and_falsely_completed_runs(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_insertion_statistics_count_completed_and_falsely_completed_runs() -> None:
     """A run the program called done without ever puncturing is counted as such, and only
     completed runs enter the final-depth statistics."""
     import numpy as np
@@ -152,9 +150,20 @@ def test_insertion_statistics_count_completed_and_falsely_completed_runs(
             "assumed_puncture_advance_m": np.array([np.nan]),
         }
 
+    from reports.run_sketch import insertion_summary
+
     runs = [trace([0, 50, 148], True), trace([0, 0, 0], True), trace([0, 90, 90], False)]
-    monkeypatch.setattr(report_content, "insertion_traces", lambda results, name: runs)
-    statistics = report_content._insertion(None, "s")  # type: ignore[arg-type]
+
+    class Stored:
+        """The runs' stored insertion summaries, as a campaign store gives them."""
+
+        def insertions(self, scenario: str) -> list:
+            return [
+                (i, insertion_summary({f"insertion.{k}": v for k, v in t.items()}))
+                for i, t in enumerate(runs)
+            ]
+
+    statistics = report_content._insertion(Stored(), "s")  # type: ignore[arg-type]
     assert statistics is not None
     assert (statistics.runs, statistics.punctured_runs, statistics.completed_runs) == (3, 2, 2)
     assert statistics.done_unpunctured_runs == 1

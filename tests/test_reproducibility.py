@@ -23,6 +23,7 @@ from fault_scenarios.campaigns.reproducibility import (
     platform_identity,
 )
 from reports.campaign_results import STORE_VERSION
+from tests.store_versions import as_version_3
 
 CLI = [sys.executable, "-m", "fault_scenarios.cli"]
 
@@ -102,18 +103,17 @@ def _as_if_elsewhere(directory: Path, scale: float = 1.0, flip: bool = False) ->
             "UPDATE campaign SET value = ? WHERE key = 'platforms'",
             (json.dumps({**described, "0ther": elsewhere}),),
         )
-        worst, verdicts = connection.execute(
-            "SELECT worst_true_deviation_m, verdicts FROM runs WHERE run_id = 0"
+        (worst,) = connection.execute(
+            "SELECT worst_true_deviation_m FROM runs WHERE run_id = 0"
         ).fetchone()
-        listed = json.loads(verdicts)
-        if flip:
-            for verdict in listed:
-                if verdict["requirement"] == "RCM-TRUE":
-                    verdict["passed"] = not verdict["passed"]
+        if flip:  # in the verdicts table, the store's record of each verdict
+            connection.execute(
+                "UPDATE verdicts SET passed = 1 - passed "
+                "WHERE run_id = 0 AND requirement = 'RCM-TRUE'"
+            )
         connection.execute(
-            "UPDATE runs SET platform = '0ther', worst_true_deviation_m = ?, verdicts = ? "
-            "WHERE run_id = 0",
-            (worst * scale, json.dumps(listed)),
+            "UPDATE runs SET platform = '0ther', worst_true_deviation_m = ? WHERE run_id = 0",
+            (worst * scale,),
         )
 
 
@@ -191,6 +191,7 @@ def test_a_store_from_before_platforms_were_kept_resumes_and_reports(
     replay against the tolerance (their platform unknown), resuming it adds the columns, and
     every reader reads it."""
     directory = _copy(campaign, tmp_path / "old")
+    as_version_3(directory / "campaign.sqlite")
     with sqlite3.connect(directory / "campaign.sqlite") as connection:
         connection.execute("ALTER TABLE runs DROP COLUMN platform")
         connection.execute("ALTER TABLE runs DROP COLUMN controller_fault")

@@ -33,6 +33,7 @@ from fault_scenarios.scenarios.scenario_file import ScenarioFile, load_scenario_
 from fault_scenarios.scenarios.stl_requirements import StlRequirement, judge
 from fault_scenarios.scenarios.suites import expand
 from fault_scenarios.simulation.closed_loop import SimulationResult
+from reports.run_sketch import RunSummary
 from safety_core.controller_methods import controller_source, is_entry_point
 from safety_core.validation import ConfigError
 
@@ -189,6 +190,9 @@ class RunRecord:
     """What computed the run's figures (:func:`platform_identity`; None: not recorded)."""
     controller_fault: str | None = None
     """The RCM controller's first fault in the run, with its time (None: none)."""
+    summary: RunSummary | None = field(default=None, compare=False, repr=False)
+    """What the reports read instead of the trace: its sketches and insertion figures, kept
+    whether or not the trace is (None: a record read back from the store)."""
 
     @property
     def passed(self) -> bool:
@@ -198,7 +202,7 @@ class RunRecord:
         return {
             name: getattr(self, name)
             for name in self.__dataclass_fields__
-            if name not in ("trace", "platform", "controller_fault")
+            if name not in ("trace", "platform", "controller_fault", "summary")
         }
 
 
@@ -214,11 +218,24 @@ INSERTION_CHANNELS = (
 
 
 def encode_trace(result: Any) -> bytes | None:
-    """What a report plots of a run, as compressed ``.npz`` bytes (self-describing: the reports
-    read it with numpy alone): per loop the time, the true and measured deviation, the Vmax
-    scale, the mode and the level, and for an insertion its depth channels
-    (``insertion.<name>``); for the loop-time test its modelled and measured compute times.
-    float32: a few tens of kB per run."""
+    """What a report plots of a run (:func:`trace_arrays`), as compressed ``.npz`` bytes
+    (self-describing: the reports read it with numpy alone); float32: about 10 kB a run."""
+    return _encode(trace_arrays(result))
+
+
+def _encode(arrays: dict[str, np.ndarray] | None) -> bytes | None:
+    if arrays is None:
+        return None
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def trace_arrays(result: Any) -> dict[str, np.ndarray] | None:
+    """What a report plots of a run: per loop the time, the true and measured deviation, the
+    Vmax scale, the mode and the level, and for an insertion its depth channels
+    (``insertion.<name>``); for the loop-time test its modelled and measured compute times
+    (None: a run of neither kind)."""
     arrays: dict[str, np.ndarray] = {}
     if isinstance(result, SimulationResult):
         trace = result.trace
@@ -243,9 +260,7 @@ def encode_trace(result: Any) -> bytes | None:
         arrays["modelled_periods_s"] = np.asarray(result.modelled_periods_s, dtype=np.float32)
     else:
         return None
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
-    return buffer.getvalue()
+    return arrays
 
 
 def user_requirements_of(scenario: Any) -> Mapping[str, StlRequirement]:
@@ -322,12 +337,14 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
             if isinstance(getattr(scenario, k), int | float | str | bool)
         }
     common = (run.run_id, run.scenario.label, run.index, run.seed, parameters)
+    arrays = trace_arrays(result)
+    kept = {"summary": RunSummary.of_trace(arrays)}
     if not isinstance(result, SimulationResult):
         # Not a closed-loop run (the free-hand surgeon, the loop-time test): no verdicts.
         worst = float(getattr(result, "worst_true_deviation_m", math.nan))
         simulated = float(getattr(result, "simulated_s", 0.0))
         return RunRecord(
-            *common, [], [], worst, None, None, None, None, simulated, wall, encode_trace(result)
+            *common, [], [], worst, None, None, None, None, simulated, wall, _encode(arrays), **kept
         )
     summary = result.summary
     requirements = requirements_of(scenario)
@@ -344,6 +361,7 @@ def _record(run: RunSpec, scenario: Any, result: Any, wall: float) -> RunRecord:
         summary.final_level,
         summary.simulated_s,
         wall,
-        encode_trace(result),
+        _encode(arrays),
         controller_fault=summary.controller_fault,
+        **kept,
     )

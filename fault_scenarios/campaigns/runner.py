@@ -39,6 +39,7 @@ from fault_scenarios.campaigns.claims import CampaignClaims
 from fault_scenarios.campaigns.configuration import campaign_configuration, configuration_of
 from fault_scenarios.campaigns.reproducibility import tolerance_record
 from fault_scenarios.campaigns.store import CampaignStore
+from fault_scenarios.campaigns.trace_retention import DEFAULT_TRACES
 from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, residual_risks_of
 from fault_scenarios.scenarios.scenario_file import declared_claims
@@ -107,9 +108,11 @@ def run_campaign(
     directory: str | Path,
     resume: bool = False,
     progress: Progress | None = None,
+    traces: str = DEFAULT_TRACES,
 ) -> CampaignOutcome:
-    """Run every stored-missing run of ``config`` into ``directory``; summarise it."""
-    store = CampaignStore(directory)
+    """Run every stored-missing run of ``config`` into ``directory``, keeping the traces
+    ``traces`` says (:mod:`~fault_scenarios.campaigns.trace_retention`); summarise it."""
+    store = CampaignStore(directory, traces)
     store.check_free()
     if store.exists() and not resume:
         raise ConfigError(
@@ -323,21 +326,23 @@ def _identity(config: CampaignConfig) -> dict[str, Any]:
 def summarise(store: CampaignStore) -> dict[str, Any]:
     """The campaign's summary from its stored runs (run-id order: worker-independent)."""
     identity = store.identity()
-    records = list(store.records())
-    by_scenario: dict[str, list[RunRecord]] = {}
-    for record in records:
-        by_scenario.setdefault(record.scenario, []).append(record)
+    # Streamed: one run in memory at a time, whatever the campaign's size.
+    by_scenario: dict[str, _ScenarioTally] = {}
+    stored = simulated = 0
+    for record in store.records():
+        by_scenario.setdefault(record.scenario, _ScenarioTally()).add(record)
+        stored += 1
+        simulated += record.simulated_s
     declared, declared_claims, stated = _declarations(identity)
     searched = identity.get("kind", "campaign") != "campaign"
     claims = CampaignClaims.from_dict(identity.get("claims"))
     scenarios = {
-        key: _scenario_summary(
-            rows,
+        key: tally.summary(
             declared.get(key, ()),
             # A search's runs are chosen, not drawn: they estimate no probability.
             None if searched else (claims, *declared_claims.get(key, ({}, None))),
         )
-        for key, rows in by_scenario.items()
+        for key, tally in by_scenario.items()
     }
     catalogue = requirement_catalogue(stated)
     outcomes = {s["outcome"] for s in scenarios.values()}
@@ -362,13 +367,13 @@ def summarise(store: CampaignStore) -> dict[str, Any]:
         "search": identity.get("search"),
         # Only an estimate's (a campaign's summary keeps its keys).
         **({"estimate": identity["estimate"]} if identity.get("estimate") else {}),
-        "runs": len(records),
+        "runs": stored,
         "runs_planned": expected,
-        "complete": len(records) == expected,
+        "complete": stored == expected,
         "passed": outcome == PASS,
         "outcome": outcome,
         "claims": None if searched else claims.as_dict(),
-        "simulated_s": float(sum(r.simulated_s for r in records)),
+        "simulated_s": float(simulated),
         "wall_s": float(identity.get("wall_s", 0.0)),
         "scenarios": scenarios,
         "residual_risks": [
@@ -447,99 +452,141 @@ def _figures(entry: dict[str, Any]) -> dict[str, Any]:
     return {key: entry[key] for key in keys}
 
 
-def _scenario_summary(
-    rows: Sequence[RunRecord],
-    risks: Sequence[ResidualRisk] = (),
-    claims: tuple[CampaignClaims, Mapping[str, float], float | None] | None = None,
-) -> dict[str, Any]:
-    """A scenario's figures and, per requirement, its verdict; with ``claims`` (the campaign's,
-    the file's targets and confidence) also its evidence (:mod:`reports.evidence`)."""
-    # None: a run without a deviation (the loop-time test), stored as NULL.
-    worst_mm = np.array(
-        [
-            math.nan if r.worst_true_deviation_m is None else r.worst_true_deviation_m * 1e3
-            for r in rows
-        ],
-        dtype=float,
-    )
-    finite = np.where(np.isfinite(worst_mm), worst_mm, -np.inf)
-    worst_index = int(np.argmax(finite))
-    measured = [r.worst_measured_deviation_m for r in rows if r.worst_measured_deviation_m]
-    requirements: dict[str, dict[str, Any]] = {}
-    worst_margins: dict[str, float] = {}
-    for row in rows:
-        for verdict in row.verdicts:
-            entry = requirements.setdefault(
-                verdict["requirement"],
-                {
-                    "passed": True,
-                    "runs_failed": 0,
-                    "runs_applicable": 0,
-                    "worst": None,
-                    "worst_margin": None,
-                    "witness_run": None,
-                    "residual_risk": None,
-                    "worst_robustness": None,
-                    "robustness_run": None,
-                    "stl_disagreements": 0,
-                },
-            )
-            _add_robustness(entry, verdict, row.run_id)
-            if not verdict["applicable"]:
-                continue
-            entry["runs_applicable"] += 1
-            if not verdict["passed"]:
-                entry["passed"] = False
-                entry["runs_failed"] += 1
-            # A margin stored as None was not finite: a failure without bound (never stopped).
-            margin = -np.inf if verdict["margin"] is None else float(verdict["margin"])
-            name = verdict["requirement"]
-            if entry["witness_run"] is None or margin < worst_margins[name]:
-                worst_margins[name] = margin
-                entry["worst_margin"] = verdict["margin"]
-                entry["worst"] = verdict["worst"]
-                entry["witness_run"] = row.run_id
-    for risk in risks:
-        entry = requirements.get(risk.requirement)
-        if entry is not None:
-            entry["residual_risk"] = {"reason": risk.reason, "mitigation": risk.mitigation}
-    for name, entry in requirements.items():
-        entry["outcome"] = _requirement_outcome(entry)
-        if claims is not None:
-            campaign_claims, targets, confidence = claims
-            target, explicit = campaign_claims.target_for(name, targets)
-            evidence = evidence_of(
-                entry["runs_failed"],
-                entry["runs_applicable"],
-                campaign_claims.confidence_for(confidence),
-                target,
-                drawn=len(rows),
-                explicit=explicit,
-            )
-            entry["evidence"] = evidence.as_dict()
-            entry["outcome"] = _with_target(entry["outcome"], evidence.target_verdict)
-    outcomes = {entry["outcome"] for entry in requirements.values()}
-    valid = worst_mm[np.isfinite(worst_mm)]
-    return {
-        "runs": len(rows),
-        "worst_true_deviation_mm": float(worst_mm[worst_index]) if len(valid) else None,
-        "worst_run": rows[worst_index].run_id,
-        "p50_true_deviation_mm": float(np.percentile(valid, 50)) if len(valid) else None,
-        "p99_true_deviation_mm": float(np.percentile(valid, 99)) if len(valid) else None,
-        "worst_measured_deviation_mm": float(max(measured) * 1e3) if measured else None,
-        "estop_count": sum(1 for r in rows if r.estop_time_s is not None),
-        **_controller_faults(rows),
+class _ScenarioTally:
+    """A scenario's summary, added to run by run (run-id order): a few numbers per run, not
+    the runs."""
+
+    def __init__(self) -> None:
+        self.run_ids: list[int] = []
+        self.worst_mm: list[float] = []
+        # None: a run without a deviation (the loop-time test), stored as NULL.
+        self.worst_measured_m: float | None = None
+        self.estops = 0
+        self.controller_faults = 0
+        self.first_controller_fault: str | None = None
+        self.unseen_runs = 0
+        self.unseen_by_type: dict[str, int] = {}
+        self.requirements: dict[str, dict[str, Any]] = {}
+        self.worst_margins: dict[str, float] = {}
+
+    def add(self, row: RunRecord) -> None:
+        self.run_ids.append(row.run_id)
+        worst = row.worst_true_deviation_m
+        self.worst_mm.append(math.nan if worst is None else worst * 1e3)
+        measured = row.worst_measured_deviation_m
+        if measured and (self.worst_measured_m is None or measured > self.worst_measured_m):
+            self.worst_measured_m = measured
+        self.estops += row.estop_time_s is not None
+        if row.controller_fault:
+            self.controller_faults += 1
+            if self.first_controller_fault is None:
+                self.first_controller_fault = f"run {row.run_id}, {row.controller_fault}"
         # A fault that never became visible to the monitors (it reached no control loop, its
         # dropout was never drawn, its motor was never commanded visibly) tested nothing for
         # FAULT-ESTOP in that run; the other requirements judged the run as usual.
-        "runs_with_unseen_faults": sum(1 for r in rows if _unseen_types(r.faults)),
-        "unseen_faults": _unseen_by_type(rows),
-        # A requirement that fails only where its hazard is a declared residual risk does not
-        # fail the scenario; its figures stay in the summary and every report.
-        "passed": outcomes <= {PASS, ACCEPTED},
-        "outcome": FAIL if FAIL in outcomes else INCONCLUSIVE if INCONCLUSIVE in outcomes else PASS,
-        "requirements": requirements,
-    }
+        unseen = _unseen_types(row.faults)
+        self.unseen_runs += bool(unseen)
+        for key in unseen:
+            self.unseen_by_type[key] = self.unseen_by_type.get(key, 0) + 1
+        for verdict in row.verdicts:
+            self._judge(verdict, row.run_id)
+
+    def _judge(self, verdict: Mapping[str, Any], run_id: int) -> None:
+        entry = self.requirements.setdefault(
+            verdict["requirement"],
+            {
+                "passed": True,
+                "runs_failed": 0,
+                "runs_applicable": 0,
+                "worst": None,
+                "worst_margin": None,
+                "witness_run": None,
+                "residual_risk": None,
+                "worst_robustness": None,
+                "robustness_run": None,
+                "stl_disagreements": 0,
+            },
+        )
+        _add_robustness(entry, verdict, run_id)
+        if not verdict["applicable"]:
+            return
+        entry["runs_applicable"] += 1
+        if not verdict["passed"]:
+            entry["passed"] = False
+            entry["runs_failed"] += 1
+        # A margin stored as None was not finite: a failure without bound (never stopped).
+        margin = -np.inf if verdict["margin"] is None else float(verdict["margin"])
+        name = verdict["requirement"]
+        if entry["witness_run"] is None or margin < self.worst_margins[name]:
+            self.worst_margins[name] = margin
+            entry["worst_margin"] = verdict["margin"]
+            entry["worst"] = verdict["worst"]
+            entry["witness_run"] = run_id
+
+    def summary(
+        self,
+        risks: Sequence[ResidualRisk] = (),
+        claims: tuple[CampaignClaims, Mapping[str, float], float | None] | None = None,
+    ) -> dict[str, Any]:
+        """The scenario's figures and, per requirement, its verdict; with ``claims`` (the
+        campaign's, the file's targets and confidence) also its evidence
+        (:mod:`reports.evidence`)."""
+        requirements = self.requirements
+        for risk in risks:
+            entry = requirements.get(risk.requirement)
+            if entry is not None:
+                entry["residual_risk"] = {"reason": risk.reason, "mitigation": risk.mitigation}
+        runs = len(self.run_ids)
+        for name, entry in requirements.items():
+            entry["outcome"] = _requirement_outcome(entry)
+            if claims is not None:
+                campaign_claims, targets, confidence = claims
+                target, explicit = campaign_claims.target_for(name, targets)
+                evidence = evidence_of(
+                    entry["runs_failed"],
+                    entry["runs_applicable"],
+                    campaign_claims.confidence_for(confidence),
+                    target,
+                    drawn=runs,
+                    explicit=explicit,
+                )
+                entry["evidence"] = evidence.as_dict()
+                entry["outcome"] = _with_target(entry["outcome"], evidence.target_verdict)
+        outcomes = {entry["outcome"] for entry in requirements.values()}
+        worst_mm = np.array(self.worst_mm, dtype=float)
+        finite = np.where(np.isfinite(worst_mm), worst_mm, -np.inf)
+        worst_index = int(np.argmax(finite))
+        valid = worst_mm[np.isfinite(worst_mm)]
+        measured = self.worst_measured_m
+        faults = (
+            {
+                "controller_fault_runs": self.controller_faults,
+                "controller_fault_first": self.first_controller_fault,
+            }
+            if self.controller_faults
+            else {}  # nothing where none faulted, so that older summaries read the same
+        )
+        return {
+            "runs": runs,
+            "worst_true_deviation_mm": float(worst_mm[worst_index]) if len(valid) else None,
+            "worst_run": self.run_ids[worst_index],
+            "p50_true_deviation_mm": float(np.percentile(valid, 50)) if len(valid) else None,
+            "p99_true_deviation_mm": float(np.percentile(valid, 99)) if len(valid) else None,
+            "worst_measured_deviation_mm": None if measured is None else float(measured * 1e3),
+            "estop_count": self.estops,
+            **faults,
+            "runs_with_unseen_faults": self.unseen_runs,
+            "unseen_faults": dict(sorted(self.unseen_by_type.items())),
+            # A requirement that fails only where its hazard is a declared residual risk does
+            # not fail the scenario; its figures stay in the summary and every report.
+            "passed": outcomes <= {PASS, ACCEPTED},
+            "outcome": FAIL
+            if FAIL in outcomes
+            else INCONCLUSIVE
+            if INCONCLUSIVE in outcomes
+            else PASS,
+            "requirements": requirements,
+        }
 
 
 def _with_target(outcome: str, target_verdict: str | None) -> str:
@@ -580,28 +627,6 @@ def _requirement_outcome(entry: Mapping[str, Any]) -> str:
 def _unseen_types(faults: Sequence[dict[str, Any]]) -> set[str]:
     """The fault types of a run that never became visible (tested nothing there)."""
     return {f["type"] for f in faults if not f.get("seen", True)}
-
-
-def _controller_faults(rows: Sequence[RunRecord]) -> dict[str, Any]:
-    """The runs whose RCM controller faulted (a user's: held and e-stopped) and the first
-    fault; nothing for a scenario where none did, so that older summaries read the same."""
-    faulted = [r for r in rows if r.controller_fault]
-    if not faulted:
-        return {}
-    first = faulted[0]
-    return {
-        "controller_fault_runs": len(faulted),
-        "controller_fault_first": f"run {first.run_id}, {first.controller_fault}",
-    }
-
-
-def _unseen_by_type(rows: Sequence[RunRecord]) -> dict[str, int]:
-    """Per fault type, the runs in which a fault of it never became visible."""
-    counts: dict[str, int] = {}
-    for row in rows:
-        for key in _unseen_types(row.faults):
-            counts[key] = counts.get(key, 0) + 1
-    return dict(sorted(counts.items()))
 
 
 def write_summary(directory: str | Path, summary: dict[str, Any]) -> Path:

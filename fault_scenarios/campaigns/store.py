@@ -1,11 +1,19 @@
 """A campaign directory's SQLite store: one row per finished run, written as runs finish.
 
-Each run is committed on its own (WAL journal), with its compact per-loop trace for the
-reports in a table of its own, so an interrupted campaign, by Ctrl-C or
+Each run is committed on its own (WAL journal), so an interrupted campaign, by Ctrl-C or
 ``kill -9``, keeps every run that finished; ``--resume`` reads which runs are stored and runs
 only the rest. The campaign's identity (seed, configuration and its hash, package version, git
 revision) is stored with the runs, and a resume into a directory holding a different campaign
 is refused.
+
+Tables (store version 4): ``runs``, a row of fixed size per run (its figures, its faults and
+parameters as JSON, and its report summary: the quantile sketches of :mod:`reports.run_sketch`
+and an insertion's figures); ``verdicts``, a row per run and requirement, so that the reports
+and the gate read one requirement's column with one query; ``traces``, the per-loop traces the
+campaign keeps (:mod:`fault_scenarios.campaigns.trace_retention`); ``campaign``, its identity.
+A store of an older version is migrated when opened for writing (``--resume``): its runs'
+verdicts are moved from their JSON column into ``verdicts``, and their summaries computed from
+their stored traces; a reader reads every version as it is.
 """
 
 from __future__ import annotations
@@ -14,12 +22,20 @@ import contextlib
 import json
 import math
 import sqlite3
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from fault_scenarios.campaigns.campaign import RunRecord
-from reports.campaign_results import STORE_VERSION, store_damage
+from fault_scenarios.campaigns.trace_retention import (
+    DEFAULT_TRACES,
+    TRACE_POLICIES,
+    WitnessTracker,
+    tracker_of,
+)
+from reports.campaign_results import STORE_VERSION, decode_trace, store_damage
+from reports.run_sketch import RunSummary
+from reports.verdict_pack import pack_verdicts
 from safety_core.validation import ConfigError
 
 DATABASE = "campaign.sqlite"
@@ -45,13 +61,41 @@ _COLUMNS = (
     ("passed", "INTEGER NOT NULL"),
     ("platform", "TEXT"),
     ("controller_fault", "TEXT"),
+    ("deviation_sketch", "BLOB"),
+    ("modelled_loop_sketch", "BLOB"),
+    ("measured_loop_sketch", "BLOB"),
+    ("insertion", "TEXT"),
+    ("requirements", "TEXT"),
+    ("verdict_pack", "BLOB"),
 )
 """The runs table. ``platform`` (store version 2) is the fingerprint of what computed the run
 (:func:`fault_scenarios.campaigns.reproducibility.platform_identity`); the campaign's
 ``platforms`` entry describes each one. A store of version 1 is migrated by adding the column
 (its runs' platforms unrecorded). ``controller_fault`` (version 3) is the RCM controller's first
 fault in the run; a store of version 2 is migrated likewise (its runs had none: a user's
-controller could not run before)."""
+controller could not run before). Version 4 adds the report summary (``deviation_sketch`` to
+``insertion``), moves ``verdicts`` into their own table (its column holds ``""`` for a run
+whose verdicts are there) and keeps them packed beside the run too (``requirements``,
+``verdict_pack``: :mod:`reports.verdict_pack`), for reading by column."""
+
+_VERDICT_COLUMNS = (
+    ("run_id", "INTEGER NOT NULL"),
+    ("position", "INTEGER NOT NULL"),
+    ("requirement", "TEXT NOT NULL"),
+    ("applicable", "INTEGER NOT NULL"),
+    ("passed", "INTEGER NOT NULL"),
+    ("worst", "REAL"),
+    ("margin", "REAL"),
+    ("robustness", "REAL"),
+    ("stl_passed", "INTEGER"),
+    ("when_s", "REAL"),
+    ("detail", "TEXT"),
+    ("extra", "TEXT"),
+)
+"""One row per run and requirement, in the run's order of requirements (``position``);
+``extra``: any other key of the verdict, as JSON (none today)."""
+_VERDICT_KEYS = tuple(name for name, _ in _VERDICT_COLUMNS[2:-1])
+_BOOLEAN_KEYS = ("applicable", "passed", "stl_passed")
 
 
 def _json(value: Any) -> str:
@@ -67,14 +111,21 @@ def _jsonable(value: Any) -> Any:
 
 
 class CampaignStore:
-    """The runs of one campaign directory."""
+    """The runs of one campaign directory; ``traces``: which runs' traces it keeps
+    (:data:`~fault_scenarios.campaigns.trace_retention.TRACE_POLICIES`)."""
 
-    def __init__(self, directory: str | Path) -> None:
+    def __init__(self, directory: str | Path, traces: str = DEFAULT_TRACES) -> None:
+        if traces not in TRACE_POLICIES:
+            raise ConfigError(
+                "--traces", f"must be one of {', '.join(TRACE_POLICIES)}, got {traces!r}"
+            )
         self.directory = Path(directory)
         self.path = self.directory / DATABASE
+        self.traces = traces
         self._connection: sqlite3.Connection | None = None
         self._platforms: dict[str, Any] = {}
         """The platforms the stored runs were computed on, by fingerprint."""
+        self._witnesses: WitnessTracker | None = None
 
     def exists(self) -> bool:
         return self.path.exists()
@@ -129,6 +180,13 @@ class CampaignStore:
             connection.execute(
                 "CREATE TABLE IF NOT EXISTS traces (run_id INTEGER PRIMARY KEY, data BLOB NOT NULL)"
             )
+            verdict_columns = ", ".join(f"{name} {kind}" for name, kind in _VERDICT_COLUMNS)
+            connection.execute(
+                f"CREATE TABLE IF NOT EXISTS verdicts ({verdict_columns}, "
+                "PRIMARY KEY (run_id, position)) WITHOUT ROWID"
+            )
+            if existed and version < 4:
+                _migrate_to_version_4(connection)
             connection.execute(f"PRAGMA user_version = {STORE_VERSION}")
             connection.commit()
         except sqlite3.DatabaseError as error:
@@ -204,7 +262,9 @@ class CampaignStore:
     # -- runs ------------------------------------------------------------------------------------
 
     def add(self, record: RunRecord) -> None:
-        """Store one finished run, committed at once."""
+        """Store one finished run, committed at once: its row, its verdicts, its platform and,
+        as the store's trace policy says, its trace (and drop the traces no longer needed)."""
+        summary = record.summary or RunSummary()
         values = (
             record.run_id,
             record.scenario,
@@ -212,7 +272,7 @@ class CampaignStore:
             record.seed,
             _json(record.parameters),
             _json(list(record.faults)),
-            _json(list(record.verdicts)),
+            "",  # in the verdicts table
             record.worst_true_deviation_m,
             record.worst_measured_deviation_m,
             record.estop_time_s,
@@ -223,22 +283,46 @@ class CampaignStore:
             int(record.passed),
             None if record.platform is None else record.platform["id"],
             record.controller_fault,
+            summary.deviation,
+            summary.modelled_compute,
+            summary.measured_compute,
+            None if summary.insertion is None else _json(summary.insertion),
+            *pack_verdicts(record.verdicts),
         )
         names = ", ".join(name for name, _ in _COLUMNS)
         marks = ", ".join("?" for _ in _COLUMNS)
-        with self.connection:  # the run, its platform and its trace in one transaction
-            self.connection.execute(
-                f"INSERT OR REPLACE INTO runs ({names}) VALUES ({marks})", values
-            )
+        connection = self.connection
+        with connection:  # the run, its verdicts, its platform and its trace in one transaction
+            connection.execute(f"INSERT OR REPLACE INTO runs ({names}) VALUES ({marks})", values)
+            _write_verdicts(connection, record.run_id, record.verdicts)
             platform = record.platform
             if platform is not None and platform["id"] not in self._platforms:
                 self._platforms[platform["id"]] = dict(platform)
-                self.connection.execute(
+                connection.execute(
                     "INSERT OR REPLACE INTO campaign (key, value) VALUES (?, ?)",
                     ("platforms", _json(self._platforms)),
                 )
-            if record.trace is not None:
-                self.connection.execute(
+            keep = self.traces == "all"
+            if self.traces == "witness":
+                if self._witnesses is None:  # at the first run added: a resume's stored runs
+                    self._witnesses = tracker_of(
+                        (r.run_id, r.scenario, r.index, r.worst_true_deviation_m, r.verdicts)
+                        for r in self.records()
+                        if r.run_id != record.run_id
+                    )
+                dropped = self._witnesses.add(
+                    record.run_id,
+                    record.scenario,
+                    record.index,
+                    record.worst_true_deviation_m,
+                    record.verdicts,
+                )
+                keep = self._witnesses.kept(record.run_id)
+                connection.executemany(
+                    "DELETE FROM traces WHERE run_id = ?", [(r,) for r in dropped]
+                )
+            if keep and record.trace is not None:
+                connection.execute(
                     "INSERT OR REPLACE INTO traces VALUES (?, ?)", (record.run_id, record.trace)
                 )
 
@@ -253,7 +337,7 @@ class CampaignStore:
             for old in sorted(new_ids, reverse=True):
                 new = new_ids[old]
                 if new != old:
-                    for table in ("runs", "traces"):
+                    for table in ("runs", "traces", "verdicts"):
                         self.connection.execute(
                             f"UPDATE {table} SET run_id = ? WHERE run_id = ?", (new, old)
                         )
@@ -267,10 +351,18 @@ class CampaignStore:
         return {row[0] for row in self.connection.execute("SELECT run_id FROM runs")}
 
     def records(self) -> Iterator[RunRecord]:
-        """Every stored run, in run-id order."""
+        """Every stored run, in run-id order (streamed: one run in memory at a time)."""
         names = [name for name, _ in _COLUMNS]
-        for row in self.connection.execute(f"SELECT {', '.join(names)} FROM runs ORDER BY run_id"):
+        verdicts = _verdicts_by_run(self.connection)
+        pending = next(verdicts, None)
+        rows = self.connection.execute(f"SELECT {', '.join(names)} FROM runs ORDER BY run_id")
+        for row in rows:
             data = dict(zip(names, row, strict=True))
+            judged: list[dict[str, Any]] = []
+            while pending is not None and pending[0] <= data["run_id"]:
+                if pending[0] == data["run_id"]:
+                    judged = pending[1]
+                pending = next(verdicts, None)
             yield RunRecord(
                 run_id=data["run_id"],
                 scenario=data["scenario"],
@@ -278,7 +370,7 @@ class CampaignStore:
                 seed=data["seed"],
                 parameters=json.loads(data["parameters"]),
                 faults=json.loads(data["faults"]),
-                verdicts=json.loads(data["verdicts"]),
+                verdicts=json.loads(data["verdicts"]) if data["verdicts"] else judged,
                 worst_true_deviation_m=data["worst_true_deviation_m"],
                 worst_measured_deviation_m=data["worst_measured_deviation_m"],
                 estop_time_s=data["estop_time_s"],
@@ -292,3 +384,80 @@ class CampaignStore:
 
     def record(self, run_id: int) -> RunRecord | None:
         return next((r for r in self.records() if r.run_id == run_id), None)
+
+
+def _write_verdicts(
+    connection: sqlite3.Connection, run_id: int, verdicts: Sequence[Mapping[str, Any]]
+) -> None:
+    connection.execute("DELETE FROM verdicts WHERE run_id = ?", (run_id,))
+    rows = []
+    for position, verdict in enumerate(verdicts):
+        extra = {k: v for k, v in verdict.items() if k not in _VERDICT_KEYS}
+        rows.append(
+            (
+                run_id,
+                position,
+                *(
+                    None
+                    if verdict.get(k) is None
+                    else int(verdict[k])
+                    if k in _BOOLEAN_KEYS
+                    else verdict.get(k)
+                    for k in _VERDICT_KEYS
+                ),
+                _json(extra) if extra else None,
+            )
+        )
+    marks = ", ".join("?" for _ in _VERDICT_COLUMNS)
+    connection.executemany(f"INSERT INTO verdicts VALUES ({marks})", rows)
+
+
+def _verdicts_by_run(connection: sqlite3.Connection) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+    """(run id, its verdicts as dictionaries) for every run with verdict rows, by run id."""
+    keys = ", ".join(_VERDICT_KEYS)
+    rows = connection.execute(
+        f"SELECT run_id, {keys}, extra FROM verdicts ORDER BY run_id, position"
+    )
+    current: int | None = None
+    judged: list[dict[str, Any]] = []
+    for row in rows:
+        if row[0] != current:
+            if current is not None:
+                yield current, judged
+            current, judged = row[0], []
+        verdict = dict(zip(_VERDICT_KEYS, row[1:-1], strict=True))
+        for key in _BOOLEAN_KEYS:
+            if verdict[key] is not None:
+                verdict[key] = bool(verdict[key])
+        if row[-1]:
+            verdict.update(json.loads(row[-1]))
+        judged.append(verdict)
+    if current is not None:
+        yield current, judged
+
+
+def _migrate_to_version_4(connection: sqlite3.Connection) -> None:
+    """An older store, opened for writing: its runs' verdicts into the verdicts table and
+    their report summaries from their stored traces (a run without a trace has none), in the
+    transaction of :meth:`CampaignStore.open`."""
+    rows = connection.execute("SELECT run_id, verdicts FROM runs WHERE verdicts != ''").fetchall()
+    for run_id, text in rows:
+        verdicts = json.loads(text)
+        _write_verdicts(connection, run_id, verdicts)
+        connection.execute(
+            "UPDATE runs SET requirements = ?, verdict_pack = ? WHERE run_id = ?",
+            (*pack_verdicts(verdicts), run_id),
+        )
+        trace = connection.execute("SELECT data FROM traces WHERE run_id = ?", (run_id,)).fetchone()
+        summary = RunSummary.of_trace(None if trace is None else decode_trace(trace[0]))
+        connection.execute(
+            "UPDATE runs SET verdicts = '', deviation_sketch = ?, modelled_loop_sketch = ?, "
+            "measured_loop_sketch = ?, insertion = ? WHERE run_id = ?",
+            (
+                summary.deviation,
+                summary.modelled_compute,
+                summary.measured_compute,
+                None if summary.insertion is None else _json(summary.insertion),
+                run_id,
+            ),
+        )

@@ -233,7 +233,9 @@ def _run(args: argparse.Namespace) -> int:
     bar = _ProgressBar(total, already, args.quiet)
     with interrupts_as_keyboard() as interruption:
         try:
-            outcome = run_campaign(config, args.out, resume=args.resume, progress=bar)
+            outcome = run_campaign(
+                config, args.out, resume=args.resume, progress=bar, traces=args.traces
+            )
         except KeyboardInterrupt:
             bar.close()
             done = _summarise_interrupted(args.out)

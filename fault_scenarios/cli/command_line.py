@@ -37,7 +37,7 @@ CAMPAIGN_COMMANDS = ("scenarios", "run", "search", "estimate", "replay")
 """Handled by :mod:`fault_scenarios.cli.campaign_commands`, imported only when one runs."""
 SIMULATING_COMMANDS = ("run", "search", "estimate", "replay")
 """Commands that run the compiled kernels (announced before they first compile)."""
-REPORT_COMMANDS = ("report", "baseline", "compare")
+REPORT_COMMANDS = ("report", "baseline", "compare", "export")
 """Handled by :mod:`fault_scenarios.cli.report_commands`, likewise."""
 PLAN_COMMANDS = ("plan",)
 """Handled by :mod:`fault_scenarios.cli.plan_command`: arithmetic, no store, no simulation."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from typing import NoReturn
 
+from fault_scenarios.campaigns.trace_retention import DEFAULT_TRACES, TRACE_POLICIES
 from fault_scenarios.cli.options import DefaultsFormatter, add_common_options, subcommand
 from fault_scenarios.scenarios.suites import DEFAULT_SUITE, PIVOT_AXES
 from safety_core.controller_methods import METHODS
@@ -191,6 +192,15 @@ def _add_run_command(commands: argparse._SubParsersAction) -> None:
         help="the confidence of the claims, in [0.5, 0.999999] (default: the scenario "
         "file's, else 0.95)",
     )
+    run.add_argument(
+        "--traces",
+        choices=TRACE_POLICIES,
+        default=DEFAULT_TRACES,
+        help="which runs keep their per-loop trace: witness (default: the runs the report "
+        "plots one by one, each requirement's witness, each scenario's worst and first 5 runs; "
+        "any other replays bit-identically), all, or none; every run keeps its verdicts and "
+        "its report summary",
+    )
     run.add_argument("--json", action="store_true", help="print the summary as JSON, no table")
 
 
@@ -318,12 +328,29 @@ def _add_report_commands(commands: argparse._SubParsersAction) -> None:
         "rcm-bench baseline runs/stall --write runs/baseline.json",
         help="store a campaign's verdicts as a regression baseline",
         description="Store the campaign in DIR as the regression gate's baseline (schema "
-        "rcm-bench-baseline/2: every run's seed, verdicts and worst values, the limits, the "
-        "residual risks and the configuration).",
+        "rcm-bench-baseline/3: every run's seed, verdicts and worst values as compressed "
+        "columns, the limits, the residual risks and the configuration; a few MB for 100,000 "
+        "runs). compare reads baselines of schema 2 too.",
     )
     baseline.add_argument("directory", metavar="DIR")
     baseline.add_argument("--write", required=True, metavar="FILE", help="baseline JSON to write")
     baseline.add_argument("--json", action="store_true", help="print the file written as JSON")
+
+    export = subcommand(
+        commands,
+        "export",
+        "rcm-bench export runs/stall --format parquet --out runs/stall-tables",
+        help="write a campaign's runs and verdicts as tables for your own analysis",
+        description="Write the runs of the campaign in DIR as two tables, runs (one row per "
+        "run: its figures, its faults and parameters as JSON) and verdicts (one row per run "
+        "and requirement), into OUTDIR: Parquet (needs pyarrow: pip install "
+        "'rcm-bench[export]'; pandas, polars and DuckDB read it) or CSV. Streamed in batches: "
+        "memory stays bounded whatever the campaign's size.",
+    )
+    export.add_argument("directory", metavar="DIR")
+    export.add_argument("--format", default="parquet", help="parquet or csv (default: parquet)")
+    export.add_argument("--out", metavar="OUTDIR", help="where to write (default DIR/tables)")
+    export.add_argument("--json", action="store_true", help="print the files written as JSON")
 
     gate = subcommand(
         commands,
