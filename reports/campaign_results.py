@@ -22,7 +22,7 @@ import numpy as np
 
 from reports.errors import ReportError
 from reports.run_sketch import RunSummary, Sketch, merge, merge_encoded
-from reports.verdict_pack import APPLICABLE, PASSED, unpack_verdicts
+from reports.verdict_pack import APPLICABLE, PASSED, STL_JUDGED, STL_PASSED, unpack_verdicts
 
 SUMMARY = "summary.json"
 DATABASE = "campaign.sqlite"
@@ -119,6 +119,11 @@ class VerdictColumn:
     passed: np.ndarray
     worst: np.ndarray
     margin: np.ndarray
+    robustness: np.ndarray
+    """The STL robustness (NaN: none stored, as for a vacuous or an unbounded one)."""
+    stl_judged: np.ndarray
+    """Whether the requirement's STL formula judged the run."""
+    stl_passed: np.ndarray
 
     @property
     def failed(self) -> np.ndarray:
@@ -126,17 +131,22 @@ class VerdictColumn:
 
     @classmethod
     def of_rows(cls, positions: np.ndarray, rows: np.ndarray, size: int) -> VerdictColumn:
-        """From ``rows`` of (applicable, passed, worst, margin) at table rows ``positions``."""
+        """From ``rows`` of (applicable, passed, worst, margin, robustness, STL verdict: 1
+        passed, 0 failed, NaN not judged) at table rows ``positions``."""
         judged = np.zeros(size, dtype=bool)
         applicable, passed = np.zeros(size, dtype=bool), np.ones(size, dtype=bool)
-        worst, margin = np.full(size, np.nan), np.full(size, np.nan)
+        worst, margin, robustness = (np.full(size, np.nan) for _ in range(3))
+        stl_judged, stl_passed = np.zeros(size, dtype=bool), np.zeros(size, dtype=bool)
         if len(positions):
             judged[positions] = True
             applicable[positions] = rows[:, 0] != 0
             passed[positions] = rows[:, 1] != 0
             worst[positions] = rows[:, 2]
             margin[positions] = rows[:, 3]
-        return cls(judged, applicable, passed, worst, margin)
+            robustness[positions] = rows[:, 4]
+            stl_judged[positions] = ~np.isnan(rows[:, 5])
+            stl_passed[positions] = rows[:, 5] == 1
+        return cls(judged, applicable, passed, worst, margin, robustness, stl_judged, stl_passed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -286,7 +296,7 @@ class CampaignResults:
             if not self._verdicts:
                 self._read_verdicts()
             return self._verdicts.get(requirement) or VerdictColumn.of_rows(
-                np.zeros(0, dtype=np.int64), np.zeros((0, 4)), len(self.table)
+                np.zeros(0, dtype=np.int64), np.zeros((0, 6)), len(self.table)
             )
         if requirement not in self._verdicts:
             found = [
@@ -296,9 +306,19 @@ class CampaignResults:
                 if v["requirement"] == requirement
             ]
             array = np.array(
-                [(v["applicable"], v["passed"], v.get("worst"), v.get("margin")) for _, v in found],
+                [
+                    (
+                        v["applicable"],
+                        v["passed"],
+                        v.get("worst"),
+                        v.get("margin"),
+                        v.get("robustness"),
+                        v.get("stl_passed"),
+                    )
+                    for _, v in found
+                ],
                 dtype=float,
-            ).reshape(-1, 4)
+            ).reshape(-1, 6)
             positions = np.array([p for p, _ in found], dtype=np.int64)
             self._verdicts[requirement] = VerdictColumn.of_rows(positions, array, len(self.table))
         return self._verdicts[requirement]
@@ -325,12 +345,12 @@ class CampaignResults:
                         "flags": np.zeros(size, dtype=np.uint8),
                         "worst": np.full(size, np.nan),
                         "margin": np.full(size, np.nan),
+                        "robustness": np.full(size, np.nan),
                     },
                 )
                 column["judged"][at] = True
-                column["flags"][at] = packed["flags"][:, j]
-                column["worst"][at] = packed["worst"][:, j]
-                column["margin"][at] = packed["margin"][:, j]
+                for field in ("flags", "worst", "margin", "robustness"):
+                    column[field][at] = packed[field][:, j]
         for name, column in columns.items():
             flags = column["flags"]
             self._verdicts[name] = VerdictColumn(
@@ -339,7 +359,42 @@ class CampaignResults:
                 passed=((flags & PASSED) != 0) | ~column["judged"],
                 worst=column["worst"],
                 margin=column["margin"],
+                robustness=column["robustness"],
+                stl_judged=(flags & STL_JUDGED) != 0,
+                stl_passed=(flags & STL_PASSED) != 0,
             )
+
+    def requirement_order(self, scenario: str) -> tuple[str, ...]:
+        """The requirements that judged the scenario's runs, in the order they first appear:
+        by run id, then in each run's own order."""
+        if self._runs is None and self.version >= 4:
+            lists = [
+                names
+                for names, _ in self._query(
+                    "SELECT requirements, MIN(run_id) FROM runs WHERE scenario = ? "
+                    "GROUP BY requirements ORDER BY MIN(run_id)",
+                    (scenario,),
+                )
+            ]
+            named = (name for names in lists if names for name in names.split(","))
+        else:
+            judged = self._stored_verdicts()
+            named = (v["requirement"] for row in self.table.of(scenario) for v in judged[int(row)])
+        return tuple(dict.fromkeys(named))
+
+    def controller_faults(self) -> dict[int, str]:
+        """The RCM controller's first fault of each run that had one, by run id (a store
+        before version 3 had none)."""
+        if self._runs is not None:
+            return {r.run_id: r.controller_fault for r in self._runs if r.controller_fault}
+        try:
+            rows = self._query(
+                "SELECT run_id, controller_fault FROM runs WHERE controller_fault IS NOT NULL "
+                "AND controller_fault != ''"
+            )
+        except sqlite3.OperationalError:
+            return {}  # no such column: stored before controller faults were kept
+        return dict(rows)
 
     @property
     def faults(self) -> FaultTable:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import platform
 import signal
@@ -44,6 +43,7 @@ from fault_scenarios.scenarios.requirements import REQUIREMENTS
 from fault_scenarios.scenarios.residual_risk import ResidualRisk, residual_risks_of
 from fault_scenarios.scenarios.scenario_file import declared_claims
 from fault_scenarios.scenarios.stl_requirements import BUILTIN_FORMULAS, StlRequirement
+from reports.campaign_results import CampaignResults, VerdictColumn
 from reports.evidence import EXCEEDED, NOT_SHOWN, SHOWN, evidence_of
 from safety_core.validation import ConfigError
 
@@ -326,13 +326,18 @@ def _identity(config: CampaignConfig) -> dict[str, Any]:
 def summarise(store: CampaignStore) -> dict[str, Any]:
     """The campaign's summary from its stored runs (run-id order: worker-independent)."""
     identity = store.identity()
-    # Streamed: one run in memory at a time, whatever the campaign's size.
-    by_scenario: dict[str, _ScenarioTally] = {}
-    stored = simulated = 0
-    for record in store.records():
-        by_scenario.setdefault(record.scenario, _ScenarioTally()).add(record)
-        stored += 1
-        simulated += record.simulated_s
+    # Read by column (one query per figure), as the reports read them: the summary of 100,000
+    # runs takes seconds and megabytes, not a Python object per run and verdict.
+    results = CampaignResults(store.directory, {}, version=store.version())
+    table = results.table
+    controller_faults = results.controller_faults()
+    by_scenario = {
+        label: _ScenarioTally.of_columns(results, label, controller_faults) for label in table.names
+    }
+    stored = len(table)
+    simulated = 0.0
+    for value in table.simulated_s.tolist():  # in run-id order, as the runs were added
+        simulated += value
     declared, declared_claims, stated = _declarations(identity)
     searched = identity.get("kind", "campaign") != "campaign"
     claims = CampaignClaims.from_dict(identity.get("claims"))
@@ -453,13 +458,13 @@ def _figures(entry: dict[str, Any]) -> dict[str, Any]:
 
 
 class _ScenarioTally:
-    """A scenario's summary, added to run by run (run-id order): a few numbers per run, not
-    the runs."""
+    """A scenario's figures and, per requirement, its entry, read from the campaign's columns
+    (:class:`~reports.campaign_results.CampaignResults`)."""
 
     def __init__(self) -> None:
         self.run_ids: list[int] = []
         self.worst_mm: list[float] = []
-        # None: a run without a deviation (the loop-time test), stored as NULL.
+        # None: no run with a deviation (the loop-time test), stored as NULL.
         self.worst_measured_m: float | None = None
         self.estops = 0
         self.controller_faults = 0
@@ -467,61 +472,42 @@ class _ScenarioTally:
         self.unseen_runs = 0
         self.unseen_by_type: dict[str, int] = {}
         self.requirements: dict[str, dict[str, Any]] = {}
-        self.worst_margins: dict[str, float] = {}
 
-    def add(self, row: RunRecord) -> None:
-        self.run_ids.append(row.run_id)
-        worst = row.worst_true_deviation_m
-        self.worst_mm.append(math.nan if worst is None else worst * 1e3)
-        measured = row.worst_measured_deviation_m
-        if measured and (self.worst_measured_m is None or measured > self.worst_measured_m):
-            self.worst_measured_m = measured
-        self.estops += row.estop_time_s is not None
-        if row.controller_fault:
-            self.controller_faults += 1
-            if self.first_controller_fault is None:
-                self.first_controller_fault = f"run {row.run_id}, {row.controller_fault}"
+    @classmethod
+    def of_columns(
+        cls, results: CampaignResults, scenario: str, controller_faults: Mapping[int, str]
+    ) -> _ScenarioTally:
+        table = results.table
+        rows = table.of(scenario)
+        tally = cls()
+        run_ids = table.run_id[rows]
+        tally.run_ids = run_ids.tolist()
+        tally.worst_mm = (table.worst_true_deviation_m[rows] * 1e3).tolist()
+        measured = table.worst_measured_deviation_m[rows]
+        measured = measured[measured > 0]  # NaN (none) and 0 never the worst
+        if len(measured):
+            tally.worst_measured_m = float(measured.max())
+        tally.estops = int(np.count_nonzero(~np.isnan(table.estop_time_s[rows])))
+        faulted = [run_id for run_id in tally.run_ids if run_id in controller_faults]
+        tally.controller_faults = len(faulted)
+        if faulted:
+            tally.first_controller_fault = f"run {faulted[0]}, {controller_faults[faulted[0]]}"
         # A fault that never became visible to the monitors (it reached no control loop, its
         # dropout was never drawn, its motor was never commanded visibly) tested nothing for
         # FAULT-ESTOP in that run; the other requirements judged the run as usual.
-        unseen = _unseen_types(row.faults)
-        self.unseen_runs += bool(unseen)
-        for key in unseen:
-            self.unseen_by_type[key] = self.unseen_by_type.get(key, 0) + 1
-        for verdict in row.verdicts:
-            self._judge(verdict, row.run_id)
-
-    def _judge(self, verdict: Mapping[str, Any], run_id: int) -> None:
-        entry = self.requirements.setdefault(
-            verdict["requirement"],
-            {
-                "passed": True,
-                "runs_failed": 0,
-                "runs_applicable": 0,
-                "worst": None,
-                "worst_margin": None,
-                "witness_run": None,
-                "residual_risk": None,
-                "worst_robustness": None,
-                "robustness_run": None,
-                "stl_disagreements": 0,
-            },
-        )
-        _add_robustness(entry, verdict, run_id)
-        if not verdict["applicable"]:
-            return
-        entry["runs_applicable"] += 1
-        if not verdict["passed"]:
-            entry["passed"] = False
-            entry["runs_failed"] += 1
-        # A margin stored as None was not finite: a failure without bound (never stopped).
-        margin = -np.inf if verdict["margin"] is None else float(verdict["margin"])
-        name = verdict["requirement"]
-        if entry["witness_run"] is None or margin < self.worst_margins[name]:
-            self.worst_margins[name] = margin
-            entry["worst_margin"] = verdict["margin"]
-            entry["worst"] = verdict["worst"]
-            entry["witness_run"] = run_id
+        faults = results.faults
+        in_scenario = np.isin(faults.row, rows)
+        unseen = {
+            (int(row), faults.type[i])
+            for i, row in enumerate(faults.row)
+            if in_scenario[i] and not faults.seen[i]
+        }
+        tally.unseen_runs = len({row for row, _ in unseen})
+        for _, kind in unseen:
+            tally.unseen_by_type[kind] = tally.unseen_by_type.get(kind, 0) + 1
+        for name in results.requirement_order(scenario):
+            tally.requirements[name] = _requirement_entry(results.verdicts(name), rows, run_ids)
+        return tally
 
     def summary(
         self,
@@ -601,20 +587,51 @@ def _with_target(outcome: str, target_verdict: str | None) -> str:
     return TARGET_OUTCOMES[target_verdict]
 
 
-def _add_robustness(entry: dict[str, Any], verdict: Mapping[str, Any], run_id: int) -> None:
-    """The lowest STL robustness of the requirement over the runs (a vacuous one, inf, is
-    stored as None and never lowest), and how many runs its formula judged otherwise than its
-    Python check."""
-    value = verdict.get("robustness")
-    if value is None and verdict.get("stl_passed") is False:
+def _requirement_entry(column: VerdictColumn, rows: np.ndarray, run_ids: np.ndarray) -> dict:
+    """A requirement's entry over the scenario's runs (table ``rows``, their ``run_ids``):
+    its failures among the runs it applied to, its witness (the first run of the lowest margin;
+    a margin stored as None was not finite, a failure without bound, the lowest there is), its
+    lowest STL robustness over every run it judged (a vacuous one, inf, is stored as None and
+    never lowest) and how many runs its formula judged otherwise than its Python check."""
+    judged = column.judged[rows]
+    at, ids = rows[judged], run_ids[judged]
+    applicable = column.applicable[at]
+    passed = column.passed[at]
+    entry: dict[str, Any] = {
+        "passed": bool(np.all(passed | ~applicable)),
+        "runs_failed": int(np.count_nonzero(applicable & ~passed)),
+        "runs_applicable": int(np.count_nonzero(applicable)),
+        "worst": None,
+        "worst_margin": None,
+        "witness_run": None,
+        "residual_risk": None,
+        "worst_robustness": None,
+        "robustness_run": None,
+        "stl_disagreements": int(
+            np.count_nonzero(column.stl_judged[at] & (column.stl_passed[at] != passed))
+        ),
+    }
+    if entry["runs_applicable"]:
+        margins = column.margin[at][applicable]
+        witness = int(np.argmin(np.where(np.isnan(margins), -np.inf, margins)))
+        entry["worst_margin"] = _real_or_none(margins[witness])
+        entry["worst"] = _real_or_none(column.worst[at][applicable][witness])
+        entry["witness_run"] = int(ids[applicable][witness])
+    robustness = column.robustness[at]
+    bounded = ~np.isnan(robustness)
+    if bounded.any():
+        lowest = int(np.argmin(np.where(bounded, robustness, np.inf)))
+        if not bounded[lowest]:  # every bounded one is inf: the first of them
+            lowest = int(np.flatnonzero(bounded)[0])
+        entry["worst_robustness"] = float(robustness[lowest])
+        entry["robustness_run"] = int(ids[lowest])
+    if np.any(~bounded & column.stl_judged[at] & ~column.stl_passed[at]):
         entry["robustness_unbounded"] = True  # violated without bound (-inf): the worst there is
-    if value is not None and (
-        entry["worst_robustness"] is None or value < entry["worst_robustness"]
-    ):
-        entry["worst_robustness"], entry["robustness_run"] = value, run_id
-    stl_passed = verdict.get("stl_passed")
-    if stl_passed is not None and stl_passed != verdict["passed"]:
-        entry["stl_disagreements"] += 1
+    return entry
+
+
+def _real_or_none(value: float) -> float | None:
+    return None if np.isnan(value) else float(value)
 
 
 def _requirement_outcome(entry: Mapping[str, Any]) -> str:
@@ -622,11 +639,6 @@ def _requirement_outcome(entry: Mapping[str, Any]) -> str:
     if entry["passed"]:
         return PASS
     return ACCEPTED if entry.get("residual_risk") is not None else FAIL
-
-
-def _unseen_types(faults: Sequence[dict[str, Any]]) -> set[str]:
-    """The fault types of a run that never became visible (tested nothing there)."""
-    return {f["type"] for f in faults if not f.get("seen", True)}
 
 
 def write_summary(directory: str | Path, summary: dict[str, Any]) -> Path:

@@ -223,6 +223,10 @@ class CampaignStore:
             raise RuntimeError("the store is not open")
         return self._connection
 
+    def version(self) -> int:
+        """The open store's schema version (``PRAGMA user_version``)."""
+        return int(self.connection.execute("PRAGMA user_version").fetchone()[0])
+
     # -- the campaign's identity --------------------------------------------------------------
 
     def write_identity(self, identity: Mapping[str, Any]) -> None:
