@@ -174,3 +174,35 @@ def test_cross_build_compares_two_stores_run_by_run(tmp_path: Path) -> None:
     assert (
         "FLIP run 1 paper-pivot-v1 #1: " in text and "recommended relative tolerance: 1e-10" in text
     )
+
+
+def test_scale_builds_its_campaigns_and_times_every_command_and_analysis_path(
+    tmp_path: Path,
+) -> None:
+    """benchmarks/scale.py at its smallest size, then benchmarks/analysis_paths.py on the
+    campaign it built (its figures are not judged: performance is not asserted in tests)."""
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "scale.py"), "--sizes", "14", "--work", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode in (0, 1), done.stderr[-3000:]
+    figures = json.loads((tmp_path / "scale.json").read_text())["14"]
+    assert figures["runs"] == 14
+    assert {"summary", "report", "baseline", "compare", "bytes_per_run"} <= set(figures)
+    paths = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "analysis_paths.py"), str(tmp_path / "runs-14")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert paths.returncode == 0, paths.stderr[-3000:]
+    assert paths.stdout.startswith("14 runs in"), paths.stdout
+    assert "export --format parquet" in paths.stdout
+    missing = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "analysis_paths.py"), str(tmp_path / "nothing")],
+        capture_output=True,
+        text=True,
+    )
+    assert missing.returncode == 2 and "not a campaign directory" in missing.stderr
