@@ -12,7 +12,7 @@ README's test command, which this test leaves to it). A command
 ending in ``&`` starts a background process, stopped when its block ends.
 
 Run with ``-s`` it prints each command's wall time, to keep the documents' timings true.
-Slow (about 3 minutes on two cores): deselected by default, run with
+Slow (about 10 minutes on two cores): deselected by default, run with
 ``python -m pytest -m slow tests/test_docs_run.py``.
 """
 
