@@ -20,7 +20,6 @@ It compares; it has no bar, and exits 0 (2 when DIR is not a campaign).
 from __future__ import annotations
 
 import argparse
-import sqlite3
 import sys
 import tempfile
 import time
@@ -30,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from reports.campaign_results import load_campaign
+from reports.campaign_results import load_campaign, read_only
 from reports.errors import ReportError
 from reports.table_export import export_tables
 
@@ -59,7 +58,7 @@ def bench_columns(directory: Path) -> dict[str, int]:
 
 
 def sqlite_aggregate(directory: Path) -> list[tuple]:
-    connection = sqlite3.connect(f"file:{directory / 'campaign.sqlite'}?mode=ro", uri=True)
+    connection = read_only(directory / "campaign.sqlite")
     try:
         sql = AGGREGATE.format(extra="", verdicts="verdicts", runs="runs")
         return connection.execute(sql).fetchall()

@@ -57,7 +57,6 @@ import io
 import json
 import math
 import os
-import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -69,6 +68,8 @@ from typing import Any
 
 import numpy as np
 from same_results import read_runs
+
+from reports.campaign_results import read_only
 
 ROOT = Path(__file__).resolve().parent.parent
 SWITCH = "RCM_BENCH_KERNEL_FP_CONTRACT"
@@ -156,7 +157,7 @@ def run_build(
 
 
 def read_traces(directory: Path) -> dict[int, dict[str, np.ndarray]]:
-    with sqlite3.connect(f"file:{directory / 'campaign.sqlite'}?mode=ro", uri=True) as db:
+    with read_only(directory / "campaign.sqlite") as db:
         rows = db.execute("SELECT run_id, data FROM traces").fetchall()
     traces = {}
     for run_id, blob in rows:

@@ -23,7 +23,6 @@ import argparse
 import json
 import logging
 import math
-import sqlite3
 import sys
 import time
 from pathlib import Path
@@ -36,6 +35,7 @@ from fault_scenarios.campaigns.rare_event import ALGORITHM_VERSION, EstimateConf
 from fault_scenarios.campaigns.rare_event_math import Z_95
 from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
 from fault_scenarios.campaigns.store import CampaignStore
+from reports.campaign_results import read_only
 
 SCENARIO = "motor-slip-rare-v1"
 REQUIREMENT = "RCM-TRUE"
@@ -86,7 +86,7 @@ def _stored_verdicts(store: CampaignStore, expected_hash: str) -> list[list[dict
     """Every stored run's verdicts, read-only (a campaign may be writing the store)."""
     if not store.exists():
         return []
-    connection = sqlite3.connect(f"file:{store.path}?mode=ro", uri=True)
+    connection = read_only(store.path)
     try:
         row = connection.execute("SELECT value FROM campaign WHERE key = 'config_hash'").fetchone()
         if row is None or json.loads(row[0]) != expected_hash:

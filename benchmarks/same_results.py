@@ -17,11 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sqlite3
 import sys
 from pathlib import Path
 
-from reports.campaign_results import stored_rows
+from reports.campaign_results import read_only, stored_rows
 
 FIGURES = ("worst_true_deviation_m", "worst_measured_deviation_m", "estop_time_s")
 
@@ -31,7 +30,7 @@ def read_runs(directory: str | Path) -> dict[tuple[str, int], dict]:
     path = Path(directory) / "campaign.sqlite"
     if not path.is_file():
         raise SystemExit(f"same_results: error: {path} is not a campaign store")
-    with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as connection:
+    with read_only(path) as connection:
         rows = stored_rows(connection)
     return {(row["scenario"], row["run_index"]): row for row in rows}
 

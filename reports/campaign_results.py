@@ -224,7 +224,7 @@ class CampaignResults:
     # -- reading ---------------------------------------------------------------------------
 
     def _connect(self) -> sqlite3.Connection:
-        return sqlite3.connect(f"file:{self.directory / DATABASE}?mode=ro", uri=True)
+        return read_only(self.directory / DATABASE)
 
     def _query(self, sql: str, parameters: Sequence[Any] = ()) -> list[tuple]:
         with closing(self._connect()) as connection:
@@ -573,6 +573,12 @@ _SUMMARY_FIELDS = {
 }
 
 
+def read_only(database: str | Path) -> sqlite3.Connection:
+    """A read-only connection to a store: its path as a ``file:`` URI, percent-encoded, so
+    that a directory named with ``#``, ``?`` or ``%`` opens the store it names."""
+    return sqlite3.connect(f"{Path(database).resolve().as_uri()}?mode=ro", uri=True)
+
+
 def decode_trace(data: bytes) -> dict[str, np.ndarray]:
     """A stored trace's arrays (an ``.npz`` archive)."""
     with np.load(io.BytesIO(data), allow_pickle=False) as arrays:
@@ -713,7 +719,7 @@ def load_campaign(directory: str | Path) -> CampaignResults:
         if key not in summary:
             raise ReportError(key, "missing: not a campaign summary", str(summary_path))
     try:
-        with closing(sqlite3.connect(f"file:{database}?mode=ro", uri=True)) as connection:
+        with closing(read_only(database)) as connection:
             version = connection.execute("PRAGMA user_version").fetchone()[0]
             if version > STORE_VERSION:
                 raise ReportError(

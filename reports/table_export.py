@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import closing
 from pathlib import Path
 
-from reports.campaign_results import DATABASE, CampaignResults
+from reports.campaign_results import DATABASE, CampaignResults, read_only
 from reports.errors import ReportError
 
 FORMATS = ("parquet", "csv")
@@ -91,7 +91,7 @@ def export_tables(results: CampaignResults, out: Path, table_format: str) -> dic
         raise ReportError("--out", f"cannot be created ({error.strerror})", str(out)) from None
     written = {}
     database = results.directory / DATABASE
-    with closing(sqlite3.connect(f"file:{database}?mode=ro", uri=True)) as connection:
+    with closing(read_only(database)) as connection:
         for name, (columns, sql) in queries.items():
             path = out / f"{name}.{table_format}"
             temporary = path.with_name(path.name + ".tmp")

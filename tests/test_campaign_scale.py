@@ -295,3 +295,19 @@ def test_export_writes_a_row_per_run_and_per_verdict(
     assert main(["export", str(stores["none"]), "--out", str(out)]) == 0
     table = pyarrow.read_table(out / "verdicts.parquet")
     assert table.num_rows == judged and table.schema.field("passed").type == "bool"
+
+
+def test_a_campaign_directory_named_with_uri_characters_runs_and_reads(tmp_path: Path) -> None:
+    """The readers open the store read-only through a ``file:`` URI: a directory whose name has
+    a space, ``#``, ``?`` or ``%`` must still be the store it names, for every command."""
+    directory = tmp_path / "run #1?a=b %20"
+    argv = ["run", "paper-pivot-v1", "--runs", "1", "--out", str(directory), "--quiet"]
+    assert main(argv) == 0
+    summary = json.loads((directory / "summary.json").read_text())
+    assert summary["runs"] == 1
+    baseline = tmp_path / "baseline #1.json"
+    assert main(["report", str(directory), "--out", str(tmp_path / "report #1")]) == 0
+    assert main(["baseline", str(directory), "--write", str(baseline)]) == 0
+    assert main(["compare", str(directory), "--baseline", str(baseline)]) in (0, 4)
+    assert main(["export", str(directory), "--format", "csv", "--out", str(tmp_path / "t")]) == 0
+    assert (tmp_path / "t" / "runs.csv").read_text().count("\n") == 2  # the header and one run
