@@ -276,6 +276,51 @@ def test_a_version_3_store_reports_the_same_and_resumes_into_version_4(
     assert judged == sketched == RUNS + 1
 
 
+def _rows(database: Path) -> tuple[int, list[tuple], list[tuple]]:
+    with sqlite3.connect(database) as connection:
+        return (
+            connection.execute("PRAGMA user_version").fetchone()[0],
+            connection.execute("SELECT * FROM runs ORDER BY run_id").fetchall(),
+            connection.execute("SELECT * FROM campaign ORDER BY key").fetchall(),
+        )
+
+
+def test_a_version_3_store_is_upgraded_only_by_a_write_never_by_a_refusal_or_a_reader(
+    stores: dict[str, Path], tmp_path: Path
+) -> None:
+    """A store the rcm-bench that wrote it must still read and resume after a resume this one
+    refused, a replay or a summary: only the first run added here upgrades it."""
+    from fault_scenarios.campaigns.runner import summarise
+    from fault_scenarios.campaigns.store import CampaignStore
+
+    old = _copy(stores["all"], tmp_path / "old")
+    as_version_3(old / "campaign.sqlite")
+    before = _rows(old / "campaign.sqlite")
+    assert before[0] == 3
+    another = ["run", SCENARIO, "--runs", str(RUNS), "--seed", "4", "--out", str(old)]
+    assert main([*another, "--resume", "--quiet"]) == 2  # another campaign: refused
+    assert main(["replay", str(old), "2"]) == 0
+    with CampaignStore(old).open() as store:
+        assert store.version() == 3
+        summary = summarise(store)
+    assert _rows(old / "campaign.sqlite") == before
+    with CampaignStore(stores["all"]).open() as store:
+        assert summarise(store)["scenarios"] == summary["scenarios"]
+
+
+def test_an_extension_by_other_code_is_refused_before_the_runs_are_renumbered(
+    stores: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fault_scenarios.campaigns import runner
+
+    directory = _copy(stores["none"], tmp_path / "campaign")
+    before = _rows(directory / "campaign.sqlite")
+    monkeypatch.setattr(runner, "_git_revision", lambda: "0" * 40)
+    argv = ["run", SCENARIO, "--runs", str(RUNS + 3), "--seed", "3", "--out", str(directory)]
+    assert main([*argv, "--resume", "--quiet"]) == 2
+    assert _rows(directory / "campaign.sqlite") == before
+
+
 def test_export_writes_a_row_per_run_and_per_verdict(
     stores: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

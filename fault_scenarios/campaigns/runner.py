@@ -123,6 +123,7 @@ def run_campaign(
     started = time.perf_counter()
     try:
         with store.open():
+            store.check_same_code(package_version(), _git_revision())
             if resume_extends(store, config):
                 _extend(store, config)
             store.check_same_campaign(config.config_hash, package_version(), _git_revision())

@@ -11,9 +11,11 @@ parameters as JSON, and its report summary: the quantile sketches of :mod:`repor
 and an insertion's figures); ``verdicts``, a row per run and requirement, so that the reports
 and the gate read one requirement's column with one query; ``traces``, the per-loop traces the
 campaign keeps (:mod:`fault_scenarios.campaigns.trace_retention`); ``campaign``, its identity.
-A store of an older version is migrated when opened for writing (``--resume``): its runs'
-verdicts are moved from their JSON column into ``verdicts``, and their summaries computed from
-their stored traces; a reader reads every version as it is.
+A store of an older version is read as it is, and migrated only by the first write to it (a
+resume's first run, an extension's renumbering): its runs' verdicts are moved from their JSON
+column into ``verdicts``, and their summaries computed from their stored traces, in one
+transaction. A resume refused, a replay or a summary leaves it as the rcm-bench that wrote it
+can still read and resume it.
 """
 
 from __future__ import annotations
@@ -126,6 +128,7 @@ class CampaignStore:
         self._platforms: dict[str, Any] = {}
         """The platforms the stored runs were computed on, by fingerprint."""
         self._witnesses: WitnessTracker | None = None
+        self._stored_version = STORE_VERSION
 
     def exists(self) -> bool:
         return self.path.exists()
@@ -168,27 +171,13 @@ class CampaignStore:
                     raise sqlite3.DatabaseError(damage)
             connection.execute("PRAGMA journal_mode=WAL")
             connection.execute("PRAGMA synchronous=NORMAL")
-            columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
-            connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
-            present = {row[1] for row in connection.execute("PRAGMA table_info(runs)")}
-            for name, kind in _COLUMNS:
-                if name not in present:  # an older store: the column it did not have yet
-                    connection.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}")
-            connection.execute(
-                "CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)"
-            )
-            connection.execute(
-                "CREATE TABLE IF NOT EXISTS traces (run_id INTEGER PRIMARY KEY, data BLOB NOT NULL)"
-            )
-            verdict_columns = ", ".join(f"{name} {kind}" for name, kind in _VERDICT_COLUMNS)
-            connection.execute(
-                f"CREATE TABLE IF NOT EXISTS verdicts ({verdict_columns}, "
-                "PRIMARY KEY (run_id, position)) WITHOUT ROWID"
-            )
-            if existed and version < 4:
-                _migrate_to_version_4(connection)
-            connection.execute(f"PRAGMA user_version = {STORE_VERSION}")
-            connection.commit()
+            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master")}
+            # A store of an older version is read as it is, and upgraded only when this
+            # rcm-bench first writes to it (:meth:`_upgrade`): a resume refused, a replay or a
+            # summary leaves it as the rcm-bench that wrote it can still read and resume it.
+            self._stored_version = version if "runs" in tables else STORE_VERSION
+            if self._stored_version >= STORE_VERSION:
+                _create_tables(connection, migrate_from=None)
         except sqlite3.DatabaseError as error:
             connection.close()
             raise ConfigError(
@@ -202,6 +191,15 @@ class CampaignStore:
         self._connection = connection
         self._platforms = dict(self.identity().get("platforms") or {})
         return self
+
+    def _upgrade(self) -> None:
+        """Bring an older store to this version before its first write: its missing columns
+        and tables, its runs' verdicts and summaries (:func:`_migrate_to_version_4`), in one
+        transaction (an interruption leaves the old store)."""
+        if self._stored_version >= STORE_VERSION:
+            return
+        _create_tables(self.connection, migrate_from=self._stored_version)
+        self._stored_version = STORE_VERSION
 
     def close(self) -> None:
         if self._connection is not None:
@@ -224,12 +222,15 @@ class CampaignStore:
         return self._connection
 
     def version(self) -> int:
-        """The open store's schema version (``PRAGMA user_version``)."""
-        return int(self.connection.execute("PRAGMA user_version").fetchone()[0])
+        """The open store's schema version: older than this rcm-bench's until its first write
+        here upgrades it."""
+        self.connection  # noqa: B018 - open, or the error that says it is not
+        return self._stored_version
 
     # -- the campaign's identity --------------------------------------------------------------
 
     def write_identity(self, identity: Mapping[str, Any]) -> None:
+        self._upgrade()
         with self.connection:
             for key, value in identity.items():
                 self.connection.execute(
@@ -254,6 +255,15 @@ class CampaignStore:
                 f"{self.directory} holds another campaign (config hash {stored}, this one "
                 f"{config_hash}): use another --out or the same scenarios, runs, seed and --set",
             )
+        self.check_same_code(package_version, git_revision)
+
+    def check_same_code(
+        self, package_version: str | None = None, git_revision: str | None = None
+    ) -> None:
+        """A resume, an extension included, must be run by the code that ran the stored runs;
+        checked before anything is written (a refused resume leaves the store as it was)."""
+        identity = self.identity()
+        stored = identity.get("config_hash")
         for key, current in (("package_version", package_version), ("git_revision", git_revision)):
             previous = identity.get(key)
             if stored is not None and current is not None and previous != current:
@@ -268,6 +278,7 @@ class CampaignStore:
     def add(self, record: RunRecord) -> None:
         """Store one finished run, committed at once: its row, its verdicts, its platform and,
         as the store's trace policy says, its trace (and drop the traces no longer needed)."""
+        self._upgrade()
         summary = record.summary or RunSummary()
         values = (
             record.run_id,
@@ -337,6 +348,7 @@ class CampaignStore:
         a scenario-major plan grows), so moving the highest first never collides."""
         if any(new < old for old, new in new_ids.items()):
             raise ValueError("renumbering may only raise run ids")
+        self._upgrade()
         with self.connection:
             for old in sorted(new_ids, reverse=True):
                 new = new_ids[old]
@@ -357,9 +369,12 @@ class CampaignStore:
     def records(self) -> Iterator[RunRecord]:
         """Every stored run, in run-id order (streamed: one run in memory at a time)."""
         names = [name for name, _ in _COLUMNS]
-        verdicts = _verdicts_by_run(self.connection)
+        # A store not yet upgraded lacks the newer columns (read as NULL) and the verdicts table.
+        present = {row[1] for row in self.connection.execute("PRAGMA table_info(runs)")}
+        selected = ", ".join(name if name in present else "NULL" for name in names)
+        verdicts = _verdicts_by_run(self.connection) if self._stored_version >= 4 else iter(())
         pending = next(verdicts, None)
-        rows = self.connection.execute(f"SELECT {', '.join(names)} FROM runs ORDER BY run_id")
+        rows = self.connection.execute(f"SELECT {selected} FROM runs ORDER BY run_id")
         for row in rows:
             data = dict(zip(names, row, strict=True))
             judged: list[dict[str, Any]] = []
@@ -388,6 +403,36 @@ class CampaignStore:
 
     def record(self, run_id: int) -> RunRecord | None:
         return next((r for r in self.records() if r.run_id == run_id), None)
+
+
+def _create_tables(connection: sqlite3.Connection, migrate_from: int | None) -> None:
+    """This version's tables and columns, created where missing, and the store stamped with
+    this version, in one transaction; ``migrate_from``: the version of an existing store whose
+    rows are to be migrated (None: a new or current store)."""
+    connection.execute("BEGIN")
+    try:
+        columns = ", ".join(f"{name} {kind}" for name, kind in _COLUMNS)
+        connection.execute(f"CREATE TABLE IF NOT EXISTS runs ({columns})")
+        present = {row[1] for row in connection.execute("PRAGMA table_info(runs)")}
+        for name, kind in _COLUMNS:
+            if name not in present:  # an older store: the column it did not have yet
+                connection.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}")
+        connection.execute("CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT)")
+        connection.execute(
+            "CREATE TABLE IF NOT EXISTS traces (run_id INTEGER PRIMARY KEY, data BLOB NOT NULL)"
+        )
+        verdict_columns = ", ".join(f"{name} {kind}" for name, kind in _VERDICT_COLUMNS)
+        connection.execute(
+            f"CREATE TABLE IF NOT EXISTS verdicts ({verdict_columns}, "
+            "PRIMARY KEY (run_id, position)) WITHOUT ROWID"
+        )
+        if migrate_from is not None and migrate_from < 4:
+            _migrate_to_version_4(connection)
+        connection.execute(f"PRAGMA user_version = {STORE_VERSION}")
+        connection.commit()
+    except BaseException:
+        connection.rollback()
+        raise
 
 
 def _write_verdicts(
