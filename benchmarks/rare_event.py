@@ -35,7 +35,7 @@ from fault_scenarios.campaigns.rare_event import ALGORITHM_VERSION, EstimateConf
 from fault_scenarios.campaigns.rare_event_math import Z_95
 from fault_scenarios.campaigns.runner import CampaignConfig, run_campaign
 from fault_scenarios.campaigns.store import CampaignStore
-from reports.campaign_results import read_only
+from reports.campaign_results import read_only, read_runs
 
 SCENARIO = "motor-slip-rare-v1"
 REQUIREMENT = "RCM-TRUE"
@@ -91,10 +91,12 @@ def _stored_verdicts(store: CampaignStore, expected_hash: str) -> list[list[dict
         row = connection.execute("SELECT value FROM campaign WHERE key = 'config_hash'").fetchone()
         if row is None or json.loads(row[0]) != expected_hash:
             raise SystemExit(f"{store.directory} holds another campaign than the reference")
-        rows = connection.execute("SELECT verdicts FROM runs ORDER BY run_id").fetchall()
+        # Any store version (version 4 keeps the verdicts in their own table).
+        version = connection.execute("PRAGMA user_version").fetchone()[0]
+        runs = read_runs(connection, version)
     finally:
         connection.close()
-    return [json.loads(verdicts) for (verdicts,) in rows]
+    return [list(run.verdicts) for run in runs]
 
 
 def _margin(verdicts: list[dict[str, Any]]) -> float:

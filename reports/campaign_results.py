@@ -414,14 +414,24 @@ class CampaignResults:
     def _read_faults(self) -> FaultTable:
         """The faults, taken apart by SQLite's JSON functions (in C: a row per fault, not a
         JSON document per run to parse in Python)."""
-        fields = ("type", "seen", "start_s", "effective_start_s", "detectable")
-        extract = ", ".join(f"json_extract(f.value, '$.{name}')" for name in fields)
+        value = "json_extract(f.value, '$.{}')".format
+        extract = ", ".join(
+            (
+                value("type"),
+                # A fault without "seen" was seen (stored before visibility was kept); one
+                # whose "seen" is null was not, as FaultTable.of_faults reads it.
+                f"coalesce({value('seen')}, json_type(f.value, '$.seen') IS NULL)",
+                value("start_s"),
+                value("effective_start_s"),
+                value("detectable"),
+            )
+        )
         rows = self._query(
             # No ORDER BY: each fault is placed by its run id, and SQLite need not sort.
             f"SELECT runs.run_id, {extract} FROM runs, json_each(runs.faults) AS f"
         )
         run_ids = np.array([row[0] for row in rows], dtype=np.int64)
-        seen = np.array([True if row[2] is None else bool(row[2]) for row in rows], dtype=bool)
+        seen = np.array([bool(row[2]) for row in rows], dtype=bool)
         return FaultTable(
             row=np.searchsorted(self.table.run_id, run_ids),
             type=tuple(str(row[1]) for row in rows),

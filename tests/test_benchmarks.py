@@ -206,3 +206,15 @@ def test_scale_builds_its_campaigns_and_times_every_command_and_analysis_path(
         text=True,
     )
     assert missing.returncode == 2 and "not a campaign directory" in missing.stderr
+
+
+def test_rare_event_reads_its_monte_carlo_reference_from_a_store_of_today(tmp_path: Path) -> None:
+    """benchmarks/rare_event.py on small settings: its reference campaign is a version-4 store
+    (verdicts in their own table), read back when the script runs again."""
+    argv = [sys.executable, str(BENCHMARKS / "rare_event.py"), "--out", str(tmp_path)]
+    argv += ["--mc-runs", "6", "--budget", "60", "--json"]
+    for _ in range(2):  # made, then reused
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+        assert done.returncode in (0, 1), done.stderr[-3000:]
+        figures = json.loads(done.stdout[done.stdout.index("{") :])
+        assert figures["monte_carlo"]["runs"] == 6

@@ -19,12 +19,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
 from fault_scenarios.campaigns.campaign import RunRecord
 from fault_scenarios.campaigns.runner import summarise
 from fault_scenarios.campaigns.store import CampaignStore
+from tests.store_versions import as_version_3
 
 REQUIREMENTS = ("RCM-TRUE", "FAULT-ESTOP", "USER-1")
 FAULT_TYPES = ("encoder_stuck", "motor_stall")
@@ -56,10 +58,13 @@ def runs(draw: st.DrawFn) -> list[RunRecord]:
     count = draw(st.integers(1, 9))
     records = []
     for run_id in range(count):
-        faults = [
-            {"type": draw(st.sampled_from(FAULT_TYPES)), "seen": draw(st.booleans())}
-            for _ in range(draw(st.integers(0, 2)))
-        ]
+        faults = []
+        for _ in range(draw(st.integers(0, 2))):
+            fault: dict[str, Any] = {"type": draw(st.sampled_from(FAULT_TYPES))}
+            seen = draw(st.sampled_from([True, False, None, "missing"]))
+            if seen != "missing":  # a store from before visibility was kept has no "seen"
+                fault["seen"] = seen
+            faults.append(fault)
         records.append(
             RunRecord(
                 run_id=run_id,
@@ -70,7 +75,9 @@ def runs(draw: st.DrawFn) -> list[RunRecord]:
                 faults=faults,
                 verdicts=draw(verdicts()),
                 worst_true_deviation_m=draw(st.none() | st.sampled_from([1e-5, 3e-5, 2e-5])),
-                worst_measured_deviation_m=draw(st.none() | st.sampled_from([0.0, 1e-5, 4e-5])),
+                worst_measured_deviation_m=draw(
+                    st.none() | st.sampled_from([0.0, -1e-5, 1e-5, 4e-5])
+                ),
                 estop_time_s=draw(st.none() | st.just(1.25)),
                 final_mode="idle",
                 final_level="ok",
@@ -116,16 +123,21 @@ def expected_requirement(runs: Sequence[RunRecord], name: str) -> dict[str, Any]
     return entry
 
 
-@given(runs())
+@given(runs(), st.booleans())
 def test_the_summary_states_each_figure_as_defined_for_any_stored_runs(
-    stored: list[RunRecord],
+    stored: list[RunRecord], as_written_by_version_3: bool
 ) -> None:
+    """Of a store of today, or of the same runs as version 3 stored them (verdicts as JSON)."""
     with tempfile.TemporaryDirectory() as directory:
         store = CampaignStore(Path(directory) / "c", "none")
         with store.open():
             store.write_identity({"seed": 1, "config_hash": "h", "scenarios": []})
             for record in stored:
                 store.add(record)
+        if as_written_by_version_3:
+            as_version_3(store.path)
+        with store.open():
+            assert store.version() == (3 if as_written_by_version_3 else 4)
             summary = summarise(store)
     assert summary["runs"] == len(stored)
     total = 0.0
@@ -146,6 +158,9 @@ def test_the_summary_states_each_figure_as_defined_for_any_stored_runs(
             assert scenario["worst_run"] == next(
                 r.run_id for r in mine if r.worst_true_deviation_m == worst
             )
+            values = [r.worst_true_deviation_m * 1e3 for r in mine if r.worst_true_deviation_m]
+            assert scenario["p50_true_deviation_mm"] == float(np.percentile(values, 50))
+            assert scenario["p99_true_deviation_mm"] == float(np.percentile(values, 99))
         else:
             assert scenario["worst_true_deviation_mm"] is None
         measured = [r.worst_measured_deviation_m for r in mine if r.worst_measured_deviation_m]
@@ -159,7 +174,7 @@ def test_the_summary_states_each_figure_as_defined_for_any_stored_runs(
                 scenario["controller_fault_first"]
                 == f"run {first.run_id}, {first.controller_fault}"
             )
-        unseen = [{f["type"] for f in r.faults if not f["seen"]} for r in mine]
+        unseen = [{f["type"] for f in r.faults if not f.get("seen", True)} for r in mine]
         assert scenario["runs_with_unseen_faults"] == sum(bool(types) for types in unseen)
         assert scenario["unseen_faults"] == {
             kind: sum(kind in types for types in unseen)

@@ -485,7 +485,7 @@ class _ScenarioTally:
         tally.run_ids = run_ids.tolist()
         tally.worst_mm = (table.worst_true_deviation_m[rows] * 1e3).tolist()
         measured = table.worst_measured_deviation_m[rows]
-        measured = measured[measured > 0]  # NaN (none) and 0 never the worst
+        measured = measured[~np.isnan(measured) & (measured != 0)]  # none, and 0, never worst
         if len(measured):
             tally.worst_measured_m = float(measured.max())
         tally.estops = int(np.count_nonzero(~np.isnan(table.estop_time_s[rows])))
