@@ -618,7 +618,7 @@ def read_runs(
             (min(ids), max(ids)),
         )
         for row in verdict_rows:
-            verdict = dict(zip(_VERDICT_FIELDS, row[1:-1], strict=True))
+            verdict = dict(zip(VERDICT_FIELDS, row[1:-1], strict=True))
             for key in ("applicable", "passed", "stl_passed"):
                 if verdict[key] is not None:
                     verdict[key] = bool(verdict[key])
@@ -664,7 +664,7 @@ def stored_rows(connection: sqlite3.Connection) -> list[dict[str, Any]]:
     return rows
 
 
-_VERDICT_FIELDS = (
+VERDICT_FIELDS = (
     "requirement",
     "applicable",
     "passed",
@@ -675,6 +675,7 @@ _VERDICT_FIELDS = (
     "when_s",
     "detail",
 )
+"""A verdict's fields as the verdicts table stores them (store version 4), in its order."""
 
 
 def describe_platform(identity: Mapping[str, Any] | None) -> str:

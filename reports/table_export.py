@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import closing
 from pathlib import Path
 
-from reports.campaign_results import DATABASE, CampaignResults, read_only
+from reports.campaign_results import DATABASE, VERDICT_FIELDS, CampaignResults, read_only
 from reports.errors import ReportError
 
 FORMATS = ("parquet", "csv")
@@ -40,18 +40,7 @@ RUN_COLUMNS = (
     "faults",
     "parameters",
 )
-VERDICT_COLUMNS = (
-    "run_id",
-    "requirement",
-    "applicable",
-    "passed",
-    "worst",
-    "margin",
-    "robustness",
-    "stl_passed",
-    "when_s",
-    "detail",
-)
+VERDICT_COLUMNS = ("run_id", *VERDICT_FIELDS)
 
 
 def _batches(connection: sqlite3.Connection, sql: str) -> Iterator[list[tuple]]:

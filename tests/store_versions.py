@@ -12,6 +12,8 @@ import json
 import sqlite3
 from pathlib import Path
 
+from reports.campaign_results import VERDICT_FIELDS
+
 VERSION_4_COLUMNS = (
     "deviation_sketch",
     "modelled_loop_sketch",
@@ -20,17 +22,7 @@ VERSION_4_COLUMNS = (
     "requirements",
     "verdict_pack",
 )
-VERDICT_KEYS = (
-    "requirement",
-    "applicable",
-    "passed",
-    "worst",
-    "margin",
-    "robustness",
-    "stl_passed",
-    "when_s",
-    "detail",
-)
+VERDICT_KEYS = VERDICT_FIELDS
 
 
 def as_version_3(database: Path) -> None:
