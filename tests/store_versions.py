@@ -50,3 +50,11 @@ def as_version_3(database: Path) -> None:
         connection.execute("PRAGMA user_version = 3")
     with sqlite3.connect(database) as connection:
         connection.execute("VACUUM")
+
+
+def copy_campaign(directory: Path, to: Path) -> Path:
+    """A copy of the campaign directory ``directory`` (its store and summary) at ``to``."""
+    to.mkdir()
+    for name in ("campaign.sqlite", "summary.json"):
+        (to / name).write_bytes((directory / name).read_bytes())
+    return to

@@ -20,7 +20,7 @@ from reports.baseline_file import campaign_sample, load_baseline, write_baseline
 from reports.campaign_results import load_campaign
 from reports.regression_gate import compare
 from reports.run_sketch import RELATIVE_ACCURACY, Sketch, box_statistics, merge, merge_encoded
-from tests.store_versions import as_version_3
+from tests.store_versions import as_version_3, copy_campaign
 
 SCENARIO = "motor-stall-v1"
 RUNS = 7  # more than FIRST_RUNS_KEPT, so that witness keeps some traces and not others
@@ -247,17 +247,10 @@ def _as_dicts(runs) -> list[dict]:
 # -- older stores, and exported tables ---------------------------------------------------
 
 
-def _copy(directory: Path, to: Path) -> Path:
-    to.mkdir()
-    for name in ("campaign.sqlite", "summary.json"):
-        (to / name).write_bytes((directory / name).read_bytes())
-    return to
-
-
 def test_a_version_3_store_reports_the_same_and_resumes_into_version_4(
     stores: dict[str, Path], tmp_path: Path
 ) -> None:
-    old = _copy(stores["all"], tmp_path / "old")
+    old = copy_campaign(stores["all"], tmp_path / "old")
     as_version_3(old / "campaign.sqlite")
     before = _content(stores["all"], tmp_path / "now")
     after = _content(old, tmp_path / "then")
@@ -293,7 +286,7 @@ def test_a_version_3_store_is_upgraded_only_by_a_write_never_by_a_refusal_or_a_r
     from fault_scenarios.campaigns.runner import summarise
     from fault_scenarios.campaigns.store import CampaignStore
 
-    old = _copy(stores["all"], tmp_path / "old")
+    old = copy_campaign(stores["all"], tmp_path / "old")
     as_version_3(old / "campaign.sqlite")
     before = _rows(old / "campaign.sqlite")
     assert before[0] == 3
@@ -313,7 +306,7 @@ def test_an_extension_by_other_code_is_refused_before_the_runs_are_renumbered(
 ) -> None:
     from fault_scenarios.campaigns import runner
 
-    directory = _copy(stores["none"], tmp_path / "campaign")
+    directory = copy_campaign(stores["none"], tmp_path / "campaign")
     before = _rows(directory / "campaign.sqlite")
     monkeypatch.setattr(runner, "_git_revision", lambda: "0" * 40)
     argv = ["run", SCENARIO, "--runs", str(RUNS + 3), "--seed", "3", "--out", str(directory)]

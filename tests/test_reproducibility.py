@@ -23,7 +23,7 @@ from fault_scenarios.campaigns.reproducibility import (
     platform_identity,
 )
 from reports.campaign_results import STORE_VERSION
-from tests.store_versions import as_version_3
+from tests.store_versions import as_version_3, copy_campaign
 
 CLI = [sys.executable, "-m", "fault_scenarios.cli"]
 
@@ -82,13 +82,6 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return directory
 
 
-def _copy(campaign: Path, to: Path) -> Path:
-    to.mkdir()
-    for name in ("campaign.sqlite", "summary.json"):
-        (to / name).write_bytes((campaign / name).read_bytes())
-    return to
-
-
 def _as_if_elsewhere(directory: Path, scale: float = 1.0, flip: bool = False) -> None:
     """Make run 0 look recorded on another platform, its worst deviation ``scale`` times what
     was computed (and, with ``flip``, its RCM-TRUE verdict the other way)."""
@@ -144,22 +137,22 @@ def test_a_run_recorded_elsewhere_replays_within_tolerance_or_says_how_it_differ
     is "within tolerance" (exit 0), and the line names both platforms; ten times the tolerance,
     or a verdict the other way, is DIFFERENT with the figure named (exit 1); the very same
     figures are "bit-identical", wherever they were recorded."""
-    same = _copy(campaign, tmp_path / "same")
+    same = copy_campaign(campaign, tmp_path / "same")
     _as_if_elsewhere(same)
     done = _cli("replay", str(same), "0")
     assert done.returncode == 0 and "bit-identical" in done.stdout, done.stdout
-    near = _copy(campaign, tmp_path / "near")
+    near = copy_campaign(campaign, tmp_path / "near")
     _as_if_elsewhere(near, scale=1 + RELATIVE_TOLERANCE / 10)
     done = _cli("replay", str(near), "0")
     assert done.returncode == 0, done.stdout + done.stderr
     assert "within tolerance" in done.stdout and "bit-identical" not in done.stdout
     assert "Another CPU" in done.stdout and "skylake-avx512" in done.stdout
-    far = _copy(campaign, tmp_path / "far")
+    far = copy_campaign(campaign, tmp_path / "far")
     _as_if_elsewhere(far, scale=1 + 10 * RELATIVE_TOLERANCE)
     done = _cli("replay", str(far), "0")
     assert done.returncode == 1 and "DIFFERENT" in done.stdout
     assert "worst_true_deviation_m" in done.stdout
-    flipped = _copy(campaign, tmp_path / "flipped")
+    flipped = copy_campaign(campaign, tmp_path / "flipped")
     _as_if_elsewhere(flipped, flip=True)
     done = _cli("replay", str(flipped), "0", "--json")
     assert done.returncode == 1
@@ -173,7 +166,7 @@ def test_on_the_recording_platform_a_last_bit_difference_is_a_defect(
 ) -> None:
     """The same platform must give the same bits: a figure off by a tenth of the tolerance is
     DIFFERENT there (exit 1), though it would be within tolerance from elsewhere."""
-    directory = _copy(campaign, tmp_path / "nudged")
+    directory = copy_campaign(campaign, tmp_path / "nudged")
     with sqlite3.connect(directory / "campaign.sqlite") as connection:
         connection.execute(
             "UPDATE runs SET worst_true_deviation_m = worst_true_deviation_m * ? WHERE run_id = 0",
@@ -190,7 +183,7 @@ def test_a_store_from_before_platforms_were_kept_resumes_and_reports(
     """A version-1 store (no platform column, nor version 3's controller_fault): its runs
     replay against the tolerance (their platform unknown), resuming it adds the columns, and
     every reader reads it."""
-    directory = _copy(campaign, tmp_path / "old")
+    directory = copy_campaign(campaign, tmp_path / "old")
     as_version_3(directory / "campaign.sqlite")
     with sqlite3.connect(directory / "campaign.sqlite") as connection:
         connection.execute("ALTER TABLE runs DROP COLUMN platform")
