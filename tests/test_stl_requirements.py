@@ -182,15 +182,37 @@ def test_a_files_own_requirement_is_checked_reported_and_searched(
 
 
 def test_a_fault_that_begins_as_the_run_ends_is_judged_on_the_time_it_had() -> None:
-    """A loop overrun 2 ms before the end of the run: no e-stop, but its 125 ms bound never
-    passed. The run shows nothing about FAULT-ESTOP (the Python check used to fail it as never
-    stopped; the formula, on the finite run, left it 0.123 s from violation)."""
+    """A loop overrun triggered 2 ms before the end of the run: no e-stop, but its 125 ms bound
+    never passed. The run shows nothing about FAULT-ESTOP (the Python check used to fail it as
+    never stopped); the formula, on the finite run, leaves it the bound less the time from the
+    first overrun loop to the run's end from violation."""
     ref = resolve_scenario("loop-overrun-v1", {})
     record = execute_run(RunSpec(0, ref, 0, 5, {"0.trigger": 0.999, "0.factor": 5.0}))
     verdict = next(v for v in record.verdicts if v["requirement"] == "FAULT-ESTOP")
     assert verdict["passed"] and verdict["stl_passed"] and not verdict["applicable"], verdict
     assert "the run ended before the bound" in verdict["detail"]
-    assert 0.0 < verdict["robustness"] < 0.125
+    (fault,) = record.faults
+    had = record.simulated_s - fault["effective_start_s"]
+    assert 0.0 <= had < 0.015  # the run ends within a loop of the overrun's first loop
+    assert verdict["robustness"] == pytest.approx(0.125 - had, abs=1e-9)
+
+
+def test_a_loop_overrun_is_timed_from_the_first_loop_it_lengthens() -> None:
+    """An overrun triggered between two loop starts begins with the next loop (a loop overruns
+    as a whole), and its e-stop latency counts from there: onsets anywhere within one loop give
+    the same latency, the overrun loop (factor x 15 ms) plus the watchdog's look at it, well
+    inside the bound of that loop plus 50 ms (taxonomy: timing.overrun)."""
+    ref = resolve_scenario("loop-overrun-v1", {})
+    latencies = set()
+    for trigger in (0.45005, 0.4502, 0.4504, 0.4506):  # within one 15 ms loop of the profile
+        record = execute_run(RunSpec(0, ref, 0, 5, {"0.trigger": trigger, "0.factor": 4.0}))
+        (fault,) = record.faults
+        assert 0.0 < fault["effective_start_s"] - fault["start_s"] < 0.015
+        verdict = next(v for v in record.verdicts if v["requirement"] == "FAULT-ESTOP")
+        assert verdict["applicable"] and verdict["passed"]
+        latencies.add(verdict["worst"])
+    (latency,) = latencies
+    assert 4.0 * 0.015 - 0.002 < latency < 4.0 * 0.015 + 0.015
 
 
 def test_a_latency_is_judged_to_the_nanosecond() -> None:

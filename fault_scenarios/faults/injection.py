@@ -44,7 +44,8 @@ class _Active:
     """Whether any loop was affected (a 5 ms fault between two loops is not)."""
     effective_start_s: float | None = None
     """For a fault that acts on motion: the first loop after onset commanding its motor to move
-    visibly; for one that acts when drawn, its first draw."""
+    visibly; for one that acts when drawn, its first draw; for a timing fault, the first loop
+    it lengthened or shortened."""
 
     def on(self, now: float) -> bool:
         return self.start_s is not None and self.start_s <= now < self.end_s  # type: ignore[operator]
@@ -225,6 +226,11 @@ class FaultInjector:
     def period(self, period_s: float, now: float) -> float:
         """The host loop's actual period (what the watchdog will measure next loop)."""
         for active in self._on("timing", now):
+            if active.effective_start_s is None:
+                # A loop overruns as a whole: the fault begins with the first loop it
+                # lengthens, not at its trigger between two loop starts (which would add up
+                # to a loop of waiting to its e-stop latency, a sawtooth in the onset).
+                active.effective_start_s = now
             if active.fault.type == "overrun":
                 period_s *= active.fault.values["factor"]
             elif active.fault.type == "jitter":

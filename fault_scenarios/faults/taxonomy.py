@@ -499,7 +499,8 @@ class AppliedFault:
     effective_start_s: float | None = None
     """When the fault first had something to act on (for a fault that acts on motion, the
     first loop after onset commanding its motor to move visibly; for one that acts when drawn,
-    its first dropout; None: never); its detection time counts from here."""
+    its first dropout; for a timing fault, the first loop it changed the period of; None:
+    never); its detection time counts from here."""
 
     @property
     def detection_start_s(self) -> float | None:
