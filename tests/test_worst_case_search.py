@@ -154,3 +154,42 @@ def test_the_falsifier_refines_its_best_point_without_numpys_global_generator() 
             if not dimension.categorical:
                 assert dimension.low <= point[dimension.key] <= dimension.high
     assert np.array_equal(np.random.get_state()[1], before), "numpy's global generator untouched"
+
+
+def test_the_falsifier_bisects_a_single_dimension_to_the_bracket_precision() -> None:
+    """A box of one continuous value: after TPE, each batch halves the bracket the told points
+    make about the best one, so 8 batches of 2 end within 2^-8 of that bracket of a narrow
+    optimum TPE's 24 points straddled (CMA-ES's two points a generation did not)."""
+    from fault_scenarios.campaigns.falsifier import BracketRefinement, Falsifier, FalsifierParams
+    from fault_scenarios.campaigns.search_space import Dimension
+
+    dimensions = [Dimension("0.x", -5.0, 5.0, magnitude=False)]
+    optimum = 1.234567
+    falsifier = Falsifier(dimensions, FalsifierParams(), 40, seed=3)
+    told: list[float] = []
+    while len(told) < 40:
+        points = falsifier.ask(2)
+        scores = [-abs(p["0.x"] - optimum) for p in points]
+        falsifier.tell(points, scores)
+        told += [p["0.x"] for p in points]
+    assert isinstance(falsifier.refinement, BracketRefinement)
+    tpe = sorted(told[:24])
+    bracket = max(b - a for a, b in zip(tpe, tpe[1:], strict=False))
+    assert min(abs(x - optimum) for x in told) <= bracket * 2.0**-8
+
+
+def test_the_bisection_tries_the_box_bound_beside_a_best_point_with_no_neighbour() -> None:
+    """The best told point has nothing told below it: the box's lower bound is asked first,
+    then the bracket about the best is halved (its wider side first), the choice held."""
+    from fault_scenarios.campaigns.falsifier import BracketRefinement
+    from fault_scenarios.campaigns.search_space import Dimension
+
+    line = Dimension("0.x", 0.0, 8.0, magnitude=False)
+    told = [({"0.x": 2.0, "0.motor": 1}, 5.0), ({"0.x": 6.0, "0.motor": 1}, 1.0)]
+    told.append(({"0.x": 1.0, "0.motor": 3}, 9.0))  # another motor: not on this line
+    search = BracketRefinement(line, {"0.x": 2.0, "0.motor": 1}, told)
+    first = search.ask(2)
+    assert [p["0.x"] for p in first] == [0.0, 4.0]
+    assert all(p["0.motor"] == 1 for p in first)
+    search.tell(first, [4.0, 6.0])  # 4 is now the best, between 2 and 6
+    assert [p["0.x"] for p in search.ask(2)] == [3.0, 5.0]

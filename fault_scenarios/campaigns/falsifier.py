@@ -4,10 +4,12 @@ A falsifier at a budget of tens of runs has two jobs: find the region where the 
 fails (global: optuna's TPE over every dimension, choices included,
 :mod:`fault_scenarios.campaigns.tpe_optimizer`), and then find the worst case in it (local).
 TPE samples where good points are dense, which finds a region quickly but refines it slowly;
-so the last part of the budget goes to CMA-ES (pycma, Hansen's reference implementation) started
-at TPE's best point, over the continuous dimensions in the search coordinates with its choices
-fixed (the motor that failed stays the motor). On common random numbers the objective is a
-deterministic function of the point, which is what a local evolution strategy needs.
+so the last part of the budget goes to a local search started at TPE's best point, over the
+continuous dimensions in the search coordinates with its choices fixed (the motor that failed
+stays the motor): CMA-ES (pycma, Hansen's reference implementation) over two or more, bisection
+of the bracket the told points make about the best one over a single one
+(:class:`BracketRefinement`). On common random numbers the objective is a deterministic function
+of the point, which is what a local search needs.
 
 CMA-ES draws its samples from the search's own generator (``randn``, from
 ``default_rng([state, 2])``, ``state`` being the optimiser seed the search derives from its own
@@ -51,6 +53,11 @@ class FalsifierParams:
         return max(share, self.tpe.startup + batch)
 
 
+def moving_dimensions(dimensions: Sequence[Dimension]) -> list[Dimension]:
+    """The continuous dimensions a local search can move along (not a choice, not a point)."""
+    return [d for d in dimensions if not d.categorical and d.search_bounds[1] > d.search_bounds[0]]
+
+
 class CmaRefinement:
     """CMA-ES over the continuous dimensions from ``incumbent``, its choices held."""
 
@@ -65,9 +72,7 @@ class CmaRefinement:
         import cma
 
         self.incumbent = dict(incumbent)
-        self.moving = [
-            d for d in dimensions if not d.categorical and d.search_bounds[1] > d.search_bounds[0]
-        ]
+        self.moving = moving_dimensions(dimensions)
         low = np.array([d.search_bounds[0] for d in self.moving])
         high = np.array([d.search_bounds[1] for d in self.moving])
         start = np.clip([d.to_search(incumbent[d.key]) for d in self.moving], low, high)
@@ -99,8 +104,79 @@ class CmaRefinement:
             self.strategy.tell(self._asked, [-float(s) for s in scores])  # CMA-ES minimises
 
 
+class BracketRefinement:
+    """Bisection about the best point of a line: a one-dimensional box's local search.
+
+    CMA-ES adapts its step from a population's spread, which two points a generation on one
+    line hardly give (on encoder-drift-window-v1 it moved off TPE's best point and seldom came
+    back nearer than the peers' luck). On a line the points told so far bracket a local optimum:
+    the best one and its nearest told neighbours (a bound of the box where it has none, the
+    bound itself tried first). Each point asked halves one side of that bracket, the wider side
+    first, so that a batch of two halves the bracket, and the best point stays inside it: on
+    a function continuous within the bracket the search converges on a local optimum to the
+    precision of 2^-batches of the bracket (eight batches: 0.4 % of it). Deterministic: no
+    draws. Holds the incumbent's choices, as :class:`CmaRefinement` does.
+    """
+
+    def __init__(
+        self,
+        dimension: Dimension,
+        incumbent: dict[str, Any],
+        told: Sequence[tuple[dict[str, Any], float]],
+    ) -> None:
+        self.dimension = dimension
+        self.incumbent = dict(incumbent)
+        self.low, self.high = dimension.search_bounds
+        held = {k: v for k, v in incumbent.items() if k != dimension.key}
+        self.line: list[tuple[float, float]] = [
+            (self._coordinate(point), float(score))
+            for point, score in told
+            if all(point.get(k) == v for k, v in held.items())
+        ]
+
+    def _coordinate(self, point: dict[str, Any]) -> float:
+        u = self.dimension.to_search(point[self.dimension.key])
+        return float(np.clip(u, self.low, self.high))
+
+    def _targets(self, count: int) -> list[float]:
+        best_u = max(self.line, key=lambda item: item[1])[0]
+        below = [u for u, _ in self.line if u < best_u]
+        above = [u for u, _ in self.line if u > best_u]
+        # A side with no told point ends at the box's bound, which is tried before it is halved.
+        left = max(below) if below else self.low
+        right = min(above) if above else self.high
+        targets = [self.low] if not below and best_u > self.low else []
+        if not above and best_u < self.high:
+            targets.append(self.high)
+        targets = targets[:count]
+        while len(targets) < count:
+            if best_u - left >= right - best_u:
+                left = 0.5 * (left + best_u)
+                targets.append(left)
+            else:
+                right = 0.5 * (best_u + right)
+                targets.append(right)
+        return targets
+
+    def ask(self, count: int) -> list[dict[str, Any]]:
+        points = []
+        for u in self._targets(count):
+            point = dict(self.incumbent)
+            point[self.dimension.key] = self.dimension.from_search(u)
+            points.append(point)
+        return points
+
+    def tell(self, points: Sequence[dict[str, Any]], scores: Sequence[float]) -> None:
+        self.line.extend(
+            (self._coordinate(point), float(score))
+            for point, score in zip(points, scores, strict=True)
+        )
+
+
 class Falsifier:
-    """TPE for :meth:`FalsifierParams.global_runs`, then CMA-ES from the best point so far."""
+    """TPE for :meth:`FalsifierParams.global_runs`, then a local search from the best point so
+    far: CMA-ES over two or more continuous dimensions, bisection of the bracket about it over
+    one (:class:`BracketRefinement`)."""
 
     def __init__(
         self, dimensions: Sequence[Dimension], params: FalsifierParams, budget: int, seed: int
@@ -110,8 +186,9 @@ class Falsifier:
         self.global_runs = params.global_runs(budget)
         self.tpe = TpeOptimizer(self.dimensions, params.tpe, seed)
         self._rng = np.random.default_rng([seed, 2])
-        self.refinement: CmaRefinement | None = None
+        self.refinement: CmaRefinement | BracketRefinement | None = None
         self._told = 0
+        self._told_points: list[tuple[dict[str, Any], float]] = []
         self._best: tuple[float, dict[str, Any]] | None = None
         self.local = any(not d.categorical for d in self.dimensions)
 
@@ -119,16 +196,23 @@ class Falsifier:
         if self._told < self.global_runs or not self.local or self._best is None:
             return self.tpe.ask(count)
         if self.refinement is None:
-            self.refinement = CmaRefinement(
-                self.dimensions,
-                self._best[1],
-                self.params.tpe.batch,
-                self.params.sigma_fraction,
-                self._rng,
-            )
+            moving = moving_dimensions(self.dimensions)
+            if len(moving) == 1:
+                self.refinement = BracketRefinement(moving[0], self._best[1], self._told_points)
+            else:
+                self.refinement = CmaRefinement(
+                    self.dimensions,
+                    self._best[1],
+                    self.params.tpe.batch,
+                    self.params.sigma_fraction,
+                    self._rng,
+                )
         return self.refinement.ask(count)
 
     def tell(self, points: Sequence[dict[str, Any]], scores: Sequence[float]) -> None:
+        self._told_points.extend(
+            (dict(point), float(score)) for point, score in zip(points, scores, strict=True)
+        )
         if self.refinement is None:
             self.tpe.tell(points, scores)
         else:

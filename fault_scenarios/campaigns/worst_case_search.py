@@ -36,7 +36,7 @@ from fault_scenarios.campaigns.campaign import (
     run_seed,
 )
 from fault_scenarios.campaigns.cross_entropy import CrossEntropyMethod, CrossEntropyParams
-from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams
+from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams, moving_dimensions
 from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     Progress,
@@ -76,11 +76,13 @@ def make_optimizer(
     tpe = TpeParams(startup=max(1, min(8, budget // 5)))
     if name == "tpe-cma":
         params = FalsifierParams(tpe=tpe)
+        moving = moving_dimensions(dimensions)
         settings = {
             "batch": tpe.batch,
             "startup": tpe.startup,
             "tpe_runs": min(budget, params.global_runs(budget)),
             "cma_sigma_fraction": params.sigma_fraction,
+            "local_search": "bisection" if len(moving) == 1 else "cma-es",
         }
         return Falsifier(dimensions, params, budget, state), tpe.batch, settings
     if name == "tpe":
