@@ -3,6 +3,7 @@ worst case that sampling the distributions as written rarely visits."""
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -174,7 +175,7 @@ def test_the_falsifier_bisects_a_single_dimension_to_the_bracket_precision() -> 
         told += [p["0.x"] for p in points]
     assert isinstance(falsifier.refinement, BracketRefinement)
     tpe = sorted(told[:24])
-    bracket = max(b - a for a, b in zip(tpe, tpe[1:], strict=False))
+    bracket = max(b - a for a, b in itertools.pairwise(tpe))
     assert min(abs(x - optimum) for x in told) <= bracket * 2.0**-8
 
 
