@@ -21,10 +21,16 @@ falsify (a run whose STL verdict fails), and then the bar (issue 24):
   is at most half the best peer's (per case the fewer of the two peers'); a method that never
   falsified in a case is counted at ``budget + 1`` (favouring it: it would need more).
 
-Exit 1 when either is missed. ``--json``: one JSON object. PSY-TaLiRo is a benchmark extra
-(``pip install -e '.[peer]'``), not a dependency of the bench.
+Exit 1 when either is missed. Each figure comes with its evidence: the share with its 95 %
+Clopper-Pearson interval (the cases read as independent trials of one chance to win), the ratio
+with a 95 % paired percentile bootstrap over the falsifiable cases (fixed seed). Where an interval
+holds its bar the verdict says so: the bar is then met or missed on these cases only, and other
+seeds may say otherwise (seeds 0-4 alone measured 91 %, seeds 5-9 80 %, on the same code). Ten
+seeds by default for that reason (the issue asks for at least five). ``--json``: one JSON
+object. PSY-TaLiRo is a benchmark extra (``pip install -e '.[peer]'``), not a dependency of the
+bench.
 
-    python benchmarks/falsification.py [--budget 40] [--seeds 0,1,2,3,4] [--workers 2]
+    python benchmarks/falsification.py [--budget 40] [--seeds 0,...,9] [--workers 2]
         [--optimizer tpe-cma|tpe|cross-entropy] [--cases SCENARIO/REQUIREMENT,...] [--json]
 """
 
@@ -57,15 +63,17 @@ CASES = (
     ("encoder-drift-window-v1", "RCM-TRUE"),
     ("registration-offset-v1", "RCM-TRUE"),
     ("encoder-drift-v1", "RCM-TRUE"),
-    ("loop-overrun-v1", "FAULT-ESTOP"),
+    ("encoder-scale-v1", "VMAX-RESET"),
 )
 """Scenario and requirement: the residual-risk scenarios in which RCM-TRUE can be falsified
 (slip bursts, an eye jerk), the narrow window of an unseen drift, a registration error, a drift
-on any of four motors, and a requirement other than the deviation (how near a loop overrun
-comes to missing its e-stop deadline). Every case's robustness varies over its box: a case in
-which it hardly does would count ties, not evidence (left out: master-spike-v1, 0.58-0.59 mm
-wherever the spike, since input shaping absorbs it; FAULT-ESTOP of encoder-drift-v1 and
-ESTOP-STOPS of motor-runaway-v1, vacuous or constant in every run)."""
+on any of four motors, and a requirement other than the true deviation (how near an encoder's
+scale error brings the measured d_rcm to the Vmax reset's kappa eps). Every case's robustness
+varies over its box: a case in which it hardly does would count ties, not evidence (left out:
+master-spike-v1, 0.58-0.59 mm wherever the spike, since input shaping absorbs it;
+loop-overrun-v1's FAULT-ESTOP, 50 +- 0.5 ms wherever the overrun begins, the scatter being the
+loop's jitter, since its latency counts from the first loop it lengthens; FAULT-ESTOP of
+encoder-drift-v1 and ESTOP-STOPS of motor-runaway-v1, vacuous or constant in every run)."""
 PEERS = ("uniform-random", "dual-annealing")
 AS_BAD_SHARE = 0.9
 FIRST_FALSIFICATION_RATIO = 0.5
@@ -176,25 +184,66 @@ def compare(
 
 
 def _verdict(rows: list[dict[str, Any]], budget: int, optimizer: str) -> dict[str, Any]:
-    share = sum(r["as_bad_as_best_peer"] for r in rows) / len(rows)
+    wins = sum(r["as_bad_as_best_peer"] for r in rows)
+    share = wins / len(rows)
     falsifiable = [r for r in rows if r["falsifiable"]]
     ours_mean = float(np.mean([r["ours_first"] for r in falsifiable])) if falsifiable else None
     peer_mean = float(np.mean([r["peer_first"] for r in falsifiable])) if falsifiable else None
     first_ok = ours_mean is not None and ours_mean <= FIRST_FALSIFICATION_RATIO * peer_mean
+    share_interval = _share_interval(wins, len(rows))
+    ratio_interval = _ratio_interval(falsifiable)
     return {
         "budget": budget,
         "optimizer": optimizer,
         "cases": rows,
         "as_bad_share": share,
+        "as_bad_share_interval": share_interval,
         "falsifiable_cases": len(falsifiable),
         "mean_first_falsified_search": ours_mean,
         "mean_first_falsified_best_peer": peer_mean,
+        "first_falsification_ratio": None if ours_mean is None else ours_mean / peer_mean,
+        "first_falsification_ratio_interval": ratio_interval,
         "bar": {
             "as_bad_share_at_least": AS_BAD_SHARE,
             "first_falsification_ratio_at_most": FIRST_FALSIFICATION_RATIO,
         },
         "passed": share >= AS_BAD_SHARE and first_ok,
+        "conclusive": _outside(share_interval, AS_BAD_SHARE)
+        and (ratio_interval is None or _outside(ratio_interval, FIRST_FALSIFICATION_RATIO)),
     }
+
+
+CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 4000
+
+
+def _share_interval(wins: int, cases: int) -> tuple[float, float]:
+    """Clopper-Pearson interval of the share of cases won, reading the cases as independent
+    trials of one chance to win (they are not identically distributed: seven scenarios, so the
+    interval says how far these cases' count pins a common chance down, not a per-scenario one)."""
+    from scipy.stats import binomtest
+
+    interval = binomtest(wins, cases).proportion_ci(CONFIDENCE, method="exact")
+    return float(interval.low), float(interval.high)
+
+
+def _ratio_interval(falsifiable: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """Percentile bootstrap of the ratio of mean runs to first falsification, resampling the
+    cases as pairs (the search's and the best peer's runs on one case stay together: a paired
+    comparison), from a fixed seed so that the interval is the same on every run."""
+    if len(falsifiable) < 2:
+        return None
+    ours = np.array([r["ours_first"] for r in falsifiable], dtype=float)
+    peer = np.array([r["peer_first"] for r in falsifiable], dtype=float)
+    rng = np.random.default_rng(np.random.SeedSequence(24))
+    picks = rng.integers(0, len(ours), size=(BOOTSTRAP_RESAMPLES, len(ours)))
+    ratios = ours[picks].mean(axis=1) / peer[picks].mean(axis=1)
+    tail = (1.0 - CONFIDENCE) / 2.0
+    return float(np.quantile(ratios, tail)), float(np.quantile(ratios, 1.0 - tail))
+
+
+def _outside(interval: tuple[float, float], bar: float) -> bool:
+    return not interval[0] <= bar <= interval[1]
 
 
 def _print(result: dict[str, Any]) -> None:
@@ -213,18 +262,27 @@ def _print(result: dict[str, Any]) -> None:
             f"{'yes' if row['as_bad_as_best_peer'] else 'NO'}"
         )
     print("(in brackets: runs to first falsification; '-': none in the budget)")
+    low, high = result["as_bad_share_interval"]
     print(
         f"as bad as the best peer in {result['as_bad_share']:.0%} of {len(result['cases'])} "
-        f"cases (bar {AS_BAD_SHARE:.0%})"
+        f"cases (95 % interval {low:.0%}-{high:.0%}; bar {AS_BAD_SHARE:.0%})"
     )
     if result["falsifiable_cases"]:
+        interval = result["first_falsification_ratio_interval"]
+        spread = ""
+        if interval is not None:
+            spread = f", paired bootstrap 95 % {interval[0]:.2f}-{interval[1]:.2f}"
         print(
             f"first falsification, mean over the {result['falsifiable_cases']} cases any method "
             f"falsified: search {result['mean_first_falsified_search']:.1f} runs, best peer "
-            f"{result['mean_first_falsified_best_peer']:.1f} (bar: at most "
-            f"{FIRST_FALSIFICATION_RATIO:.0%} of the peer's)"
+            f"{result['mean_first_falsified_best_peer']:.1f}: ratio "
+            f"{result['first_falsification_ratio']:.2f}{spread} (bar: at most "
+            f"{FIRST_FALSIFICATION_RATIO:.2f})"
         )
-    print("PASS" if result["passed"] else "FAIL: the bar is missed")
+    verdict = "PASS" if result["passed"] else "FAIL: the bar is missed"
+    if not result["conclusive"]:
+        verdict += " on these cases; a 95 % interval holds the bar: other seeds may say otherwise"
+    print(verdict)
 
 
 def _first(value: int, budget: int) -> str:
@@ -234,7 +292,7 @@ def _first(value: int, budget: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budget", type=int, default=40)
-    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--seeds", default="0,1,2,3,4,5,6,7,8,9")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
         "--optimizer", default="tpe-cma", choices=("tpe-cma", "tpe", "cross-entropy")
