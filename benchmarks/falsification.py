@@ -25,7 +25,7 @@ Exit 1 when either is missed. Each figure comes with its evidence: the share wit
 Clopper-Pearson interval (the cases read as independent trials of one chance to win), the ratio
 with a 95 % paired percentile bootstrap over the falsifiable cases (fixed seed). Where an interval
 holds its bar the verdict says so: the bar is then met or missed on these cases only, and other
-seeds may say otherwise (seeds 0-4 alone measured 91 %, seeds 5-9 80 %, on the same code). Ten
+seeds may say otherwise (seeds 0-4 alone measured 91 %, seeds 5-9 86 %, on the same code). Ten
 seeds by default for that reason (the issue asks for at least five). ``--json``: one JSON
 object. PSY-TaLiRo is a benchmark extra (``pip install -e '.[peer]'``), not a dependency of the
 bench.
@@ -71,7 +71,7 @@ on any of four motors, and a requirement other than the true deviation (how near
 scale error brings the measured d_rcm to the Vmax reset's kappa eps). Every case's robustness
 varies over its box: a case in which it hardly does would count ties, not evidence (left out:
 master-spike-v1, 0.58-0.59 mm wherever the spike, since input shaping absorbs it;
-loop-overrun-v1's FAULT-ESTOP, 50 +- 0.5 ms wherever the overrun begins, the scatter being the
+loop-overrun-v1's FAULT-ESTOP, 49.2-50.8 ms wherever the overrun begins, the scatter being the
 loop's jitter, since its latency counts from the first loop it lengthens; FAULT-ESTOP of
 encoder-drift-v1 and ESTOP-STOPS of motor-runaway-v1, vacuous or constant in every run)."""
 PEERS = ("uniform-random", "dual-annealing")
@@ -208,8 +208,7 @@ def _verdict(rows: list[dict[str, Any]], budget: int, optimizer: str) -> dict[st
             "first_falsification_ratio_at_most": FIRST_FALSIFICATION_RATIO,
         },
         "passed": share >= AS_BAD_SHARE and first_ok,
-        "conclusive": _outside(share_interval, AS_BAD_SHARE)
-        and (ratio_interval is None or _outside(ratio_interval, FIRST_FALSIFICATION_RATIO)),
+        "conclusive": _conclusive(share >= AS_BAD_SHARE, first_ok, share_interval, ratio_interval),
     }
 
 
@@ -242,8 +241,22 @@ def _ratio_interval(falsifiable: list[dict[str, Any]]) -> tuple[float, float] | 
     return float(np.quantile(ratios, tail)), float(np.quantile(ratios, 1.0 - tail))
 
 
-def _outside(interval: tuple[float, float], bar: float) -> bool:
-    return not interval[0] <= bar <= interval[1]
+def _conclusive(
+    share_ok: bool,
+    first_ok: bool,
+    share_interval: tuple[float, float],
+    ratio_interval: tuple[float, float] | None,
+) -> bool:
+    """Whether the intervals settle the verdict: a pass when every interval lies on its
+    passing side of its bar; a miss when the interval of a bar missed lies wholly on the
+    failing side. Too few falsifiable cases for an interval (fewer than two) settle nothing."""
+    share_met = share_interval[0] > AS_BAD_SHARE
+    share_missed = share_interval[1] < AS_BAD_SHARE
+    ratio_met = ratio_interval is not None and ratio_interval[1] < FIRST_FALSIFICATION_RATIO
+    ratio_missed = ratio_interval is not None and ratio_interval[0] > FIRST_FALSIFICATION_RATIO
+    if share_ok and first_ok:
+        return share_met and ratio_met
+    return (not share_ok and share_missed) or (not first_ok and ratio_missed)
 
 
 def _print(result: dict[str, Any]) -> None:

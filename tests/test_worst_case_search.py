@@ -194,3 +194,36 @@ def test_the_bisection_tries_the_box_bound_beside_a_best_point_with_no_neighbour
     assert all(p["0.motor"] == 1 for p in first)
     search.tell(first, [4.0, 6.0])  # 4 is now the best, between 2 and 6
     assert [p["0.x"] for p in search.ask(2)] == [3.0, 5.0]
+
+
+def test_the_bisection_asks_a_bound_once_though_it_does_not_survive_the_log_scale() -> None:
+    """A many-decade box whose lower bound, read back through the log-like scale, lands an ulp
+    inside the box: the bisection keeps the coordinate it asked, so a worst case at that bound
+    is asked once and the bracket beside it is halved after (not the bound again each batch)."""
+    from fault_scenarios.campaigns.falsifier import BracketRefinement
+
+    line = Dimension("0.x", 3.530585630408593e-05, 0.3463964459891802)
+    low, high = line.search_bounds
+    assert line.to_search(line.from_search(low)) != low  # the round trip this guards against
+    at_low = line.from_search(low)
+    middle = {"0.x": line.from_search(0.5 * (low + high))}
+    search = BracketRefinement(line, middle, [(middle, 1.0)])
+    asked = []
+    for _ in range(5):
+        points = search.ask(2)
+        search.tell(points, [10.0 if p["0.x"] == at_low else 0.0 for p in points])
+        asked += [p["0.x"] for p in points]
+    assert asked.count(at_low) == 1
+
+
+def test_a_box_of_choices_and_fixed_values_is_searched_by_tpe_alone() -> None:
+    """No continuous value to move (a choice beside a value whose range is one point): the
+    falsifier has no local phase and spends the whole budget on TPE, without error."""
+    from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams
+
+    dimensions = [Dimension("0.motor", choices=(0, 1, 2)), Dimension("0.x", 0.5, 0.5)]
+    falsifier = Falsifier(dimensions, FalsifierParams(), 20, seed=5)
+    for _ in range(10):
+        points = falsifier.ask(2)
+        falsifier.tell(points, [float(p["0.motor"]) for p in points])
+    assert falsifier.refinement is None

@@ -1,4 +1,4 @@
-"""The search's default optimiser: TPE over the whole box, then CMA-ES from its best point.
+"""The search's default optimiser: TPE over the whole box, then a local search from its best point.
 
 A falsifier at a budget of tens of runs has two jobs: find the region where the requirement
 fails (global: optuna's TPE over every dimension, choices included,
@@ -36,8 +36,9 @@ from safety_core.validation import ConfigError
 class FalsifierParams:
     tpe: TpeParams = field(default_factory=TpeParams)
     global_share: float = 0.6
-    """The share of the budget TPE spends before CMA-ES refines its best point (rounded up to
-    whole batches, and never less than TPE's start-up design and one modelled batch)."""
+    """The share of the budget TPE spends before the local search refines its best point
+    (rounded up to whole batches, and never less than TPE's start-up design and one modelled
+    batch)."""
     sigma_fraction: float = 0.05
     """CMA-ES's initial step, as a fraction of each continuous dimension's range."""
 
@@ -132,7 +133,8 @@ class BracketRefinement:
             (self._coordinate(point), float(score))
             for point, score in told
             if all(point.get(k) == v for k, v in held.items())
-        ]
+        ] or [(self._coordinate(incumbent), -math.inf)]
+        self._asked: list[float] = []
 
     def _coordinate(self, point: dict[str, Any]) -> float:
         u = self.dimension.to_search(point[self.dimension.key])
@@ -160,16 +162,18 @@ class BracketRefinement:
 
     def ask(self, count: int) -> list[dict[str, Any]]:
         points = []
-        for u in self._targets(count):
+        self._asked = self._targets(count)
+        for u in self._asked:
             point = dict(self.incumbent)
             point[self.dimension.key] = self.dimension.from_search(u)
             points.append(point)
         return points
 
     def tell(self, points: Sequence[dict[str, Any]], scores: Sequence[float]) -> None:
+        # The coordinates asked, not read back from the values: a bound of a log-scaled box
+        # need not survive the round trip exactly, and would then be asked again and again.
         self.line.extend(
-            (self._coordinate(point), float(score))
-            for point, score in zip(points, scores, strict=True)
+            (u, float(score)) for u, score in zip(self._asked[: len(scores)], scores, strict=True)
         )
 
 
@@ -190,7 +194,7 @@ class Falsifier:
         self._told = 0
         self._told_points: list[tuple[dict[str, Any], float]] = []
         self._best: tuple[float, dict[str, Any]] | None = None
-        self.local = any(not d.categorical for d in self.dimensions)
+        self.local = bool(moving_dimensions(self.dimensions))
 
     def ask(self, count: int) -> list[dict[str, Any]]:
         if self._told < self.global_runs or not self.local or self._best is None:

@@ -5,8 +5,9 @@ a box to explore (:mod:`fault_scenarios.campaigns.search_space`) and looks for t
 for the robot: by default the largest worst true RCM deviation (``deviation``), or, with a
 requirement's id, the lowest robustness of its STL formula
 (:mod:`fault_scenarios.scenarios.stl_requirements`): a negative robustness is a falsifying
-run. The optimiser (:data:`OPTIMIZERS`) is optuna's TPE over the box followed by CMA-ES from
-its best point (:mod:`fault_scenarios.campaigns.falsifier`), TPE alone, or the cross-entropy
+run. The optimiser (:data:`OPTIMIZERS`) is optuna's TPE over the box followed by a local search
+from its best point (CMA-ES, or bisection over a single continuous value:
+:mod:`fault_scenarios.campaigns.falsifier`), TPE alone, or the cross-entropy
 method (:mod:`fault_scenarios.campaigns.cross_entropy`); benchmarks/falsification.py measures
 them against PSY-TaLiRo's.
 
@@ -52,7 +53,8 @@ from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from safety_core.validation import ConfigError
 
 OPTIMIZERS = ("tpe-cma", "tpe", "cross-entropy")
-"""``tpe-cma``: optuna's TPE over the box, then CMA-ES from its best point (the default,
+"""``tpe-cma``: optuna's TPE over the box, then CMA-ES (bisection over a single continuous
+value) from its best point (the default,
 :mod:`fault_scenarios.campaigns.falsifier`); ``tpe``: TPE alone; ``cross-entropy``: the bench's
 own cross-entropy method (before issue 24 the only one; kept for comparison, and for the
 rare-event estimator)."""
@@ -82,7 +84,7 @@ def make_optimizer(
             "startup": tpe.startup,
             "tpe_runs": min(budget, params.global_runs(budget)),
             "cma_sigma_fraction": params.sigma_fraction,
-            "local_search": "bisection" if len(moving) == 1 else "cma-es",
+            "local_search": {0: "none", 1: "bisection"}.get(len(moving), "cma-es"),
         }
         return Falsifier(dimensions, params, budget, state), tpe.batch, settings
     if name == "tpe":
