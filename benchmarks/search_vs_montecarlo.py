@@ -4,7 +4,7 @@
 12 um/s (a fifth of an encoder count a loop) are caught by the monitors within a few loops; the
 slow ones, about 0.1 % of the range, go unseen and take the needle furthest from the RCM. For
 each seed, Monte Carlo runs the scenario as written ``--mc-runs`` times (a campaign), the
-cross-entropy search gets a tenth of that budget, and the script prints both worst true
+search (its default optimiser) gets a tenth of that budget, and the script prints both worst true
 deviations. ``--json``: one JSON object.
 
     python benchmarks/search_vs_montecarlo.py [--mc-runs 200] [--seeds 0,1,2] [--workers 2]
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         )
     else:
-        print(f"{SCENARIO}: worst true deviation, Monte Carlo vs cross-entropy search")
+        print(f"{SCENARIO}: worst true deviation, Monte Carlo vs the search")
         for r in rows:
             print(
                 f"seed {r['seed']}: Monte Carlo {r['monte_carlo_runs']} runs "
