@@ -22,7 +22,7 @@ def _tool():  # type: ignore[no-untyped-def]
     return module
 
 
-@pytest.mark.parametrize("page", ["state_machine.md", "scenarios.md"])
+@pytest.mark.parametrize("page", ["state_machine.md", "scenarios.md", "requirements_stl.md"])
 def test_generated_doc_sections_are_current(page: str) -> None:
     tool = _tool()
     path = tool.DOCS / page
