@@ -191,22 +191,23 @@ class Falsifier:
         self.tpe = TpeOptimizer(self.dimensions, params.tpe, seed)
         self._rng = np.random.default_rng([seed, 2])
         self.refinement: CmaRefinement | BracketRefinement | None = None
-        self._told = 0
-        self._told_points: list[tuple[dict[str, Any], float]] = []
-        self._best: tuple[float, dict[str, Any]] | None = None
-        self.local = bool(moving_dimensions(self.dimensions))
+        self._told: list[tuple[dict[str, Any], float]] = []
+        self._moving = moving_dimensions(self.dimensions)
+        self.local_search = {0: "none", 1: "bisection"}.get(len(self._moving), "cma-es")
+        """What refines TPE's best point: ``cma-es``, ``bisection`` (one continuous value) or
+        ``none`` (nothing continuous to move: TPE spends the whole budget)."""
 
     def ask(self, count: int) -> list[dict[str, Any]]:
-        if self._told < self.global_runs or not self.local or self._best is None:
+        if len(self._told) < self.global_runs or self.local_search == "none" or not self._told:
             return self.tpe.ask(count)
         if self.refinement is None:
-            moving = moving_dimensions(self.dimensions)
-            if len(moving) == 1:
-                self.refinement = BracketRefinement(moving[0], self._best[1], self._told_points)
+            incumbent = max(self._told, key=lambda item: item[1])[0]
+            if self.local_search == "bisection":
+                self.refinement = BracketRefinement(self._moving[0], incumbent, self._told)
             else:
                 self.refinement = CmaRefinement(
                     self.dimensions,
-                    self._best[1],
+                    incumbent,
                     self.params.tpe.batch,
                     self.params.sigma_fraction,
                     self._rng,
@@ -214,14 +215,10 @@ class Falsifier:
         return self.refinement.ask(count)
 
     def tell(self, points: Sequence[dict[str, Any]], scores: Sequence[float]) -> None:
-        self._told_points.extend(
-            (dict(point), float(score)) for point, score in zip(points, scores, strict=True)
-        )
         if self.refinement is None:
             self.tpe.tell(points, scores)
         else:
             self.refinement.tell(points, scores)
-        for point, value in zip(points, scores, strict=True):
-            if self._best is None or value > self._best[0]:
-                self._best = (float(value), dict(point))
-        self._told += len(points)
+        self._told.extend(
+            (dict(point), float(score)) for point, score in zip(points, scores, strict=True)
+        )

@@ -37,7 +37,7 @@ from fault_scenarios.campaigns.campaign import (
     run_seed,
 )
 from fault_scenarios.campaigns.cross_entropy import CrossEntropyMethod, CrossEntropyParams
-from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams, moving_dimensions
+from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams
 from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     Progress,
@@ -78,15 +78,15 @@ def make_optimizer(
     tpe = TpeParams(startup=max(1, min(8, budget // 5)))
     if name == "tpe-cma":
         params = FalsifierParams(tpe=tpe)
-        moving = moving_dimensions(dimensions)
+        falsifier = Falsifier(dimensions, params, budget, state)
         settings = {
             "batch": tpe.batch,
             "startup": tpe.startup,
             "tpe_runs": min(budget, params.global_runs(budget)),
             "cma_sigma_fraction": params.sigma_fraction,
-            "local_search": {0: "none", 1: "bisection"}.get(len(moving), "cma-es"),
+            "local_search": falsifier.local_search,
         }
-        return Falsifier(dimensions, params, budget, state), tpe.batch, settings
+        return falsifier, tpe.batch, settings
     if name == "tpe":
         settings = {"batch": tpe.batch, "startup": tpe.startup}
         return TpeOptimizer(dimensions, tpe, state), tpe.batch, settings
