@@ -8,7 +8,7 @@ an interval ``[0, n)`` read by its integer part for the peer), on the same plant
 deterministic function), minimising the requirement's STL robustness:
 
 - ``search``: ``rcm-bench search`` (:func:`~fault_scenarios.campaigns.worst_case_search.
-  run_search`, ``--optimizer`` ``tpe-cma`` by default);
+  run_search`, ``--optimizer`` ``gp`` by default, the search's own default);
 - ``uniform-random`` and ``dual-annealing``: PSY-TaLiRo 3.2's optimizers through its own driver
   (benchmarks/psytaliro_peer.py), the bench's run as their black-box cost.
 
@@ -31,7 +31,7 @@ object. PSY-TaLiRo is a benchmark extra (``pip install -e '.[peer]'``), not a de
 bench.
 
     python benchmarks/falsification.py [--budget 40] [--seeds 0,...,9] [--workers 2]
-        [--optimizer tpe-cma|tpe|cross-entropy] [--cases SCENARIO/REQUIREMENT,...] [--json]
+        [--optimizer gp|tpe-cma|tpe|cross-entropy] [--cases SCENARIO/REQUIREMENT,...] [--json]
 """
 
 from __future__ import annotations
@@ -54,7 +54,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from fault_scenarios.campaigns.campaign import RunSpec, execute_run, resolve_scenario, run_seed
 from fault_scenarios.campaigns.search_space import Dimension, search_space
-from fault_scenarios.campaigns.worst_case_search import falsifies, robustness_of, run_search
+from fault_scenarios.campaigns.worst_case_search import (
+    OPTIMIZERS,
+    falsifies,
+    robustness_of,
+    run_search,
+)
 
 CASES = (
     ("motor-slip-burst-v1", "RCM-TRUE"),
@@ -307,9 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget", type=int, default=40)
     parser.add_argument("--seeds", default="0,1,2,3,4,5,6,7,8,9")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument(
-        "--optimizer", default="tpe-cma", choices=("tpe-cma", "tpe", "cross-entropy")
-    )
+    parser.add_argument("--optimizer", default="gp", choices=OPTIMIZERS)
     parser.add_argument(
         "--cases",
         default=",".join(f"{s}/{r}" for s, r in CASES),

@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fault_scenarios.campaigns.campaign import resolve_scenario
-from fault_scenarios.campaigns.search_space import Dimension, search_space
+from fault_scenarios.campaigns.search_space import Dimension, search_space, severest_points
 from fault_scenarios.campaigns.worst_case_search import run_search
 from fault_scenarios.cli import main
 
@@ -121,13 +121,35 @@ def _verdict(record: object, requirement: str) -> dict:
     return next(v for v in record.verdicts if v["requirement"] == requirement)  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize("optimizer", ["tpe", "cross-entropy"])
+@pytest.mark.parametrize("optimizer", ["tpe-cma", "tpe", "cross-entropy"])
 def test_every_optimizer_is_seeded_and_worker_independent(tmp_path: Path, optimizer: str) -> None:
-    """(The default, tpe-cma, is held to the same by the test above.)"""
+    """(The default, gp, is held to the same by the test above.)"""
     ref = resolve_scenario("eye-jerk-v1", {})
     run_search(ref, 8, 3, tmp_path / "one", workers=1, optimizer=optimizer, objective="RCM-TRUE")
     run_search(ref, 8, 3, tmp_path / "two", workers=2, optimizer=optimizer, objective="RCM-TRUE")
     assert _points(tmp_path / "one") == _points(tmp_path / "two")
+
+
+def test_the_gaussian_process_leaves_a_run_with_no_value_out_of_its_model() -> None:
+    """A vacuous requirement's stand-in score (a thousand, against robustnesses of micrometres)
+    is told as a failed trial, which optuna's GP leaves out of its fit; real scores are told
+    as values, and the next batch is still asked."""
+    import optuna
+
+    from fault_scenarios.campaigns.gp_optimizer import GpOptimizer
+    from fault_scenarios.campaigns.study_optimizer import StudyParams
+    from fault_scenarios.campaigns.worst_case_search import VACUOUS_ROBUSTNESS
+
+    dimensions = search_space(resolve_scenario("eye-jerk-v1", {}).build())
+    gp = GpOptimizer(dimensions, StudyParams(startup=2), 5, unscored=VACUOUS_ROBUSTNESS)
+    gp.tell(gp.ask(2), [-VACUOUS_ROBUSTNESS, -0.4e-3])
+    gp.tell(gp.ask(2), [-0.3e-3, VACUOUS_ROBUSTNESS])
+    states = [t.state for t in gp.study.trials]
+    done, failed = optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL
+    assert states == [failed, done, done, failed]
+    assert [t.value for t in gp.study.trials if t.state == done] == [-0.4e-3, -0.3e-3]
+    points = gp.ask(2)
+    assert len(points) == 2 and all(set(p) == {d.key for d in dimensions} for p in points)
 
 
 def test_the_falsifier_refines_its_best_point_without_numpys_global_generator() -> None:
@@ -227,3 +249,38 @@ def test_a_box_of_choices_and_fixed_values_is_searched_by_tpe_alone() -> None:
         points = falsifier.ask(2)
         falsifier.tell(points, [float(p["0.motor"]) for p in points])
     assert falsifier.refinement is None
+
+
+def _box(scenario: str) -> list[Dimension]:
+    return search_space(resolve_scenario(scenario, {}).build())
+
+
+def test_the_severest_faults_are_every_magnitude_at_its_largest_of_either_sign() -> None:
+    """From the scenario files' supports: an eye jerk of up to 2 mm (its trigger drawn, twice),
+    an encoder drift of +-0.3 mm/s (both signs), a registration error of up to 1 mm (once: the
+    box has nothing else to draw), a stuck encoder (no magnitude: none)."""
+    (jerk, _trigger) = _box("eye-jerk-v1")
+    assert severest_points(_box("eye-jerk-v1"), 2) == [{jerk.key: 0.002}] * 2
+    drift = _box("encoder-drift-v1")[1]
+    assert drift.key == "0.rate_m_s"
+    points = severest_points(_box("encoder-drift-v1"), 2)
+    assert [drift.from_search(p[drift.key]) for p in points] == pytest.approx([3e-4, -3e-4])
+    (offset,) = _box("registration-offset-v1")
+    assert severest_points([offset], 2) == [{offset.key: 1e-3}]
+    assert severest_points(_box("encoder-stuck-v1"), 2) == []
+    assert len(severest_points(_box("encoder-drift-v1"), 1)) == 1
+
+
+def test_the_gaussian_process_tries_the_severest_faults_first() -> None:
+    """Its first batch: the slip at its fastest (2.5 mm/s), the motor, duration and onset
+    drawn; then the start-up design's uniform draws."""
+    from fault_scenarios.campaigns.gp_optimizer import GpOptimizer
+    from fault_scenarios.campaigns.study_optimizer import StudyParams
+
+    dimensions = _box("motor-slip-rare-v1")
+    gp = GpOptimizer(dimensions, StudyParams(), 11, unscored=1e3)
+    first = gp.ask(2)
+    assert [p["0.speed_m_s"] for p in first] == [0.0025, 0.0025]
+    assert first[0] != first[1], "the values left out are drawn anew"
+    gp.tell(first, [0.1e-3, 0.2e-3])
+    assert all(p["0.speed_m_s"] < 0.0025 for p in gp.ask(2))

@@ -1,4 +1,5 @@
-"""The search's default optimiser: TPE over the whole box, then a local search from its best point.
+"""``--optimizer tpe-cma``: TPE over the whole box, then a local search from its best point (the
+search's default before the Gaussian process, :mod:`fault_scenarios.campaigns.gp_optimizer`).
 
 A falsifier at a budget of tens of runs has two jobs: find the region where the requirement
 fails (global: optuna's TPE over every dimension, choices included,
@@ -28,13 +29,14 @@ from typing import Any
 import numpy as np
 
 from fault_scenarios.campaigns.search_space import Dimension
-from fault_scenarios.campaigns.tpe_optimizer import TpeOptimizer, TpeParams
+from fault_scenarios.campaigns.study_optimizer import StudyParams
+from fault_scenarios.campaigns.tpe_optimizer import TpeOptimizer
 from safety_core.validation import ConfigError
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class FalsifierParams:
-    tpe: TpeParams = field(default_factory=TpeParams)
+    tpe: StudyParams = field(default_factory=StudyParams)
     global_share: float = 0.6
     """The share of the budget TPE spends before the local search refines its best point
     (rounded up to whole batches, and never less than TPE's start-up design and one modelled

@@ -98,3 +98,36 @@ def search_space(scenario: FaultScenario) -> list[Dimension]:
                     )
                 )
     return dimensions
+
+
+def severest_points(dimensions: list[Dimension], count: int) -> list[dict[str, float]]:
+    """Up to ``count`` partial points, in the search coordinates, with every fault magnitude at
+    its largest size: the first guess at a fault's worst case, what an engineer tries first.
+
+    The first point takes each magnitude's bound of the larger absolute value (the upper one on
+    a tie). The second takes the opposite sign's bound of each magnitude whose range spans zero
+    (a drift backwards as fast as forwards); where none does, it repeats the first, so that the
+    values left out are drawn twice, unless nothing is left out (it would be the same point).
+    Times, durations and choices are left out, for the optimiser to draw. None when the box has
+    no continuous magnitude."""
+    magnitudes = [d for d in dimensions if d.magnitude and not d.categorical and d.high > d.low]
+    if not magnitudes or count < 1:
+        return []
+    drawn = len(magnitudes) < len(dimensions)
+
+    def largest(d: Dimension) -> float:
+        return d.high if abs(d.high) >= abs(d.low) else d.low
+
+    first = {d.key: d.to_search(largest(d)) for d in magnitudes}
+    points = [first]
+    if any(d.low < 0.0 < d.high for d in magnitudes):
+        opposite = {
+            d.key: d.to_search(d.low if largest(d) == d.high else d.high)
+            if d.low < 0.0 < d.high
+            else first[d.key]
+            for d in magnitudes
+        }
+        points.append(opposite)
+    elif drawn:
+        points.append(dict(first))
+    return points[:count]

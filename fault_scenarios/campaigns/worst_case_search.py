@@ -5,11 +5,12 @@ a box to explore (:mod:`fault_scenarios.campaigns.search_space`) and looks for t
 for the robot: by default the largest worst true RCM deviation (``deviation``), or, with a
 requirement's id, the lowest robustness of its STL formula
 (:mod:`fault_scenarios.scenarios.stl_requirements`): a negative robustness is a falsifying
-run. The optimiser (:data:`OPTIMIZERS`) is optuna's TPE over the box followed by a local search
-from its best point (CMA-ES, or bisection over a single continuous value:
-:mod:`fault_scenarios.campaigns.falsifier`), TPE alone, or the cross-entropy
-method (:mod:`fault_scenarios.campaigns.cross_entropy`); benchmarks/falsification.py measures
-them against PSY-TaLiRo's.
+run. The optimiser (:data:`OPTIMIZERS`) is Bayesian optimisation with a Gaussian process over
+the box (:mod:`fault_scenarios.campaigns.gp_optimizer`, the default), optuna's TPE followed by
+a local search from its best point (CMA-ES, or bisection over a single continuous value:
+:mod:`fault_scenarios.campaigns.falsifier`), TPE alone, or the cross-entropy method
+(:mod:`fault_scenarios.campaigns.cross_entropy`); benchmarks/falsification.py measures them
+against PSY-TaLiRo's.
 
 Everything is seeded: the optimiser's draws come from ``SeedSequence([seed, 0])``, and every
 run simulates with the one seed ``run_seed(seed, scenario, 0)`` (common random numbers: the
@@ -38,6 +39,7 @@ from fault_scenarios.campaigns.campaign import (
 )
 from fault_scenarios.campaigns.cross_entropy import CrossEntropyMethod, CrossEntropyParams
 from fault_scenarios.campaigns.falsifier import Falsifier, FalsifierParams
+from fault_scenarios.campaigns.gp_optimizer import GpOptimizer
 from fault_scenarios.campaigns.runner import (
     CampaignConfig,
     Progress,
@@ -48,19 +50,23 @@ from fault_scenarios.campaigns.runner import (
 )
 from fault_scenarios.campaigns.search_space import Dimension, search_space
 from fault_scenarios.campaigns.store import CampaignStore
-from fault_scenarios.campaigns.tpe_optimizer import TpeOptimizer, TpeParams
+from fault_scenarios.campaigns.study_optimizer import StudyParams
+from fault_scenarios.campaigns.tpe_optimizer import TpeOptimizer
 from fault_scenarios.scenarios.fault_scenario import FaultScenario
 from safety_core.validation import ConfigError
 
-OPTIMIZERS = ("tpe-cma", "tpe", "cross-entropy")
-"""``tpe-cma``: optuna's TPE over the box, then CMA-ES (bisection over a single continuous
-value) from its best point (the default,
-:mod:`fault_scenarios.campaigns.falsifier`); ``tpe``: TPE alone; ``cross-entropy``: the bench's
-own cross-entropy method (before issue 24 the only one; kept for comparison, and for the
-rare-event estimator)."""
+OPTIMIZERS = ("gp", "tpe-cma", "tpe", "cross-entropy")
+"""``gp``: Bayesian optimisation with a Gaussian process (optuna's GPSampler) over the box (the
+default, :mod:`fault_scenarios.campaigns.gp_optimizer`); ``tpe-cma``: optuna's TPE over the
+box, then CMA-ES (bisection over a single continuous value) from its best point
+(:mod:`fault_scenarios.campaigns.falsifier`; the default before the Gaussian process);
+``tpe``: TPE alone; ``cross-entropy``: the bench's own cross-entropy method (before issue 24
+the only one; kept for comparison, and for the rare-event estimator)."""
 VACUOUS_ROBUSTNESS = 1.0e3
 """What a run in which the objective's formula held vacuously (robustness inf: stored as None)
-scores as: above any real robustness. The optimisers rank scores, so its size does not matter."""
+scores as: above any real robustness; and the size of the score of a run with no deviation.
+TPE, CMA-ES and the cross-entropy method rank scores, so its size does not matter to them; the
+Gaussian process, which models the values, leaves such runs out of its model."""
 
 
 class Optimizer(Protocol):
@@ -75,7 +81,11 @@ def make_optimizer(
     """The optimiser ``name`` over ``dimensions``, the batch it asks at a time, and its
     settings (for the search's record)."""
     state = int(np.random.SeedSequence([seed, 0]).generate_state(1)[0])
-    tpe = TpeParams(startup=max(1, min(8, budget // 5)))
+    tpe = StudyParams(startup=max(1, min(8, budget // 5)))
+    if name == "gp":
+        gp = GpOptimizer(dimensions, tpe, state, unscored=VACUOUS_ROBUSTNESS)
+        settings = {"batch": tpe.batch, "startup": tpe.startup, "severest_first": gp.severest}
+        return gp, tpe.batch, settings
     if name == "tpe-cma":
         params = FalsifierParams(tpe=tpe)
         falsifier = Falsifier(dimensions, params, budget, state)
@@ -121,7 +131,7 @@ def run_search(
     workers: int = 1,
     progress: Progress | None = None,
     objective: str = DEVIATION,
-    optimizer: str = "tpe-cma",
+    optimizer: str = "gp",
 ) -> SearchOutcome:
     """Spend ``budget`` runs on the worst case of ``scenario``: the largest worst true RCM
     deviation (``deviation``), or the lowest STL robustness of a requirement the scenario
@@ -197,15 +207,23 @@ def _optimizer_versions() -> dict[str, str]:
     """The versions the search's path depends on (a run's own figures do not)."""
     from importlib import metadata
 
-    return {name: metadata.version(name) for name in ("optuna", "cma")}
+    versions = {}
+    # greenlet changes how optuna's Gaussian process optimises its acquisition (its starts
+    # batched instead of in turn), and so the last bits of its path: recorded, present or not.
+    for name in ("optuna", "cma", "torch", "scipy", "greenlet"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "absent"
+    return versions
 
 
 def score(record: RunRecord, objective: str) -> float:
-    """What the search maximises for one run: the worst true deviation (-1 when the run has
-    none), or minus the objective's robustness."""
+    """What the search maximises for one run: the worst true deviation (-VACUOUS_ROBUSTNESS
+    when the run has none), or minus the objective's robustness."""
     if objective == DEVIATION:
         value = record.worst_true_deviation_m
-        return value if value is not None and math.isfinite(value) else -1.0
+        return value if value is not None and math.isfinite(value) else -VACUOUS_ROBUSTNESS
     return -robustness_of(record, objective)
 
 

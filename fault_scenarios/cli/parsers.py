@@ -242,11 +242,12 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
     )
     search.add_argument(
         "--optimizer",
-        default="tpe-cma",
-        choices=("tpe-cma", "tpe", "cross-entropy"),
-        help="tpe-cma (optuna's tree-structured Parzen estimator over the box, then CMA-ES from "
-        "its best point; the default), tpe (TPE alone) or cross-entropy (the bench's own "
-        "cross-entropy method)",
+        default="gp",
+        choices=("gp", "tpe-cma", "tpe", "cross-entropy"),
+        help="gp (Bayesian optimisation with a Gaussian process over the box; the default), "
+        "tpe-cma (optuna's tree-structured Parzen estimator over the box, then CMA-ES from "
+        "its best point), tpe (TPE alone) or cross-entropy (the bench's own cross-entropy "
+        "method)",
     )
     search.add_argument(
         "--json", action="store_true", help="print the summary and the worst case as JSON"
