@@ -25,10 +25,10 @@ Exit 1 when either is missed. Each figure comes with its evidence: the share wit
 Clopper-Pearson interval (the cases read as independent trials of one chance to win), the ratio
 with a 95 % paired percentile bootstrap over the falsifiable cases (fixed seed). Where an interval
 holds its bar the verdict says so: the bar is then met or missed on these cases only, and other
-seeds may say otherwise (seeds 0-4 alone measured 91 %, seeds 5-9 86 %, on the same code). Ten
-seeds by default for that reason (the issue asks for at least five). ``--json``: one JSON
-object. PSY-TaLiRo is a benchmark extra (``pip install -e '.[peer]'``), not a dependency of the
-bench.
+seeds may say otherwise (for TPE then CMA-ES, seeds 0-4 alone measured 91 %, seeds 5-9 86 %,
+on the same code; for the Gaussian process 97 % and 89 %). Ten seeds by default for that
+reason (the issue asks for at least five). ``--json``: one JSON object. PSY-TaLiRo is a
+benchmark extra (``pip install -e '.[peer]'``), not a dependency of the bench.
 
     python benchmarks/falsification.py [--budget 40] [--seeds 0,...,9] [--workers 2]
         [--optimizer gp|tpe-cma|tpe|cross-entropy] [--cases SCENARIO/REQUIREMENT,...] [--json]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -130,26 +131,34 @@ def test_every_optimizer_is_seeded_and_worker_independent(tmp_path: Path, optimi
     assert _points(tmp_path / "one") == _points(tmp_path / "two")
 
 
-def test_the_gaussian_process_leaves_a_run_with_no_value_out_of_its_model() -> None:
+def test_the_gaussian_process_reads_a_run_with_no_value_as_the_least_harmful_and_moves_on() -> None:
     """A vacuous requirement's stand-in score (a thousand, against robustnesses of micrometres)
-    is told as a failed trial, which optuna's GP leaves out of its fit; real scores are told
-    as values, and the next batch is still asked."""
-    import optuna
+    is told as minus infinity (optuna clips it to the least harmful score it has), an unbounded
+    violation's as plus infinity; every run stays in the model, so the point is not asked again;
+    and neither numpy's nor torch's global generator is touched."""
+    import numpy as np
+    import torch
 
     from fault_scenarios.campaigns.gp_optimizer import GpOptimizer
     from fault_scenarios.campaigns.study_optimizer import StudyParams
     from fault_scenarios.campaigns.worst_case_search import VACUOUS_ROBUSTNESS
 
-    dimensions = search_space(resolve_scenario("eye-jerk-v1", {}).build())
+    numpy_state = np.random.get_state()[1].copy()
+    torch_state = torch.random.get_rng_state().clone()
+    dimensions = _box("eye-jerk-v1")
     gp = GpOptimizer(dimensions, StudyParams(startup=2), 5, unscored=VACUOUS_ROBUSTNESS)
     gp.tell(gp.ask(2), [-VACUOUS_ROBUSTNESS, -0.4e-3])
     gp.tell(gp.ask(2), [-0.3e-3, VACUOUS_ROBUSTNESS])
-    states = [t.state for t in gp.study.trials]
-    done, failed = optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL
-    assert states == [failed, done, done, failed]
-    assert [t.value for t in gp.study.trials if t.state == done] == [-0.4e-3, -0.3e-3]
-    points = gp.ask(2)
-    assert len(points) == 2 and all(set(p) == {d.key for d in dimensions} for p in points)
+    assert [t.value for t in gp.study.trials] == [-math.inf, -0.4e-3, -0.3e-3, math.inf]
+    asked = [tuple(sorted(t.params.items())) for t in gp.study.trials]
+    for _ in range(3):  # modelled batches: none repeats a point already run
+        points = gp.ask(2)
+        gp.tell(points, [-VACUOUS_ROBUSTNESS, -VACUOUS_ROBUSTNESS])
+        new = [tuple(sorted(t.params.items())) for t in gp.study.trials[-2:]]
+        assert not set(new) & set(asked) and new[0] != new[1]
+        asked += new
+    assert (np.random.get_state()[1] == numpy_state).all()
+    assert torch.equal(torch.random.get_rng_state(), torch_state)
 
 
 def test_the_falsifier_refines_its_best_point_without_numpys_global_generator() -> None:
@@ -283,4 +292,35 @@ def test_the_gaussian_process_tries_the_severest_faults_first() -> None:
     assert [p["0.speed_m_s"] for p in first] == [0.0025, 0.0025]
     assert first[0] != first[1], "the values left out are drawn anew"
     gp.tell(first, [0.1e-3, 0.2e-3])
-    assert all(p["0.speed_m_s"] < 0.0025 for p in gp.ask(2))
+    gp.ask(2)
+    fixed = [t.system_attrs.get("fixed_params") for t in gp.study.trials]
+    assert fixed == [{"0.speed_m_s": 0.0025}] * 2 + [None] * 2, "then the uniform start-up"
+
+
+@given(
+    low=st.floats(-1e-2, 1e-2),
+    width=st.floats(1e-6, 2e-2),
+    spans=st.booleans(),
+)
+def test_the_severest_point_is_each_magnitudes_bound_of_larger_size(
+    low: float, width: float, spans: bool
+) -> None:
+    """Any range: the first point is the bound of the larger absolute value (the upper on a
+    tie); the second, where the range spans zero, the other bound; a one-signed range beside
+    a drawn trigger repeats the first."""
+    high = low + width
+    if spans:
+        low, high = -abs(low) - 1e-6, abs(high) + 1e-6
+    magnitude = Dimension("0.x", low, high)
+    trigger = Dimension("0.trigger", 0.1, 0.9, magnitude=False)
+    points = severest_points([magnitude, trigger], 2)
+    larger = high if abs(high) >= abs(low) else low
+    other = low if larger == high else high
+    expected = [larger, other] if low < 0.0 < high else [larger, larger]
+    assert [magnitude.from_search(p["0.x"]) for p in points] == pytest.approx(
+        expected, rel=1e-9, abs=1e-15
+    )
+    assert all(set(p) == {"0.x"} for p in points), "the trigger is left to draw"
+    assert len(severest_points([magnitude, trigger], 1)) == 1
+    single = Dimension("0.y", 2.0, 2.0)
+    assert len(severest_points([magnitude, single], 2)) == (2 if low < 0.0 < high else 1)

@@ -113,7 +113,7 @@ def severest_points(dimensions: list[Dimension], count: int) -> list[dict[str, f
     magnitudes = [d for d in dimensions if d.magnitude and not d.categorical and d.high > d.low]
     if not magnitudes or count < 1:
         return []
-    drawn = len(magnitudes) < len(dimensions)
+    drawn = any(d not in magnitudes and (len(d.choices) > 1 or d.high > d.low) for d in dimensions)
 
     def largest(d: Dimension) -> float:
         return d.high if abs(d.high) >= abs(d.low) else d.low

@@ -13,6 +13,7 @@ the search's seed and nothing else; optuna keeps the study in memory.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,17 +44,19 @@ class StudyParams:
 class StudyOptimizer:
     """An optuna study over a search space: :meth:`ask` points, :meth:`tell` their scores
     (larger is worse for the robot: the search maximises). ``unscored``: a score of at least
-    this magnitude stands for a run with no value to model (a requirement that held
-    vacuously); with ``drop_unscored`` it is told as a failed trial, which the sampler leaves
-    out of its model, instead of as a value."""
+    this magnitude stands for a run with no value to compare (a requirement that held
+    vacuously: robustness infinite); with ``infinite_unscored`` it is told as an infinite
+    score of its sign, which a sampler that models values (the Gaussian process) clips to the
+    least (most) harmful score it has, instead of as a value a million times a real one. (Not
+    as a failed trial: a sampler leaves those out, and would ask the same point again.)"""
 
     def __init__(
         self,
         dimensions: Sequence[Dimension],
         sampler: Any,
         *,
-        unscored: float = float("inf"),
-        drop_unscored: bool = False,
+        unscored: float = math.inf,
+        infinite_unscored: bool = False,
     ) -> None:
         import optuna
 
@@ -61,7 +64,7 @@ class StudyOptimizer:
         self.dimensions = list(dimensions)
         self.study = optuna.create_study(direction="maximize", sampler=sampler)
         self.unscored = unscored
-        self.drop_unscored = drop_unscored
+        self.infinite_unscored = infinite_unscored
         self._pending: list[Any] = []
 
     def ask(self, count: int) -> list[dict[str, Any]]:
@@ -92,13 +95,10 @@ class StudyOptimizer:
 
     def tell(self, points: Sequence[dict[str, Any]], scores: Sequence[float]) -> None:
         """The scores of the last asked ``points``, in the order they were asked."""
-        import optuna
-
         if len(points) != len(self._pending) or len(scores) != len(points):
             raise ValueError("tell() takes the scores of exactly the points last asked")
         for trial, value in zip(self._pending, scores, strict=True):
-            if self.drop_unscored and abs(value) >= self.unscored:
-                self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
-            else:
-                self.study.tell(trial, float(value))
+            if self.infinite_unscored and abs(value) >= self.unscored:
+                value = math.copysign(math.inf, value)
+            self.study.tell(trial, float(value))
         self._pending = []

@@ -64,9 +64,10 @@ box, then CMA-ES (bisection over a single continuous value) from its best point
 the only one; kept for comparison, and for the rare-event estimator)."""
 VACUOUS_ROBUSTNESS = 1.0e3
 """What a run in which the objective's formula held vacuously (robustness inf: stored as None)
-scores as: above any real robustness; and the size of the score of a run with no deviation.
-TPE, CMA-ES and the cross-entropy method rank scores, so its size does not matter to them; the
-Gaussian process, which models the values, leaves such runs out of its model."""
+scores as: above any real robustness; and the size of the score of a run with nothing to
+compare (:func:`score`). TPE, CMA-ES and the cross-entropy method rank scores, so its size does
+not matter to them; the Gaussian process, which models the values, reads such a score as the
+least harmful of the runs it has (and its opposite as the most harmful)."""
 
 
 class Optimizer(Protocol):
@@ -84,7 +85,10 @@ def make_optimizer(
     tpe = StudyParams(startup=max(1, min(8, budget // 5)))
     if name == "gp":
         gp = GpOptimizer(dimensions, tpe, state, unscored=VACUOUS_ROBUSTNESS)
-        settings = {"batch": tpe.batch, "startup": tpe.startup, "severest_first": gp.severest}
+        severest = [
+            {d.key: d.from_search(p[d.key]) for d in dimensions if d.key in p} for p in gp.severest
+        ]
+        settings = {"batch": tpe.batch, "startup": tpe.startup, "severest_first": severest}
         return gp, tpe.batch, settings
     if name == "tpe-cma":
         params = FalsifierParams(tpe=tpe)
@@ -220,7 +224,10 @@ def _optimizer_versions() -> dict[str, str]:
 
 def score(record: RunRecord, objective: str) -> float:
     """What the search maximises for one run: the worst true deviation (-VACUOUS_ROBUSTNESS
-    when the run has none), or minus the objective's robustness."""
+    when the run has none), or minus the objective's robustness. A requirement that held
+    without applying keeps its robustness: that of ``always (A implies B)`` whose A never came
+    is how far A stayed from coming (VMAX-RESET's: how near d_rcm came to kappa eps), which is
+    what a search for the run that brings A on needs."""
     if objective == DEVIATION:
         value = record.worst_true_deviation_m
         return value if value is not None and math.isfinite(value) else -VACUOUS_ROBUSTNESS

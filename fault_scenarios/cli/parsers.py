@@ -222,10 +222,11 @@ def _add_campaign_commands(commands: argparse._SubParsersAction) -> None:
         "rcm-bench search encoder-drift-window-v1 --budget 40 --out runs/worst",
         help="search a scenario's fault distributions for its worst case",
         description="Explore the supports of SCENARIO's fault distributions with a seeded "
-        "optimiser (optuna's TPE, then CMA-ES, by default), maximising the worst true RCM "
-        "deviation or minimising a requirement's STL robustness, for --budget runs stored in "
-        "--out like a campaign's (same seed: the same runs with any --workers). Exit 0 when every "
-        "requirement held in every run, 1 when the search found a violation, 2 on bad input.",
+        "optimiser (Bayesian optimisation with a Gaussian process by default), maximising the "
+        "worst true RCM deviation or minimising a requirement's STL robustness, for --budget "
+        "runs stored in --out like a campaign's (same seed: the same runs with any --workers). "
+        "Exit 0 when every requirement held in every run, 1 when the search found a violation, "
+        "2 on bad input.",
     )
     search.add_argument("scenario", metavar="SCENARIO_OR_FILE")
     search.add_argument("--budget", type=int, default=40, help="runs to spend (default 40)")
