@@ -82,28 +82,28 @@ def make_optimizer(
     """The optimiser ``name`` over ``dimensions``, the batch it asks at a time, and its
     settings (for the search's record)."""
     state = int(np.random.SeedSequence([seed, 0]).generate_state(1)[0])
-    tpe = StudyParams(startup=max(1, min(8, budget // 5)))
+    study = StudyParams(startup=max(1, min(8, budget // 5)))
     if name == "gp":
-        gp = GpOptimizer(dimensions, tpe, state, unscored=VACUOUS_ROBUSTNESS)
+        gp = GpOptimizer(dimensions, study, state, unscored=VACUOUS_ROBUSTNESS)
         severest = [
             {d.key: d.from_search(p[d.key]) for d in dimensions if d.key in p} for p in gp.severest
         ]
-        settings = {"batch": tpe.batch, "startup": tpe.startup, "severest_first": severest}
-        return gp, tpe.batch, settings
+        settings = {"batch": study.batch, "startup": study.startup, "severest_first": severest}
+        return gp, study.batch, settings
     if name == "tpe-cma":
-        params = FalsifierParams(tpe=tpe)
+        params = FalsifierParams(tpe=study)
         falsifier = Falsifier(dimensions, params, budget, state)
         settings = {
-            "batch": tpe.batch,
-            "startup": tpe.startup,
+            "batch": study.batch,
+            "startup": study.startup,
             "tpe_runs": min(budget, params.global_runs(budget)),
             "cma_sigma_fraction": params.sigma_fraction,
             "local_search": falsifier.local_search,
         }
-        return falsifier, tpe.batch, settings
+        return falsifier, study.batch, settings
     if name == "tpe":
-        settings = {"batch": tpe.batch, "startup": tpe.startup}
-        return TpeOptimizer(dimensions, tpe, state), tpe.batch, settings
+        settings = {"batch": study.batch, "startup": study.startup}
+        return TpeOptimizer(dimensions, study, state), study.batch, settings
     if name == "cross-entropy":
         ce = CrossEntropyParams(population=max(4, min(20, budget // 4)))
         method = CrossEntropyMethod(dimensions, ce, np.random.default_rng([seed, 0]))
